@@ -1,0 +1,154 @@
+"""swingjax command line: thin; parses flags, calls the package, prints, sets exit codes."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
+                  help="Parameter studies of an EKF payload-swing damper for ArduPilot multirotors.")
+
+EXIT_BAD_INPUT = 2
+
+
+class FreqMode(str, Enum):
+    online = "online"
+    frozen = "frozen"
+
+
+class Inject(str, Enum):
+    attitude = "attitude"
+    accel = "accel"
+
+
+class CorrMode(str, Enum):
+    fork = "fork"
+    shaped = "shaped"
+    desired = "desired"
+
+
+def fail(message: str) -> None:
+    typer.echo(f"swingjax: error: {message}", err=True)
+    raise typer.Exit(EXIT_BAD_INPUT)
+
+
+def _check_out(path: Optional[Path], force: bool, what: str) -> None:
+    if path is not None and path.exists() and not force:
+        fail(f"{what} {path} exists; pass --force to overwrite it")
+
+
+@app.command()
+def simulate(
+    length: float = typer.Option(1.04, help="cable length L [m]"),
+    mass: float = typer.Option(0.378, help="payload mass m_L [kg]"),
+    vehicle_mass: float = typer.Option(1.4, help="vehicle mass m_Q [kg]"),
+    duration: float = typer.Option(30.0, help="simulated time [s]"),
+    kc: float = typer.Option(0.0, help="damper gain k_c [rad per m/s^2]; 0 = passive"),
+    qw: float = typer.Option(0.0005, help="observer process noise Q_W of omega"),
+    w_init_hz: float = typer.Option(0.6, help="initial (or frozen) EKF frequency [Hz]"),
+    freq_mode: FreqMode = typer.Option(FreqMode.online, help="EKF frequency estimated or frozen"),
+    inject: Inject = typer.Option(Inject.attitude, help="correction as attitude or as accel offset"),
+    corr_mode: CorrMode = typer.Option(CorrMode.fork, help="where an attitude correction enters"),
+    control_on: float = typer.Option(5.0, help="time the correction is switched on [s]"),
+    kick: float = typer.Option(1.2, help="excitation force pulse on the payload [N]"),
+    vibration: float = typer.Option(None, help="vibration level [m/s^2 RMS]; default calibrated"),
+    seed: int = typer.Option(0, help="random seed (noise, tone phases)"),
+    out: Optional[Path] = typer.Option(None, help="write the 100 Hz trace to this .parquet"),
+    plot: Optional[Path] = typer.Option(None, help="write a plot of the run to this .png"),
+    force: bool = typer.Option(False, help="overwrite existing output files"),
+    as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
+):
+    """Simulate one hover-and-kick rollout; print swing frequency, decay and EKF figures."""
+    from swingjax import params as P
+    from swingjax import simulation
+
+    _check_out(out, force, "--out")
+    _check_out(plot, force, "--plot")
+    if out is not None and out.suffix != ".parquet":
+        fail(f"--out {out}: expected a .parquet file name")
+    if plot is not None and plot.suffix != ".png":
+        fail(f"--plot {plot}: expected a .png file name")
+    if not (math.isfinite(duration) and 5.0 <= duration <= 3600.0):
+        fail(f"--duration {duration:g} s must be between 5 and 3600")
+    if not (0.0 <= control_on < duration):
+        fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
+    base = P.SimParams()
+    flags = {"payload.cable_length_m": "--length", "payload.mass_kg": "--mass",
+             "airframe.mass_kg": "--vehicle-mass", "scenario.duration_s": "--duration",
+             "scenario.control_on_s": "--control-on", "scenario.kick_force_n": "--kick",
+             "damper.kc": "--kc", "observer.q_w": "--qw", "observer.w_init_rad_s": "--w-init-hz",
+             "sensors.vibration_rms_m_s2": "--vibration"}
+    try:
+        params = P.with_values(base, {
+            "payload.cable_length_m": length,
+            "payload.mass_kg": mass,
+            "airframe.mass_kg": vehicle_mass,
+            "scenario.duration_s": duration,
+            "scenario.control_on_s": control_on,
+            "scenario.kick_force_n": kick,
+            "damper.kc": kc,
+            "damper.inject_accel": 1.0 if inject == Inject.accel else 0.0,
+            "flight.corr_mode": {"fork": 0.0, "shaped": 1.0, "desired": 2.0}[corr_mode.value],
+            "observer.q_w": qw,
+            "observer.w_init_rad_s": 2.0 * math.pi * w_init_hz,
+            "observer.freq_online": 1.0 if freq_mode == FreqMode.online else 0.0,
+            **({} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}),
+        }, where=flags)
+    except P.ParamError as e:
+        fail(str(e))
+
+    if not as_json:
+        typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {mass:g} kg, k_c = {kc:g} "
+                   f"(first run compiles, ~20-60 s on CPU) ...", err=True)
+    trace, figures = simulation.run_one(params, seed)
+    if out is not None:
+        simulation.write_trace(trace, out)
+    if plot is not None:
+        from swingjax import plots
+        plots.rollout(trace, figures, params, plot)
+    if as_json:
+        typer.echo(json.dumps(figures, sort_keys=True))
+    else:
+        typer.echo(simulation.format_figures(figures))
+        for path in (out, plot):
+            if path is not None:
+                typer.echo(f"wrote {path}")
+
+
+@app.callback()
+def _root() -> None:
+    """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""
+
+
+def main(argv: Optional[list] = None) -> None:
+    """Entry point: usage errors become one line on stderr with exit code 2, no traceback."""
+    try:  # typer >= 0.2x vendors click as typer._click; older ones use click itself
+        from typer._click import exceptions as click_exc
+    except ImportError:
+        from click import exceptions as click_exc
+
+    try:
+        code = app(args=argv, standalone_mode=False)
+    except click_exc.UsageError as e:
+        hint = f" (see 'swingjax {e.ctx.info_name} --help')" if e.ctx is not None and e.ctx.parent else ""
+        typer.echo(f"swingjax: error: {e.format_message()}{hint}", err=True)
+        sys.exit(EXIT_BAD_INPUT)
+    except click_exc.Exit as e:
+        sys.exit(e.exit_code)
+    except click_exc.Abort:
+        typer.echo("swingjax: interrupted", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        typer.echo("swingjax: interrupted", err=True)
+        sys.exit(130)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

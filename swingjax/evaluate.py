@@ -1,0 +1,85 @@
+"""From one rollout's 100 Hz traces to the scalar figures of the paper (on device, vmappable).
+
+Windows: the decay time constant tau and the RMS/max swing are measured over a window of
+static length `window_s` that starts at the scenario's "control ON" time (the paper measures
+every gain, 0 included, from control ON). The swing frequency is the FFT peak of d_rel,x from
+the end of the excitation to the end of the run; the EKF convergence time is measured from the
+start of the run (the EKF runs from t = 0, as onboard) against that FFT peak.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from swingjax import metrics, rollout
+from swingjax import params as P
+
+DT = rollout.DT_CTRL
+GRAVITY = 9.80665
+SWING_DIVERGED_RAD = jnp.deg2rad(60.0)
+FINAL_ERROR_S = 2.0  # the EKF's final frequency error is the mean over the last 2 s
+
+
+def pendulum_freq_hz(length_m):
+    return jnp.sqrt(GRAVITY / length_m) / (2.0 * jnp.pi)
+
+
+def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
+    """Swing frequency of a free vehicle (no position hold): pivot moves with the vehicle.
+
+    With the vehicle free to translate, the pendulum frequency rises by sqrt(1 + m_L / m_Q);
+    the fixed-pivot value sqrt(g / l) is the other bound (a perfectly stiff position hold).
+    """
+    return pendulum_freq_hz(length_m + hook_m) * jnp.sqrt(1.0 + m_payload / m_vehicle)
+
+
+def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float = 20.0) -> dict:
+    """Scalar figures of one rollout. `duration_s` and `window_s` are static."""
+    n = rollout.n_ticks(duration_s)
+    n_win = min(rollout.n_ticks(window_s), n)
+    sc = params.scenario
+    rel = metrics.relative_displacement(trace["vehicle_ned"], trace["payload_ned"])
+    dx, norm = rel["dx_m"], rel["norm_m"]
+
+    start_on = jnp.clip(jnp.round(sc.control_on_s / DT).astype(jnp.int32), 0, n - n_win)
+    decay = metrics.decay_fit(dx, DT, start_on, n_win)
+    swing = metrics.rms_max(norm, start_on, n_win)
+
+    # FFT of the free swing: from the end of the kick on, the rest of the run zeroed.
+    kick_end = jnp.round((sc.kick_time_s + sc.kick_duration_s) / DT).astype(jnp.int32)
+    after = jnp.arange(n) >= kick_end
+    dx_after = jnp.where(after, dx - jnp.sum(jnp.where(after, dx, 0.0)) / jnp.maximum(jnp.sum(after), 1), 0.0)
+    fft_hz = metrics.fft_peak_hz(dx_after, DT, 0.2, 2.0, pad_to=8 * n)
+
+    ekf_x = trace["ekf_freq_hz"][:, 0]
+    conv = metrics.convergence_time(ekf_x, fft_hz, DT)
+    n_last = rollout.n_ticks(FINAL_ERROR_S)
+    final = metrics.final_freq_error(ekf_x, fft_hz, n_last)
+
+    finite = jnp.all(jnp.isfinite(dx)) & jnp.all(jnp.isfinite(ekf_x))
+    tilt = trace["tilt_rad"]
+    cable = trace["cable_angle_rad"]
+    diverged = (~finite | (jnp.max(tilt) > params.flight.angle_max_rad + jnp.deg2rad(5.0))
+                | (jnp.max(cable) > SWING_DIVERGED_RAD))
+    L = params.payload.cable_length_m
+    return {
+        "swing_freq_hz": fft_hz,
+        "fft_freq_hz": fft_hz,
+        "pendulum_freq_hz": pendulum_freq_hz(L),
+        "free_vehicle_freq_hz": coupled_freq_hz(L, params.airframe.hook_below_cg_m,
+                                                params.airframe.mass_kg, params.payload.mass_kg),
+        "tau_s": decay["tau_s"],
+        "tau_r2": decay["r2"],
+        "residual_c_m": decay["residual_c"],
+        "ekf_freq_hz": final["mean_hz"],
+        "ekf_fft_diff_hz": final["err_hz"],
+        "ekf_fft_diff_pct": final["err_pct"],
+        "convergence_time_s": conv,
+        "converged": jnp.isfinite(conv),
+        "drel_rms_m": swing["rms"],
+        "drel_max_m": swing["max"],
+        "max_tilt_deg": jnp.rad2deg(jnp.max(tilt)),
+        "max_cable_angle_deg": jnp.rad2deg(jnp.max(cable)),
+        "max_corr_deg": jnp.rad2deg(jnp.max(jnp.abs(trace["corr_rad"]))),
+        "diverged": diverged,
+    }

@@ -1,0 +1,324 @@
+"""ArduPilot-Copter-like flight stack at 400 Hz, in ArduPilot's frames (NED earth, FRD body).
+
+Structure followed (ArduPilot 4.x, `AC_PosControl.cpp`, `AC_AttitudeControl.cpp`,
+`AC_AttitudeControl/README.md`, `AP_MotorsMulticopter.cpp`, `AP_MotorsMatrix.cpp`):
+
+  position target --(jerk/accel-limited shaping)--> shaped pos/vel/accel target (+ offsets)
+  pos error --sqrt_controller(PSC_POSXY_P)--> + vel target --PID_2D(PSC_VELXY_*)--> + accel ff
+  accel --limit g tan(ANGLE_MAX)--> lean angles (accel_to_lean_angles)
+  euler target --input_shaping_angle(ATC_INPUT_TC, ATC_ACCEL_*_MAX)--> euler-rate target
+      --> body-rate feed-forward, and the attitude target advanced by it each loop
+  attitude error (quaternion) --sqrt_controller(ATC_ANG_*_P)--> + feed-forward --> rate target
+  rate target (FLTT) - filtered gyro --PID (P, I with IMAX, D with FLTD)--> normalised torques
+  altitude: pos P (sqrt_controller) -> vel P -> accel PID (cm/s^2, output/1000) + hover throttle
+  throttle --angle boost--> mixer (quad-X factors +-0.5, roll/pitch before throttle) -->
+  MOT_THST_EXPO linearisation and MOT_SPIN_MIN/MAX --> actuator in [0, 1].
+
+Reproduced: the square-root controllers and acceleration limits of the attitude input shaping,
+body-rate feed-forward from the shaped target, angle P on the quaternion error, rate PID with
+target/derivative filters and integrator limit, position-target shaping with jerk and accel
+limits, velocity PID with error and derivative filters, the lean-angle and angle-boost
+formulas, the expo linearisation.
+Simplified: the thrust-vector/heading split of the attitude error (one rotation vector; yaw is
+held, so they coincide), the mixer's priority logic (roll/pitch are kept, throttle is shifted,
+then clipped), no motor-saturation limit flags on the integrators, hover throttle taken as
+already learned (MOT_HOVER_LEARN), state estimate = truth (the paper flew with motion capture).
+
+Corrections from the damper enter in one of two places (see `Command`):
+  * attitude: a correction quaternion multiplied into the attitude target used by the angle P
+    (after input shaping), or added to the euler target before shaping;
+  * accel: a feed-forward acceleration offset on the position controller's target, as a
+    stock-ArduPilot Lua script sets through `poscontrol:set_posvelaccel_offset`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from swingjax import frames
+from swingjax import params as P
+from swingjax.params import pytree_dataclass
+
+GRAVITY_M_S2 = 9.80665  # ArduPilot GRAVITY_MSS
+ACCEL_Z_MAX_M_S2 = 2.5  # PILOT_ACCEL_Z 250 cm/s^2: vertical accel limit of the z shaping [AP]
+SPEED_Z_MAX_M_S = 2.5  # PILOT_SPEED_UP 250 cm/s [AP]
+# AC_ATTITUDE_ACCEL_RP_CONTROLLER_MIN/MAX_RADSS: bounds of the angle-P sqrt limit [AP]
+ACCEL_RP_CTRL_MIN = jnp.deg2rad(40.0)
+ACCEL_RP_CTRL_MAX = jnp.deg2rad(720.0)
+ACCEL_Y_CTRL_MIN = jnp.deg2rad(10.0)
+ACCEL_Y_CTRL_MAX = jnp.deg2rad(120.0)
+
+# Quad-X mixer factors after ArduPilot's normalisation (max 0.5), motor order of plant.py.
+# roll factor cos(angle + 90 deg), pitch factor cos(angle), both normalised to +-0.5.
+ROLL_FACTOR = jnp.array([-0.5, 0.5, 0.5, -0.5])
+PITCH_FACTOR = jnp.array([0.5, -0.5, 0.5, -0.5])
+YAW_FACTOR = 0.5 * jnp.array([1.0, 1.0, -1.0, -1.0])  # CCW motors yaw right when sped up
+
+
+def sqrt_controller(error, p, second_ord_lim, dt):
+    """AP_Math sqrt_controller: linear near zero, square root beyond, never overshoots in one dt."""
+    p = jnp.asarray(p)
+    lim = jnp.asarray(second_ord_lim)
+    safe_p = jnp.where(p > 0, p, 1.0)
+    linear_dist = lim / (safe_p * safe_p)
+    sq = jnp.sqrt(jnp.maximum(2.0 * lim * (jnp.abs(error) - 0.5 * linear_dist), 0.0))
+    shaped = jnp.where(jnp.abs(error) > linear_dist, jnp.sign(error) * sq, error * p)
+    # p == 0: pure sqrt law; lim <= 0: pure linear law.
+    pure_sqrt = jnp.sign(error) * jnp.sqrt(2.0 * jnp.maximum(lim, 0.0) * jnp.abs(error))
+    out = jnp.where(lim <= 0, error * p, jnp.where(p > 0, shaped, pure_sqrt))
+    return jnp.clip(out, -jnp.abs(error) / dt, jnp.abs(error) / dt)
+
+
+def lowpass_alpha(cutoff_hz, dt):
+    """First-order low-pass coefficient as ArduPilot's calc_lowpass_alpha_dt."""
+    rc = 1.0 / (2.0 * jnp.pi * cutoff_hz)
+    return dt / (dt + rc)
+
+
+def input_shaping_angle(error, input_tc, accel_max, rate_target, dt):
+    """AC_AttitudeControl::input_shaping_angle then input_shaping_ang_vel (no rate limit).
+
+    The desired rate is a sqrt law on the angle error with gain 1/ATC_INPUT_TC; the target rate
+    approaches it with time constant ATC_INPUT_TC, its change limited to accel_max * dt.
+    """
+    tc = jnp.maximum(input_tc, 0.01)
+    desired = sqrt_controller(error, 1.0 / tc, accel_max, dt)
+    stepped = rate_target + (desired - rate_target) / tc * dt
+    return jnp.clip(stepped, rate_target - accel_max * dt, rate_target + accel_max * dt)
+
+
+def euler_rate_to_body_rate(euler, euler_rate):
+    roll, pitch = euler[0], euler[1]
+    sr, cr = jnp.sin(roll), jnp.cos(roll)
+    sp, cp = jnp.sin(pitch), jnp.cos(pitch)
+    dr, dp, dy = euler_rate[0], euler_rate[1], euler_rate[2]
+    return jnp.stack([dr - sp * dy, cr * dp + sr * cp * dy, -sr * dp + cr * cp * dy])
+
+
+def accel_to_lean_angles(accel_ne, yaw):
+    """AC_PosControl::accel_to_lean_angles (NE accel in m/s^2 -> roll, pitch in rad)."""
+    fwd = accel_ne[0] * jnp.cos(yaw) + accel_ne[1] * jnp.sin(yaw)
+    right = -accel_ne[0] * jnp.sin(yaw) + accel_ne[1] * jnp.cos(yaw)
+    pitch = jnp.arctan(-fwd / GRAVITY_M_S2)
+    roll = jnp.arctan(right * jnp.cos(pitch) / GRAVITY_M_S2)
+    return roll, pitch
+
+
+def thrust_curve_inverse(thrust, expo):
+    """AP_MotorsMulticopter::apply_thrust_curve_and_volt_scaling (no battery sag): thrust -> r."""
+    safe = jnp.where(jnp.abs(expo) < 1e-6, 1.0, expo)
+    r = ((safe - 1.0) + jnp.sqrt((1.0 - safe) ** 2 + 4.0 * safe * thrust)) / (2.0 * safe)
+    return jnp.where(jnp.abs(expo) < 1e-6, thrust, r)
+
+
+def thrust_curve(r, expo):
+    """Thrust fraction of a rotor at normalised actuator r for a given expo: (1-e) r + e r^2."""
+    return (1.0 - expo) * r + expo * r * r
+
+
+def thrust_to_actuator(thrust, p: P.FlightStack):
+    thrust = jnp.clip(thrust, 0.0, 1.0)
+    return p.spin_min + (p.spin_max - p.spin_min) * thrust_curve_inverse(thrust, p.thst_expo)
+
+
+def hover_throttle(airframe: P.Airframe, payload: P.Payload, p: P.FlightStack):
+    """Throttle at which the vehicle hovers: the value MOT_HOVER_LEARN converges to.
+
+    The true rotors produce T_max * thrust_curve(r, true_expo); ArduPilot believes
+    thrust = u with r = thrust_curve_inverse(u, MOT_THST_EXPO).
+    """
+    weight_frac = (airframe.mass_kg + payload.mass_kg) * GRAVITY_M_S2 / (4.0 * airframe.rotor_thrust_max_n)
+    r = thrust_curve_inverse(weight_frac, airframe.true_thrust_expo)
+    return thrust_curve(r, p.thst_expo)
+
+
+# Where the damper's correction quaternion enters the attitude controller (Command.corr_mode).
+# FORK: as the authors' fork does (AC_AttitudeControl::update_attitude_target, called by every
+#   input_* function, i.e. once per 400 Hz loop): _attitude_target = q_corr * _attitude_target,
+#   a left (earth-frame) multiply before the input shaping reads the target. Applied every loop,
+#   so a constant correction is a rotation *increment* per loop that the shaper pulls back.
+# SHAPED: multiplied into the shaped target used by the angle P only (a fixed offset after shaping).
+# DESIRED: added to the euler angles the position controller demands, before input shaping
+#   (a fixed offset that passes the ATC_INPUT_TC shaping).
+CORR_FORK, CORR_SHAPED, CORR_DESIRED = 0.0, 1.0, 2.0
+
+
+@pytree_dataclass
+class Measurement:
+    """What the flight controller knows at one 400 Hz step (NED/FRD)."""
+    pos_ned: jnp.ndarray  # (3,) m
+    vel_ned: jnp.ndarray  # (3,) m/s
+    quat: jnp.ndarray  # (4,) attitude FRD->NED
+    gyro_frd: jnp.ndarray  # (3,) rad/s, filtered
+    accel_frd: jnp.ndarray  # (3,) m/s^2 specific force, filtered
+
+
+@pytree_dataclass
+class Command:
+    pos_target_ned: jnp.ndarray  # (3,) waypoint; the shaping makes the trajectory
+    yaw_target_rad: jnp.ndarray  # ()
+    corr_euler: jnp.ndarray  # (2,) [dphi, dtheta] rad, the damper's correction
+    corr_mode: jnp.ndarray  # () where the correction enters; see CORR_* below
+    accel_offset_ne: jnp.ndarray  # (2,) m/s^2, set_posvelaccel_offset's acceleration
+
+
+@pytree_dataclass
+class FlightState:
+    att_target: jnp.ndarray  # (4,) shaped attitude target
+    euler_rate_target: jnp.ndarray  # (3,)
+    rate_target_filt: jnp.ndarray  # (3,)
+    rate_err_prev: jnp.ndarray  # (3,)
+    rate_d_filt: jnp.ndarray  # (3,)
+    rate_i: jnp.ndarray  # (3,)
+    yaw_err_filt: jnp.ndarray  # ()
+    shape_pos: jnp.ndarray  # (2,) shaped horizontal target
+    shape_vel: jnp.ndarray  # (2,)
+    shape_acc: jnp.ndarray  # (2,)
+    vel_err_filt: jnp.ndarray  # (2,)
+    vel_derr_filt: jnp.ndarray  # (2,)
+    vel_i: jnp.ndarray  # (2,)
+    accz_err_filt: jnp.ndarray  # ()
+    accz_i: jnp.ndarray  # () throttle units
+    roll_pitch_target: jnp.ndarray  # (2,) lean angles from the position controller (trace)
+
+
+def init(pos_ned, yaw=0.0) -> FlightState:
+    z3, z2 = jnp.zeros(3), jnp.zeros(2)
+    return FlightState(
+        att_target=frames.quat_from_euler(0.0, 0.0, yaw) * jnp.ones(4),
+        euler_rate_target=z3, rate_target_filt=z3, rate_err_prev=z3, rate_d_filt=z3, rate_i=z3,
+        yaw_err_filt=jnp.zeros(()), shape_pos=pos_ned[:2], shape_vel=z2, shape_acc=z2,
+        vel_err_filt=z2, vel_derr_filt=z2, vel_i=z2, accz_err_filt=jnp.zeros(()),
+        accz_i=jnp.zeros(()), roll_pitch_target=z2)
+
+
+def _shape_xy(s: FlightState, target_ne, p: P.FlightStack, dt):
+    """Kinematic target shaping (shape_pos_vel_accel): sqrt laws, accel and jerk limits."""
+    k_v = p.shape_jerk_xy_m_s3 / p.shape_accel_xy_m_s2
+    k_p = 0.5 * k_v
+    vel_des = sqrt_controller(target_ne - s.shape_pos, k_p, p.shape_accel_xy_m_s2, dt)
+    vel_des = jnp.clip(vel_des, -p.shape_vel_xy_m_s, p.shape_vel_xy_m_s)
+    acc_des = sqrt_controller(vel_des - s.shape_vel, k_v, p.shape_jerk_xy_m_s3, dt)
+    acc_des = jnp.clip(acc_des, -p.shape_accel_xy_m_s2, p.shape_accel_xy_m_s2)
+    acc = s.shape_acc + jnp.clip(acc_des - s.shape_acc, -p.shape_jerk_xy_m_s3 * dt, p.shape_jerk_xy_m_s3 * dt)
+    vel = s.shape_vel + acc * dt
+    pos = s.shape_pos + vel * dt
+    return pos, vel, acc
+
+
+def _position_xy(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, dt):
+    pos_t, vel_t, acc_t = _shape_xy(s, c.pos_target_ned[:2], p, dt)
+    accel_max = GRAVITY_M_S2 * jnp.tan(p.angle_max_rad)
+    vel_target = vel_t + sqrt_controller(pos_t - m.pos_ned[:2], p.pos_p, p.shape_accel_xy_m_s2, dt)
+    err = vel_target - m.vel_ned[:2]
+    err_f = s.vel_err_filt + lowpass_alpha(p.vel_filt_e_hz, dt) * (err - s.vel_err_filt)
+    derr = (err_f - s.vel_err_filt) / dt
+    derr_f = s.vel_derr_filt + lowpass_alpha(p.vel_filt_d_hz, dt) * (derr - s.vel_derr_filt)
+    vel_i = s.vel_i + p.vel_i * err_f * dt
+    vel_i = vel_i * jnp.minimum(1.0, p.vel_imax_m_s2 / jnp.maximum(jnp.linalg.norm(vel_i), 1e-9))
+    accel = acc_t + c.accel_offset_ne + p.vel_p * err_f + vel_i + p.vel_d * derr_f
+    norm = jnp.linalg.norm(accel)
+    accel = accel * jnp.minimum(1.0, accel_max / jnp.maximum(norm, 1e-9))
+    return accel, (pos_t, vel_t, acc_t, err_f, derr_f, vel_i)
+
+
+def _altitude(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, hover_thr, dt):
+    """AC_PosControl::update_z_controller in ArduPilot's units (cm, throttle/1000 for the PID)."""
+    alt, climb = -m.pos_ned[2], -m.vel_ned[2]
+    alt_t = -c.pos_target_ned[2]
+    vel_t = jnp.clip(sqrt_controller(alt_t - alt, p.posz_p, ACCEL_Z_MAX_M_S2, dt), -SPEED_Z_MAX_M_S, SPEED_Z_MAX_M_S)
+    acc_t = p.velz_p * (vel_t - climb)
+    acc_earth = frames.quat_rotate(m.quat, m.accel_frd)  # specific force in NED
+    acc_up = -(acc_earth[2] + GRAVITY_M_S2)
+    err_cm = 100.0 * (acc_t - acc_up)
+    err_f = s.accz_err_filt + lowpass_alpha(p.accz_filt_hz, dt) * (err_cm - s.accz_err_filt)
+    acc_i = jnp.clip(s.accz_i + p.accz_i * err_f * dt, -p.accz_imax, p.accz_imax)
+    throttle = 0.001 * (p.accz_p * err_f + acc_i) + hover_thr
+    return throttle, err_f, acc_i
+
+
+def _angle_boost(throttle, quat):
+    """AC_AttitudeMulti::get_throttle_boosted."""
+    cos_tilt = frames.tilt_cos(quat)
+    inverted_factor = jnp.clip(10.0 * cos_tilt, 0.0, 1.0)
+    boost = 1.0 / jnp.clip(cos_tilt, 0.5, 1.0)
+    return throttle * inverted_factor * boost
+
+
+def mix(throttle, rpy):
+    """Quad-X mixer: roll/pitch/yaw kept (scaled if they span more than the range), throttle shifted."""
+    rpy_m = rpy[0] * ROLL_FACTOR + rpy[1] * PITCH_FACTOR + rpy[2] * YAW_FACTOR
+    span = jnp.max(rpy_m) - jnp.min(rpy_m)
+    rpy_m = rpy_m / jnp.maximum(span, 1.0)
+    thr = jnp.clip(throttle, -jnp.min(rpy_m), 1.0 - jnp.max(rpy_m))
+    return jnp.clip(thr + rpy_m, 0.0, 1.0)
+
+
+def step(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, hover_thr, dt):
+    """One 400 Hz loop. Returns (state, actuator outputs (4,), collective throttle)."""
+    # Position and altitude controllers.
+    accel_ne, (pos_t, vel_t, acc_t, verr_f, vderr_f, vel_i) = _position_xy(s, m, c, p, dt)
+    roll_t, pitch_t = accel_to_lean_angles(accel_ne, c.yaw_target_rad)
+    throttle, accz_err_f, accz_i = _altitude(s, m, c, p, hover_thr, dt)
+
+    # Attitude input shaping on the euler target (rate feed-forward enabled).
+    fork = (c.corr_mode == CORR_FORK).astype(jnp.float32)
+    desired = (c.corr_mode == CORR_DESIRED).astype(jnp.float32)
+    shaped = (c.corr_mode == CORR_SHAPED).astype(jnp.float32)
+    q_fork = frames.quat_from_euler(fork * c.corr_euler[0], fork * c.corr_euler[1], 0.0)
+    att_target0 = frames.quat_normalize(frames.quat_mul(q_fork, s.att_target))
+    target = jnp.stack([roll_t + desired * c.corr_euler[0], pitch_t + desired * c.corr_euler[1],
+                        c.yaw_target_rad])
+    att_euler = frames.quat_to_euler(att_target0)
+    err = target - att_euler
+    err = err.at[2].set(jnp.arctan2(jnp.sin(err[2]), jnp.cos(err[2])))
+    accel_lim = jnp.stack([p.accel_rp_max_rad_s2, p.accel_rp_max_rad_s2, p.accel_y_max_rad_s2])
+    euler_rate_t = input_shaping_angle(err, p.input_tc_s, accel_lim, s.euler_rate_target, dt)
+    ang_vel_t = euler_rate_to_body_rate(att_euler, euler_rate_t)
+
+    # attitude_controller_run_quat: angle P on the error to the (corrected) target + feed-forward.
+    q_corr = frames.quat_from_euler(shaped * c.corr_euler[0], shaped * c.corr_euler[1], 0.0)
+    q_target = frames.quat_mul(q_corr, att_target0)
+    q_err = frames.quat_mul(frames.quat_conj(m.quat), q_target)
+    e = frames.quat_to_rotvec(q_err)
+    lim_rp = jnp.clip(p.accel_rp_max_rad_s2 / 2.0, ACCEL_RP_CTRL_MIN, ACCEL_RP_CTRL_MAX)
+    lim_y = jnp.clip(p.accel_y_max_rad_s2 / 2.0, ACCEL_Y_CTRL_MIN, ACCEL_Y_CTRL_MAX)
+    rate_t = jnp.stack([
+        sqrt_controller(e[0], p.ang_p, lim_rp, dt),
+        sqrt_controller(e[1], p.ang_p, lim_rp, dt),
+        sqrt_controller(e[2], p.ang_yaw_p, lim_y, dt)])
+    rate_t = rate_t + frames.quat_rotate(frames.quat_conj(q_err), ang_vel_t)
+    att_target = frames.quat_normalize(frames.quat_mul(att_target0, frames.quat_from_rotvec(ang_vel_t * dt)))
+
+    # Rate PIDs (AC_PID): target filter, error, derivative filter, integrator with IMAX.
+    a_t = lowpass_alpha(p.rate_filt_hz, dt)
+    rate_tf = s.rate_target_filt + a_t * (rate_t - s.rate_target_filt)
+    rerr = rate_tf - m.gyro_frd
+    yaw_err_f = s.yaw_err_filt + lowpass_alpha(p.rate_yaw_filt_hz, dt) * (rerr[2] - s.yaw_err_filt)
+    rerr = rerr.at[2].set(yaw_err_f)
+    d_raw = (rerr - s.rate_err_prev) / dt
+    d_f = s.rate_d_filt + a_t * (d_raw - s.rate_d_filt)
+    kp = jnp.stack([p.rate_rp_p, p.rate_rp_p, p.rate_yaw_p])
+    ki = jnp.stack([p.rate_rp_i, p.rate_rp_i, p.rate_yaw_i])
+    kd = jnp.stack([p.rate_rp_d, p.rate_rp_d, 0.0])
+    imax = jnp.stack([p.rate_rp_imax, p.rate_rp_imax, p.rate_rp_imax])
+    rate_i = jnp.clip(s.rate_i + ki * rerr * dt, -imax, imax)
+    rpy = kp * rerr + rate_i + kd * d_f
+
+    thr_out = jnp.clip(_angle_boost(throttle, m.quat), 0.0, 1.0)
+    motor_thrust = mix(thr_out, rpy)
+    actuator = thrust_to_actuator(motor_thrust, p)
+
+    new = FlightState(
+        att_target=att_target, euler_rate_target=euler_rate_t, rate_target_filt=rate_tf,
+        rate_err_prev=rerr, rate_d_filt=d_f, rate_i=rate_i, yaw_err_filt=yaw_err_f,
+        shape_pos=pos_t, shape_vel=vel_t, shape_acc=acc_t, vel_err_filt=verr_f,
+        vel_derr_filt=vderr_f, vel_i=vel_i, accz_err_filt=accz_err_f, accz_i=accz_i,
+        roll_pitch_target=jnp.stack([roll_t, pitch_t]))
+    return new, actuator, thr_out
+
+
+def rotor_thrust_n(actuator, airframe: P.Airframe, p: P.FlightStack):
+    """True rotor thrust [N] for actuator outputs: the plant's own curve, not ArduPilot's belief."""
+    r = jnp.clip((actuator - p.spin_min) / (p.spin_max - p.spin_min), 0.0, 1.0)
+    return airframe.rotor_thrust_max_n * thrust_curve(r, airframe.true_thrust_expo)

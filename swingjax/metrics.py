@@ -1,0 +1,395 @@
+"""Evaluation metrics of the paper (section III, "Evaluation Metrics"), computed on device.
+
+Every function is pure JAX, float32, and works under `jit` and `vmap`: array shapes and window
+*lengths* are static Python ints, while window *positions* (`start`) and physical values (`dt`,
+reference frequencies, tolerances) may be traced. So a batched sweep can reduce each rollout's
+traces to a handful of scalars without leaving the device. Traces are sampled at 100 Hz
+(dt = 0.01 s) in swingjax, but nothing here assumes it.
+
+The public functions are already wrapped in `jax.jit` with their structural arguments static
+(listed in each docstring), so calling them repeatedly with new values never recompiles, and
+they can be used inside a larger jitted/vmapped function as they are.
+
+The damping metric follows the paper exactly where the paper is explicit (Hilbert envelope of
+the relative displacement; residual C = median of the final 20 % of the envelope;
+tau from a linear regression of ln(env - C) against t) and documents every choice it had to
+make where the paper is silent (offset removal, FFT padding, which samples enter the
+regression). The paper's estimator has known limits, measured on synthetic decays
+(tests/test_metrics.py) and stated in `decay_fit`'s docstring.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = [
+    "hilbert_envelope",
+    "decay_fit",
+    "fft_peak_hz",
+    "convergence_time",
+    "final_freq_error",
+    "rms_max",
+    "relative_displacement",
+]
+
+_F32 = jnp.float32
+# Fraction of the window whose envelope median is the paper's residual offset C.
+TAIL_FRACTION = 0.2
+
+
+def _tail_count(length: int) -> int:
+    # Static number of samples in the final 20 % (at least one).
+    return max(1, int(round(TAIL_FRACTION * length)))
+
+
+def _next_pow2(n: int) -> int:
+    return 1 << max(0, int(n - 1).bit_length())
+
+
+# ----------------------------------------------------------------------------------------------
+# Hilbert envelope
+# ----------------------------------------------------------------------------------------------
+
+def _analytic_gain(n: int) -> np.ndarray:
+    # scipy.signal.hilbert's frequency-domain gain: keep DC (and Nyquist for even n),
+    # double the positive frequencies, zero the negative ones.
+    h = np.zeros(n, dtype=np.float32)
+    if n % 2 == 0:
+        h[0] = h[n // 2] = 1.0
+        h[1:n // 2] = 2.0
+    else:
+        h[0] = 1.0
+        h[1:(n + 1) // 2] = 2.0
+    return h
+
+
+@partial(jax.jit, static_argnames=("n_fft",))
+def hilbert_envelope(x, n_fft: int | None = None):
+    """|analytic signal| of `x` along its last axis, as `abs(scipy.signal.hilbert(x, N=n_fft))`.
+
+    Nothing is removed from `x` (no mean, no detrend, no window): the caller decides.
+    `n_fft` (static, >= x.shape[-1]) zero-pads before the FFT, as scipy's `N`; the result is
+    then cut back to the input's length, i.e. the envelope at the input samples.
+    """
+    x = jnp.asarray(x, _F32)
+    n = x.shape[-1]
+    nf = n if n_fft is None else int(n_fft)
+    if nf < n:
+        raise ValueError(f"hilbert_envelope: n_fft={nf} is shorter than the signal ({n})")
+    spec = jnp.fft.fft(x, n=nf, axis=-1)
+    analytic = jnp.fft.ifft(spec * jnp.asarray(_analytic_gain(nf)), axis=-1)
+    return jnp.abs(analytic)[..., :n].astype(_F32)
+
+
+# ----------------------------------------------------------------------------------------------
+# Decay time constant (the paper's tau)
+# ----------------------------------------------------------------------------------------------
+
+def _median(v, mask):
+    # Median that works under vmap: plain sort-based jnp.median when every sample counts,
+    # nanmedian over the masked-out-as-NaN samples otherwise (NaN if none is valid).
+    if mask is None:
+        return jnp.median(v)
+    return jnp.nanmedian(jnp.where(mask, v, jnp.nan))
+
+
+def _log_linear_fit(t, y_pos, mask, min_samples):
+    """Least squares of ln(y) on t over `mask` (weights 0/1, no boolean indexing).
+
+    Returns slope, intercept, r2, n. Centred sums keep float32 accurate for t up to minutes.
+    """
+    w = mask.astype(_F32)
+    n = jnp.sum(w)
+    ly = jnp.log(jnp.where(mask, y_pos, 1.0))     # 1.0 -> log 0, never used (w = 0)
+    n_safe = jnp.maximum(n, 1.0)
+    tm = jnp.sum(w * t) / n_safe
+    ym = jnp.sum(w * ly) / n_safe
+    dtc = (t - tm) * w
+    dyc = (ly - ym) * w
+    sxx = jnp.sum(dtc * dtc)
+    sxy = jnp.sum(dtc * dyc)
+    syy = jnp.sum(dyc * dyc)
+    ok = (n >= min_samples) & (sxx > 0)
+    slope = jnp.where(ok, sxy / jnp.where(sxx > 0, sxx, 1.0), jnp.nan)
+    intercept = ym - slope * tm
+    # R^2 = 1 - SS_res/SS_tot = Sxy^2 / (Sxx Syy). A perfectly flat ln(env) has no variance
+    # to explain: report 0 (no evidence of a decay).
+    r2 = jnp.where(syy > 0, sxy * sxy / jnp.where(ok, sxx, 1.0) / jnp.where(syy > 0, syy, 1.0),
+                   0.0)
+    r2 = jnp.where(ok, r2, jnp.nan)
+    return slope, intercept, r2, n
+
+
+@partial(jax.jit, static_argnames=("length", "offset", "edge_samples", "min_samples",
+                                   "c_iters"))
+def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ratio=0.9,
+              offset: str = "tail", edge_samples: int = 20, min_samples: int = 20,
+              c_iters: int = 0):
+    """Decay time constant of the swing in x[start:start+length] by the paper's method.
+
+    Static: `length`, `offset`, `edge_samples`, `min_samples`, `c_iters`. Traced: `x`, `dt`,
+    `start`, `valid`, `floor_rel`, `steady_ratio`. `start` is clamped to
+    [0, len(x) - length] (dynamic_slice semantics). `valid` (optional, bool, shape of x)
+    marks usable samples: the others are left out of every median and of the regression,
+    and set to zero before the Hilbert transform.
+
+    Steps (paper, section III "Evaluation Metrics"), with the choices the paper leaves open:
+      1. Offset removal. d_rel carries a DC offset under drag or attitude bias. Left in, an
+         offset D makes the envelope sqrt(A^2 + D^2 + 2 A D cos(wt)): a ripple at the swing
+         frequency and a floor near |D| that the log fit cannot separate once A < D. So the
+         rest position is subtracted first. Default `offset="tail"`: the median of the
+         signal over the same final 20 % the paper uses for C, i.e. where the swing has
+         settled. `"mean"` (window mean) is biased by the oscillation's own mean,
+         O(A / (w T)), and was slightly less accurate on synthetic decays; `"none"` keeps
+         the raw signal.
+      2. Envelope = |hilbert| of the window zero-padded to the next power of two >= 2 length.
+         The FFT treats the window as periodic; unpadded, the jump from the last (settled)
+         to the first (large) sample puts a Gibbs artefact into the final 20 % -- exactly
+         where C is measured -- which biased tau by tens of % on synthetic decays.
+      3. Residual C = median of the final 20 % of the envelope; env_clean = env - C.
+      4. Least squares of ln(env_clean) on t (t = 0 at the window start) over one
+         contiguous stretch of samples with env_clean > floor_rel * max(env_clean) (relative,
+         so scale free; 0.1 makes the fit span ~2.3 tau), skipping the first `edge_samples`
+         (the Hilbert edge artefact of a window that starts mid-swing) and ending where
+         env_clean first comes down to 0 (the decay has reached the residual). Without a
+         floor the noise-level tail, where ln(env_clean) -> -inf, dominates the fit; without
+         the end, isolated noise peaks late in the window pass the floor and, with their
+         leverage in t, multiplied tau by 5-10 on some synthetic decays.
+      tau = -1/slope. No decay gives tau = +inf: slope >= 0, or an envelope that ends at
+      >= `steady_ratio` of its starting level (`end_to_start`; a steady or growing swing,
+      or noise, where a fit over a few samples of Hilbert edge artefact would otherwise
+      return a small, meaningless tau). Fewer than `min_samples` samples in the fit (of a
+      swing that did decay) gives NaN for tau_s, r2 and amplitude0.
+    `c_iters` > 0 (not in the paper) re-estimates C a few times as the median of
+    env - A exp(-t/tau) over the final 20 % and refits, which removes most of the paper
+    estimator's bias for long tau (below). Default 0 = the paper's estimator, so simulated
+    tau compare with the paper's.
+
+    Known limits, measured on synthetic decays A e^(-t/tau) sin(2 pi f t + phi) + offset +
+    white noise (tests/test_metrics.py):
+      - The final-20 % envelope still holds part of the decay when the window is shorter
+        than ~6 tau, so C is too large and tau too short: tau = 6.4 s reads -5 % in 30 s,
+        -18 % in 20 s; slow decays saturate (true 10 / 20 / 40 s read 6.4 / 7.1 / 7.7 s in a
+        20 s window). `c_iters=3` gives <= 1.5 % in 30 s (3.7 % at 2 % noise) and <= 5 %
+        in 20 s (8.5 % at 2 % noise) for tau = 6.4 s; it cannot help once tau >~ T/2.
+      - Heavily damped swings (w tau < ~6, e.g. tau = 1 s at 0.47 Hz) have a Hilbert
+        envelope that is not exponential (relative ripple ~ 1/(2 w tau), phase dependent),
+        so tau is good to only ~10 % there whatever the fit.
+      - Broadband noise of std s lowers env - C near the floor by ~1.2 s (noise adds to the
+        envelope in quadrature, C subtracts linearly): at s = 2 % of A tau reads ~4 % low.
+    Returns a dict of float32 scalars (n_fit int32): tau_s, residual_c (C, units of x),
+    r2 (of the log-linear fit), amplitude0 (fitted A at the window start, units of x),
+    n_fit (samples in the regression), end_to_start (the paper's C over the median
+    envelope of the first 20 % after the edge: ~0 decayed, ~1 steady, > 1 growing).
+    residual_c is the refined C when c_iters > 0.
+    """
+    x = jnp.asarray(x, _F32)
+    dt = jnp.asarray(dt, _F32)
+    if length > x.shape[-1]:
+        raise ValueError(f"decay_fit: window length {length} exceeds the trace ({x.shape[-1]})")
+    w = jax.lax.dynamic_slice_in_dim(x, start, length, axis=-1)
+    v = None if valid is None else jax.lax.dynamic_slice_in_dim(
+        jnp.asarray(valid, bool), start, length, axis=-1)
+    nt = _tail_count(length)
+    v_tail = None if v is None else v[-nt:]
+
+    if offset == "tail":
+        off = _median(w[-nt:], v_tail)
+    elif offset == "mean":
+        off = (jnp.mean(w) if v is None
+               else jnp.sum(jnp.where(v, w, 0.0)) / jnp.maximum(jnp.sum(v), 1))
+    elif offset == "none":
+        off = jnp.zeros((), _F32)
+    else:
+        raise ValueError(f"decay_fit: offset must be 'tail', 'mean' or 'none', got {offset!r}")
+    w0 = w - off
+    if v is not None:
+        w0 = jnp.where(v, w0, 0.0)
+
+    env = hilbert_envelope(w0, n_fft=_next_pow2(2 * length))
+    t = jnp.arange(length, dtype=_F32) * dt
+    usable = jnp.arange(length) >= edge_samples
+    if v is not None:
+        usable = usable & v
+
+    def fit(c):
+        ec = env - c
+        peak = jnp.max(jnp.where(usable, ec, -jnp.inf))
+        # Relative floor, never below a tiny absolute one so ln() stays finite.
+        floor = jnp.maximum(floor_rel * peak, 1e-12)
+        # One contiguous stretch: from the first usable sample above the floor to where the
+        # envelope first comes back down to the residual (env_clean <= 0). Later noise peaks
+        # that poke above the floor are not the decay, and being far out in t they would
+        # have the largest leverage on the slope.
+        started = jnp.cumsum(usable & (ec > floor)) > 0
+        reached = jnp.cumsum(usable & started & (ec <= 0)) > 0
+        mask = usable & (ec > floor) & ~reached
+        return _log_linear_fit(t, ec, mask, min_samples)
+
+    c0 = _median(env[-nt:], v_tail)          # the paper's residual C
+    c = c0
+    slope, intercept, r2, n = fit(c)
+    for _ in range(c_iters):
+        model_tail = jnp.exp(intercept + slope * t[-nt:])
+        c_new = _median(env[-nt:] - model_tail, v_tail)
+        # Keep the previous C where the fit failed (NaN) or grows (no decay to remove).
+        c = jnp.where(jnp.isfinite(c_new) & (slope < 0), c_new, c)
+        slope, intercept, r2, n = fit(c)
+
+    # Model-free check: envelope level at the end (the paper's C, before any refinement)
+    # over the level at the start (median of the first 20 % after the edge). ~0 for a
+    # complete decay, ~1 for a steady swing, > 1 for a growing one. A swing whose envelope
+    # ends no lower than it started has no finite decay time, whatever the regression over
+    # a few samples (of Hilbert edge artefact, typically) says.
+    e0 = min(edge_samples, length - nt)
+    head = _median(env[e0:e0 + nt], None if v is None else v[e0:e0 + nt])
+    end_to_start = c0 / head
+
+    tau = jnp.where(slope < 0, -1.0 / jnp.where(slope < 0, slope, -1.0), jnp.inf)
+    tau = jnp.where(jnp.isnan(slope), jnp.nan, tau)
+    tau = jnp.where(end_to_start >= steady_ratio, jnp.inf, tau)
+    return dict(
+        tau_s=tau.astype(_F32),
+        residual_c=jnp.asarray(c, _F32),
+        r2=r2.astype(_F32),
+        amplitude0=jnp.exp(intercept).astype(_F32),
+        n_fit=n.astype(jnp.int32),
+        end_to_start=end_to_start.astype(_F32),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# FFT peak frequency
+# ----------------------------------------------------------------------------------------------
+
+@partial(jax.jit, static_argnames=("pad_to", "hann"))
+def fft_peak_hz(x, dt, fmin_hz=0.2, fmax_hz=2.0, pad_to: int | None = None,
+                hann: bool = False):
+    """Frequency [Hz] of the largest |rfft| peak of the 1-D signal `x` within [fmin, fmax].
+
+    Static: `pad_to` (FFT length >= len(x); None = len(x), no padding), `hann`. Traced: the
+    rest. The mean is removed first (DC offset of d_rel would otherwise leak into the lowest
+    bins); `hann=True` applies a Hann window (less leakage, wider peak; exact on clean
+    decays, but it tapers away the start of a window where a fast decay keeps its energy,
+    so with 2 % noise a tau = 1 s swing's peak was lost to noise). The paper names neither,
+    so the default is the plain FFT. The peak bin is refined by a parabola through
+    the log magnitudes of it and its two neighbours (exact for a Gaussian peak), so the
+    resolution is far better than 1/T; zero padding (pad_to >= 4 len(x)) makes the parabola
+    fit better still. NaN if no bin lies in the band or the signal is all zeros.
+    """
+    x = jnp.asarray(x, _F32)
+    dt = jnp.asarray(dt, _F32)
+    n = x.shape[-1]
+    nf = n if pad_to is None else int(pad_to)
+    if nf < n:
+        raise ValueError(f"fft_peak_hz: pad_to={nf} is shorter than the signal ({n})")
+    x = x - jnp.mean(x)
+    if hann:
+        x = x * jnp.asarray(np.hanning(n), _F32)
+    mag = jnp.abs(jnp.fft.rfft(x, n=nf))
+    nb = mag.shape[-1]
+    df = 1.0 / (nf * dt)
+    f = jnp.arange(nb, dtype=_F32) * df
+    band = (f >= fmin_hz) & (f <= fmax_hz)
+    logm = jnp.log(mag + 1e-30)
+    k = jnp.argmax(jnp.where(band, logm, -jnp.inf))
+    # Neighbours come from the full spectrum (a peak on the band edge is still refined).
+    km = jnp.clip(k - 1, 0, nb - 1)
+    kp = jnp.clip(k + 1, 0, nb - 1)
+    a, b, c = logm[km], logm[k], logm[kp]
+    den = a - 2.0 * b + c
+    interior = (k > 0) & (k < nb - 1) & (den < 0)
+    delta = jnp.where(interior, 0.5 * (a - c) / jnp.where(interior, den, -1.0), 0.0)
+    delta = jnp.clip(delta, -0.5, 0.5)
+    fpk = (k.astype(_F32) + delta) * df
+    ok = jnp.any(band) & (mag[k] > 0)
+    return jnp.where(ok, fpk, jnp.nan).astype(_F32)
+
+
+# ----------------------------------------------------------------------------------------------
+# Frequency convergence
+# ----------------------------------------------------------------------------------------------
+
+@partial(jax.jit, static_argnames=("hold", "until_end"))
+def convergence_time(est_hz, ref_hz, dt, tol=0.05, hold: int = 200, until_end: bool = False):
+    """First time [s] from the trace start at which `est_hz` has converged to `ref_hz`.
+
+    Static: `hold`, `until_end`. `ref_hz` is a scalar or broadcasts against `est_hz` (1-D).
+    A sample k is "inside" when |est[k] - ref| <= tol * |ref| (NaN estimates are outside).
+    Default (the paper's table caption: "stay within +-5 % of the FFT peak for 200
+    consecutive samples"): the earliest k such that samples k .. k+hold-1 are all inside.
+    `until_end=True`: the earliest k such that every sample from k to the end is inside and
+    at least `hold` samples remain -- a stricter "converged and stays" reading, which is
+    later (never earlier) than the default when the estimate leaves the band again.
+    Returns k * dt, or NaN if no such k exists. The caller adds the trace's start time.
+    """
+    est = jnp.asarray(est_hz, _F32)
+    ref = jnp.asarray(ref_hz, _F32)
+    n = est.shape[-1]
+    if hold < 1:
+        raise ValueError(f"convergence_time: hold must be >= 1, got {hold}")
+    if n < hold:
+        return jnp.asarray(jnp.nan, _F32)
+    inside = jnp.abs(est - ref) <= tol * jnp.abs(ref)
+    if until_end:
+        # outside_after[k] = number of outside samples in k..n-1 (reverse cumulative sum).
+        outside_after = jnp.cumsum((~inside)[::-1].astype(jnp.int32))[::-1]
+        ok = (outside_after == 0) & (jnp.arange(n) <= n - hold)
+    else:
+        # Inside-count of samples k..k+hold-1 from a cumulative sum, k = 0 .. n-hold.
+        c = jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum(inside.astype(jnp.int32))])
+        ok = (c[hold:] - c[:-hold]) == hold
+    k = jnp.argmax(ok)
+    t = k.astype(_F32) * jnp.asarray(dt, _F32)
+    return jnp.where(jnp.any(ok), t, jnp.nan).astype(_F32)
+
+
+@partial(jax.jit, static_argnames=("n_last",))
+def final_freq_error(est_hz, ref_hz, n_last: int):
+    """Signed error of the mean of the last `n_last` (static) estimates against `ref_hz`.
+
+    Returns dict: mean_hz, err_hz = mean - ref, err_pct = 100 * err_hz / ref. The paper's
+    "EKF-FFT difference" is the absolute value of these.
+    """
+    est = jnp.asarray(est_hz, _F32)
+    ref = jnp.asarray(ref_hz, _F32)
+    if not 1 <= n_last <= est.shape[-1]:
+        raise ValueError(f"final_freq_error: n_last={n_last} not in 1..{est.shape[-1]}")
+    m = jnp.mean(est[..., -n_last:], axis=-1)
+    err = m - ref
+    return dict(mean_hz=m, err_hz=err, err_pct=(100.0 * err / ref).astype(_F32))
+
+
+# ----------------------------------------------------------------------------------------------
+# Swing size and relative displacement
+# ----------------------------------------------------------------------------------------------
+
+@partial(jax.jit, static_argnames=("length",))
+def rms_max(x_norm, start, length: int):
+    """RMS and max of |x| over x[start:start+length] (`length` static, `start` traced and
+    clamped to [0, len(x) - length]). Meant for ||d_rel|| (already a norm, so |x| = x).
+
+    Returns dict: rms, max.
+    """
+    x = jnp.asarray(x_norm, _F32)
+    if length > x.shape[-1]:
+        raise ValueError(f"rms_max: window length {length} exceeds the trace ({x.shape[-1]})")
+    w = jax.lax.dynamic_slice_in_dim(x, start, length, axis=-1)
+    return dict(rms=jnp.sqrt(jnp.mean(w * w, axis=-1)), max=jnp.max(jnp.abs(w), axis=-1))
+
+
+@jax.jit
+def relative_displacement(vehicle_pos, payload_pos):
+    """Horizontal vehicle-minus-payload displacement, the paper's d_rel.
+
+    `vehicle_pos`, `payload_pos`: (..., 3) positions in a frame whose third axis is vertical
+    (MuJoCo world z-up, or NED: both have x, y horizontal). The paper's MoCap frame was Y-up,
+    which is why it writes d_rel from the x and z components; here they are x and y.
+    Returns dict: dx_m, dy_m (per axis, shape (...)), norm_m = sqrt(dx^2 + dy^2).
+    """
+    d = (jnp.asarray(vehicle_pos, _F32)[..., :2] - jnp.asarray(payload_pos, _F32)[..., :2])
+    return dict(dx_m=d[..., 0], dy_m=d[..., 1], norm_m=jnp.sqrt(jnp.sum(d * d, axis=-1)))

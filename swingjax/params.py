@@ -1,0 +1,293 @@
+"""Parameter pytrees: every physical constant with its unit, its source and its valid range.
+
+Each group is a frozen dataclass registered as a JAX pytree whose leaves are all data (never
+static), so any field can carry a batch axis in a sweep and changing a value never recompiles.
+Field metadata (`unit`, `source`, `lo`, `hi`) is the single source of truth for validation,
+for the sweep names and for the exported ArduPilot parameter documentation.
+
+Sources named below:
+  [AP]     ArduPilot Copter 4.x parameter defaults (DESIGN.md, "Reference numbers").
+  [paper]  reference/swing-ekf-paper.tex (Taki & Umemoto).
+  [fork]   the authors' onboard observer, KeitaTK/Ardupilot-UmemotoLab libraries/AP_Observer.
+  [est]    engineering estimate for a 450 mm, 1.4 kg, Pixhawk-6C-class quad-X; see the comment.
+  [cal]    calibrated once against the paper (only two such numbers exist; see README).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import numpy as np
+
+
+class ParamError(ValueError):
+    """A parameter value is invalid; the message names the value and where it came from."""
+
+
+def field(default: float, unit: str, source: str, lo: float | None = None,
+          hi: float | None = None, lo_open: bool = False, doc: str = "") -> Any:
+    """A pytree leaf with its unit, source and valid range [lo, hi] (lo exclusive if lo_open)."""
+    meta = dict(unit=unit, source=source, lo=lo, hi=hi, lo_open=lo_open, doc=doc)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def pytree_dataclass(cls):
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    return jax.tree_util.register_dataclass(cls)
+
+
+def replace(obj, **changes):
+    return dataclasses.replace(obj, **changes)
+
+
+@pytree_dataclass
+class Airframe:
+    # Frame, mass and inertia of the paper's vehicle class (Table 2: 1.4 kg, Pixhawk 6C).
+    mass_kg: float = field(1.4, "kg", "[paper] Table 2", lo=0.0, lo_open=True, hi=50.0)
+    # A 450 mm quad: rotor axes 0.225 m from the centre (450 mm motor-to-motor diagonal).
+    arm_m: float = field(0.225, "m", "[est] 450 mm diagonal", lo=0.05, hi=2.0)
+    # Inertia of a 1.4 kg 450-class frame: ~0.35 kg of motors+props at 0.225 m, battery and
+    # electronics near the centre; bench values for F450/S500 builds are 0.015-0.025 kg m^2.
+    ixx_kgm2: float = field(0.0180, "kg m^2", "[est] 450-class frame", lo=0.0, lo_open=True)
+    iyy_kgm2: float = field(0.0180, "kg m^2", "[est] 450-class frame", lo=0.0, lo_open=True)
+    izz_kgm2: float = field(0.0320, "kg m^2", "[est] 450-class frame", lo=0.0, lo_open=True)
+    # Thrust of one rotor at full actuator output: 10" props on 4S give 1.2-1.5 kgf; 13 N puts
+    # the hover throttle with the 0.378 kg payload at ~0.34, next to MOT_THST_HOVER 0.35 [AP].
+    rotor_thrust_max_n: float = field(13.0, "N", "[est] 10in prop, 4S", lo=0.0, lo_open=True)
+    # Rotor drag torque per unit thrust (yaw reaction), typical k_m/k_f for 10" props.
+    rotor_torque_coef_m: float = field(0.016, "m", "[est] k_m/k_f of 10in props", lo=0.0)
+    # First-order motor+ESC lag; the paper: "several tens of milliseconds".
+    motor_tau_s: float = field(0.040, "s", "[paper] II-B, 'several tens of ms'", lo=0.0, lo_open=True, hi=0.5)
+    # True thrust curve of the rotors, thrust ~ (1-e) a + e a^2 in the actuator a; ArduPilot
+    # linearises with MOT_THST_EXPO = 0.65, the real propeller is never exactly that.
+    true_thrust_expo: float = field(0.70, "-", "[est] differs from MOT_THST_EXPO on purpose", lo=0.0, hi=1.0)
+    # Hook (cable attachment) below the centre of gravity, and the IMU position (body FLU).
+    hook_below_cg_m: float = field(0.05, "m", "[est] hook just below the CG", lo=0.0, hi=1.0)
+    imu_x_m: float = field(0.0, "m", "[est] flight controller at the centre")
+    imu_z_m: float = field(0.02, "m", "[est] flight controller on the top plate")
+    # Quadratic drag F = -c |v| v. c = 0.5 rho Cd A; rho 1.2 kg/m^3. Vehicle: Cd A ~ 0.05 m^2
+    # for a 450 frame with battery (flat-plate estimate) -> 0.03.
+    drag_coef_ns2_m2: float = field(0.03, "N s^2/m^2", "[est] 0.5*1.2*Cd*A, Cd*A=0.05 m^2", lo=0.0)
+
+
+@pytree_dataclass
+class Payload:
+    mass_kg: float = field(0.378, "kg", "[paper] Table 2", lo=0.0, lo_open=True, hi=20.0)
+    cable_length_m: float = field(1.04, "m", "[paper] Table 2", lo=0.0, lo_open=True, hi=20.0)
+    # Payload quadratic drag c = 0.5 rho Cd A: a 10 cm sphere-like load, Cd 0.5, rho 1.2 kg/m^3.
+    # It was meant to be the passive-decay calibration, but with ArduPilot's default position
+    # gains the position loop itself damps the swing faster than the paper's 6.43 s and drag
+    # can only shorten tau further (README "Calibration"), so it stays at the physical estimate.
+    drag_coef_ns2_m2: float = field(0.0024, "N s^2/m^2", "[est] 0.5*1.2*0.5*pi*0.05^2", lo=0.0)
+
+
+@pytree_dataclass
+class FlightStack:
+    """ArduPilot Copter defaults (DESIGN.md). Units follow ArduPilot's SI equivalents."""
+    ang_p: float = field(4.5, "1/s", "[AP] ATC_ANG_RLL_P/PIT_P", lo=0.0, lo_open=True, hi=20.0)
+    ang_yaw_p: float = field(4.5, "1/s", "[AP] ATC_ANG_YAW_P", lo=0.0, hi=20.0)
+    input_tc_s: float = field(0.15, "s", "[AP] ATC_INPUT_TC", lo=0.0, hi=1.0)
+    # ATC_ACCEL_R_MAX / P_MAX 110000 cdeg/s^2, Y_MAX 27000 cdeg/s^2.
+    accel_rp_max_rad_s2: float = field(math.radians(1100.0), "rad/s^2", "[AP] ATC_ACCEL_R_MAX", lo=0.0)
+    accel_y_max_rad_s2: float = field(math.radians(270.0), "rad/s^2", "[AP] ATC_ACCEL_Y_MAX", lo=0.0)
+    rate_rp_p: float = field(0.135, "1/(rad/s)", "[AP] ATC_RAT_RLL_P", lo=0.0)
+    rate_rp_i: float = field(0.135, "1/rad", "[AP] ATC_RAT_RLL_I", lo=0.0)
+    rate_rp_d: float = field(0.0036, "s/rad", "[AP] ATC_RAT_RLL_D", lo=0.0)
+    rate_rp_imax: float = field(0.5, "-", "[AP] ATC_RAT_RLL_IMAX", lo=0.0)
+    rate_filt_hz: float = field(20.0, "Hz", "[AP] ATC_RAT_*_FLTT/FLTD", lo=0.0, lo_open=True)
+    rate_yaw_p: float = field(0.18, "1/(rad/s)", "[AP] ATC_RAT_YAW_P", lo=0.0)
+    rate_yaw_i: float = field(0.018, "1/rad", "[AP] ATC_RAT_YAW_I", lo=0.0)
+    rate_yaw_filt_hz: float = field(2.5, "Hz", "[AP] ATC_RAT_YAW_FLTE", lo=0.0, lo_open=True)
+    angle_max_rad: float = field(math.radians(30.0), "rad", "[AP] ANGLE_MAX 3000 cdeg (issue: 30 deg)",
+                                 lo=0.0, lo_open=True, hi=math.radians(80.0))
+    pos_p: float = field(1.0, "1/s", "[AP] PSC_POSXY_P", lo=0.0, hi=10.0)
+    vel_p: float = field(2.0, "1/s", "[AP] PSC_VELXY_P", lo=0.0, hi=20.0)
+    vel_i: float = field(1.0, "1/s^2", "[AP] PSC_VELXY_I", lo=0.0)
+    vel_d: float = field(0.5, "-", "[AP] PSC_VELXY_D", lo=0.0)
+    vel_imax_m_s2: float = field(10.0, "m/s^2", "[AP] PSC_VELXY_IMAX 1000 cm/s^2", lo=0.0)
+    vel_filt_e_hz: float = field(5.0, "Hz", "[AP] PSC_VELXY_FLTE", lo=0.0, lo_open=True)
+    vel_filt_d_hz: float = field(5.0, "Hz", "[AP] PSC_VELXY_FLTD", lo=0.0, lo_open=True)
+    # Horizontal acceleration limit of the position-target shaping (PSC_ACC_XY? / WPNAV_ACCEL
+    # 250 cm/s^2) and jerk limit (PSC_JERK_XY 5 m/s^3).
+    shape_accel_xy_m_s2: float = field(2.5, "m/s^2", "[AP] WPNAV_ACCEL 250 cm/s^2", lo=0.0, lo_open=True)
+    shape_jerk_xy_m_s3: float = field(5.0, "m/s^3", "[AP] PSC_JERK_XY", lo=0.0, lo_open=True)
+    shape_vel_xy_m_s: float = field(5.0, "m/s", "[AP] WPNAV_SPEED 500 cm/s", lo=0.0, lo_open=True)
+    posz_p: float = field(1.0, "1/s", "[AP] PSC_POSZ_P", lo=0.0)
+    velz_p: float = field(5.0, "1/s", "[AP] PSC_VELZ_P", lo=0.0)
+    accz_p: float = field(0.5, "thr/(1000 cm/s^2)", "[AP] PSC_ACCZ_P", lo=0.0)
+    accz_i: float = field(1.0, "thr/(1000 cm/s)", "[AP] PSC_ACCZ_I", lo=0.0)
+    accz_imax: float = field(800.0, "thr/1000", "[AP] PSC_ACCZ_IMAX", lo=0.0)
+    accz_filt_hz: float = field(20.0, "Hz", "[AP] PSC_ACCZ_FLTE", lo=0.0, lo_open=True)
+    # Where the damper's correction quaternion enters (flight.CORR_*): 0 the authors' fork
+    # (left-multiplied into the attitude target every loop, before input shaping), 1 into the
+    # shaped target seen by the angle P only, 2 added to the euler target before shaping.
+    corr_mode: float = field(0.0, "enum", "[fork] AC_AttitudeControl::update_attitude_target", lo=0.0, hi=2.0)
+    thst_expo: float = field(0.65, "-", "[AP] MOT_THST_EXPO", lo=-1.0, hi=1.0)
+    spin_min: float = field(0.15, "-", "[AP] MOT_SPIN_MIN", lo=0.0, hi=0.5)
+    spin_max: float = field(0.95, "-", "[AP] MOT_SPIN_MAX", lo=0.5, hi=1.0)
+
+
+@pytree_dataclass
+class Sensors:
+    accel_filt_hz: float = field(20.0, "Hz", "[AP] INS_ACCEL_FILTER", lo=0.0, lo_open=True, hi=200.0)
+    # Motor-vibration noise level on the raw accelerometer (RMS of the broadband part; the
+    # rotor tones carry the same RMS again). Set once [cal] from the EKF convergence time at
+    # L = 1.04 m (paper 8.24 s); see README "Calibration".
+    vibration_rms_m_s2: float = field(3.0, "m/s^2", "[cal] EKF convergence at L=1.04 m", lo=0.0, hi=100.0)
+    # Rotor rotation rate at hover of a 10" prop (~5000 rpm), where the vibration tones sit.
+    rotor_freq_hz: float = field(85.0, "Hz", "[est] 10in prop at hover", lo=1.0, hi=199.0)
+    # Relative error of the observer's thrust scale against the true rotor curve.
+    thrust_mismatch: float = field(0.0, "-", "[est] 0 = the least-squares fit of the true curve", lo=-0.5, hi=0.5)
+
+
+@pytree_dataclass
+class Observer:
+    """The periodic-disturbance EKF. Defaults are the authors' onboard values [fork]."""
+    q_d: float = field(9.5367432e-12, "N^2", "[fork] EKF_Q_D", lo=0.0)
+    q_dd: float = field(2.3841858e-11, "N^2/s^2", "[fork] EKF_Q_DD", lo=0.0)
+    q_c: float = field(4.7683716e-13, "N^2", "[fork] EKF_Q_C", lo=0.0)
+    q_w: float = field(0.0005, "rad^2/s^2", "[fork] EKF_Q_W, [paper] Table 4", lo=0.0)
+    r_meas: float = field(46.0, "N^2", "[fork] EKF_R_MEAS", lo=0.0, lo_open=True)
+    w_init_rad_s: float = field(3.7699, "rad/s", "[fork] EKF_W_INIT (0.6 Hz)", lo=0.0, lo_open=True)
+    w_min_rad_s: float = field(2.1991, "rad/s", "[fork] EKF_W_MIN (0.35 Hz)", lo=0.0, lo_open=True)
+    w_max_rad_s: float = field(5.7180, "rad/s", "[fork] EKF_W_MAX (0.91 Hz)", lo=0.0, lo_open=True)
+    inn_max_n: float = field(0.70, "N", "[fork] EKF_INN_MAX", lo=0.0, lo_open=True)
+    p0: float = field(10.0, "-", "[fork] P0 = 10 I", lo=0.0, lo_open=True)
+    # Below this oscillation amplitude sqrt(d^2+(d_dot/w)^2) omega is not observable: freeze it.
+    amp_freeze_n: float = field(0.05, "N", "[paper] II-C 'freezing the state update'", lo=0.0)
+    # 1 = omega estimated online, 0 = omega frozen at w_init (paper's gain-damping experiment).
+    freq_online: float = field(1.0, "flag", "[paper] III-C/III-D", lo=0.0, hi=1.0)
+    # Vehicle mass and thrust curve the observer believes in: T = (k_scale u + k_offset) g.
+    mass_kg: float = field(1.4, "kg", "[paper] vehicle mass m_Q", lo=0.0, lo_open=True)
+    k_scale_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)")
+    k_offset_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)")
+    g_m_s2: float = field(9.7985, "m/s^2", "[fork] local g in the thrust model", lo=9.0, hi=10.5)
+    dt_s: float = field(0.01, "s", "[paper] 100 Hz observer", lo=0.0, lo_open=True, hi=0.1)
+
+
+@pytree_dataclass
+class Damper:
+    kc: float = field(0.0, "rad/(m/s^2)", "[paper] k_c; 0 = passive vehicle", lo=0.0, hi=5.0)
+    theta_max_rad: float = field(0.5, "rad", "[fork] MAX_CORR_ANG, [paper] Table 2", lo=0.0, lo_open=True, hi=1.0)
+    pred_time_s: float = field(0.0, "s", "[fork] PRED_TIME", lo=-1.0, hi=1.0)
+    fade_th_n: float = field(1.0, "N", "[fork] FADE_TH", lo=0.0)
+    fade_dly_s: float = field(2.0, "s", "[fork] FADE_DLY", lo=0.0)
+    fade_in_s: float = field(0.1, "s", "[fork] FADE_IN_T", lo=0.0, lo_open=True)
+    fade_out_s: float = field(1.0, "s", "[fork] FADE_OUT_T", lo=0.0, lo_open=True)
+    # 0 = correction quaternion into the attitude target (the authors' fork); 1 = feed-forward
+    # acceleration g tan(angle) through the position controller (a stock-ArduPilot Lua applet).
+    inject_accel: float = field(0.0, "flag", "see flight.py", lo=0.0, hi=1.0)
+
+
+@pytree_dataclass
+class Scenario:
+    """Hover at 1 m, an X-axis excitation, the correction switched on at `control_on_s`."""
+    duration_s: float = field(30.0, "s", "-", lo=0.0, lo_open=True)
+    hover_alt_m: float = field(1.0, "m", "[paper] III-F target altitude", lo=0.1)
+    # Excitation: a horizontal force pulse on the payload, standing in for the paper's
+    # "manual X-axis excitation" (the pilot rocks the vehicle; what matters is the swing it leaves).
+    kick_time_s: float = field(1.0, "s", "-", lo=0.0)
+    kick_duration_s: float = field(0.4, "s", "-", lo=0.0, lo_open=True)
+    kick_force_n: float = field(1.2, "N", "~10 deg swing at L=1.04 m, m_L=0.378 kg", lo=-50.0, hi=50.0)
+    kick_heading_rad: float = field(0.0, "rad", "0 = +X (North)")
+    control_on_s: float = field(5.0, "s", "[paper] 'control ON'", lo=0.0)
+
+
+@pytree_dataclass
+class SimParams:
+    airframe: Airframe = dataclasses.field(default_factory=Airframe)
+    payload: Payload = dataclasses.field(default_factory=Payload)
+    flight: FlightStack = dataclasses.field(default_factory=FlightStack)
+    sensors: Sensors = dataclasses.field(default_factory=Sensors)
+    observer: Observer = dataclasses.field(default_factory=Observer)
+    damper: Damper = dataclasses.field(default_factory=Damper)
+    scenario: Scenario = dataclasses.field(default_factory=Scenario)
+
+
+GROUPS = ("airframe", "payload", "flight", "sensors", "observer", "damper", "scenario")
+
+
+def field_meta(group: str, name: str) -> dict:
+    cls = type(getattr(SimParams(), group))
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            return dict(f.metadata)
+    raise KeyError(f"{group}.{name}")
+
+
+def iter_leaves(params: SimParams):
+    """Yield (group, name, value, metadata) for every leaf."""
+    for group in GROUPS:
+        sub = getattr(params, group)
+        for f in dataclasses.fields(sub):
+            yield group, f.name, getattr(sub, f.name), f.metadata
+
+
+def validate(params: SimParams, where: str = "parameters") -> None:
+    """Refuse NaN and out-of-range values before any compile; one precise message."""
+    for group, name, value, meta in iter_leaves(params):
+        _validate_leaf(group, name, value, meta, where)
+    o = params.observer
+    if (np.asarray(o.w_min_rad_s) >= np.asarray(o.w_max_rad_s)).any():
+        raise ParamError(f"observer.w_min_rad_s = {_fmt(o.w_min_rad_s)} must be below "
+                         f"observer.w_max_rad_s = {_fmt(o.w_max_rad_s)} ({where})")
+    f = params.flight
+    if (np.asarray(f.spin_min) >= np.asarray(f.spin_max)).any():
+        raise ParamError(f"flight.spin_min must be below flight.spin_max ({where})")
+
+
+def _validate_leaf(group, name, value, meta, where):
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParamError(f"{group}.{name} = {value!r} is not a number ({where})") from None
+    if name in ("k_scale_kg", "k_offset_kg") and np.isnan(arr).all():
+        return  # NaN = use the fit of the true thrust curve (sensors.thrust_model)
+    if not np.isfinite(arr).all():
+        raise ParamError(f"{group}.{name} = {_fmt(arr)} is not a finite number ({where})")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    unit = meta.get("unit", "")
+    if lo is not None:
+        bad = (arr <= lo) if meta.get("lo_open") else (arr < lo)
+        if bad.any():
+            op = ">" if meta.get("lo_open") else ">="
+            raise ParamError(f"{group}.{name} = {_fmt(arr[bad])} {unit} must be {op} {lo:g} ({where})")
+    if hi is not None and (arr > hi).any():
+        raise ParamError(f"{group}.{name} = {_fmt(arr[arr > hi])} {unit} must be <= {hi:g} ({where})")
+
+
+def _fmt(arr) -> str:
+    arr = np.ravel(np.asarray(arr))
+    return f"{arr[0]:g}" if arr.size == 1 else "[" + ", ".join(f"{v:g}" for v in arr[:4]) + (", ...]" if arr.size > 4 else "]")
+
+
+def with_values(params: SimParams, values: dict, where: str | dict = "parameters") -> SimParams:
+    """Set leaves by dotted name ("payload.cable_length_m"), then validate the result.
+
+    `where` names the source of the values for error messages: one string, or a dict from
+    dotted name to its source (e.g. the command-line flag that gave it).
+    """
+    changes: dict = {}
+    for dotted, value in values.items():
+        source = where.get(dotted, "parameters") if isinstance(where, dict) else where
+        group, _, name = dotted.partition(".")
+        if group not in GROUPS or name not in {f.name for f in dataclasses.fields(getattr(params, group))}:
+            raise ParamError(f"unknown parameter {dotted!r} ({source})")
+        _check_leaf(dotted, value, field_meta(group, name), source)
+        changes.setdefault(group, {})[name] = value
+    for group, kv in changes.items():
+        params = replace(params, **{group: replace(getattr(params, group), **kv)})
+    validate(params, where if isinstance(where, str) else "combined values")
+    return params
+
+
+def _check_leaf(dotted, value, meta, source):
+    group, _, name = dotted.partition(".")
+    one = SimParams()
+    sub = replace(getattr(one, group), **{name: value})
+    for g, n, v, m in iter_leaves(replace(one, **{group: sub})):
+        if g == group and n == name:
+            _validate_leaf(g, n, v, m, source)

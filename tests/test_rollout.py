@@ -1,0 +1,85 @@
+"""The closed loop: hover, swing frequency against the linear predictions, no recompilation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from swingjax import evaluate, rollout
+from swingjax import params as P
+
+DURATION_S = 20.0
+TRACES = 0  # incremented each time the batched function is traced (i.e. compiled)
+
+
+def _batched(params, keys):
+    global TRACES
+    TRACES += 1
+
+    def one(p, k):
+        tr = rollout.simulate(p, k, duration_s=DURATION_S)
+        return tr, evaluate.figures(tr, p, DURATION_S, window_s=15.0)
+    return jax.vmap(one)(params, keys)
+
+
+RUN = jax.jit(_batched)
+
+
+def stack(ps):
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *ps)
+
+
+def case(L=1.04, m=0.378, kick=1.2, kc=0.0, **scenario):
+    p = P.SimParams()
+    return P.with_values(p, {"payload.cable_length_m": L, "payload.mass_kg": m,
+                             "scenario.kick_force_n": kick, "damper.kc": kc,
+                             "scenario.control_on_s": 3.0,
+                             **{f"scenario.{k}": v for k, v in scenario.items()}})
+
+
+CASES = [case(kick=0.0), case(L=1.04), case(L=0.4), case(L=1.04, m=0.2)]
+
+
+@pytest.fixture(scope="module")
+def result():
+    keys = jax.random.split(jax.random.PRNGKey(0), len(CASES))
+    trace, figs = RUN(stack(CASES), keys)
+    return jax.tree.map(np.asarray, trace), jax.tree.map(np.asarray, figs)
+
+
+def test_hover_holds_position_and_altitude(result):
+    trace, figs = result
+    veh = trace["vehicle_ned"][0]
+    assert np.all(np.isfinite(veh))
+    assert np.max(np.abs(veh[:, :2])) < 0.05  # 5 cm horizontally
+    assert np.max(np.abs(veh[:, 2] + 1.0)) < 0.05  # 5 cm in altitude (target 1 m up)
+    assert not figs["diverged"][0]
+
+
+@pytest.mark.parametrize("i", [1, 2, 3])
+def test_swing_frequency_between_fixed_pivot_and_free_vehicle(result, i):
+    """Position hold puts the pivot between fixed (sqrt(g/l)) and free (x sqrt(1 + m_L/m_Q))."""
+    _, figs = result
+    p = CASES[i]
+    l_m = p.payload.cable_length_m + p.airframe.hook_below_cg_m
+    fixed = np.sqrt(9.80665 / l_m) / (2 * np.pi)
+    free = fixed * np.sqrt(1 + p.payload.mass_kg / p.airframe.mass_kg)
+    f = figs["swing_freq_hz"][i]
+    assert fixed * 0.99 < f < free * 1.01, (f, fixed, free)
+    # the FFT peak is within 10 % of the mean of the two linear bounds as well
+    assert abs(f - 0.5 * (fixed + free)) < 0.1 * f
+
+
+def test_swing_decays_passively(result):
+    _, figs = result
+    tau = figs["tau_s"][1]
+    assert np.isfinite(tau) and 1.0 < tau < 15.0
+    assert not figs["diverged"][1]
+
+
+def test_new_lengths_and_masses_do_not_recompile(result):
+    before = TRACES
+    keys = jax.random.split(jax.random.PRNGKey(1), len(CASES))
+    other = [case(L=0.74, m=0.471), case(L=0.28), case(L=1.5, m=0.134), case(L=0.9, kc=0.3)]
+    jax.block_until_ready(RUN(stack(other), keys))
+    assert TRACES == before
