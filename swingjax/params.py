@@ -136,7 +136,7 @@ class Sensors:
     # Motor-vibration noise level on the raw accelerometer (RMS of the broadband part; the
     # rotor tones carry the same RMS again). Set once [cal] from the EKF convergence time at
     # L = 1.04 m (paper 8.24 s); see README "Calibration".
-    vibration_rms_m_s2: float = field(3.0, "m/s^2", "[cal] EKF convergence at L=1.04 m", lo=0.0, hi=100.0)
+    vibration_rms_m_s2: float = field(3.2, "m/s^2", "[cal] EKF convergence at L=1.04 m", lo=0.0, hi=100.0)
     # Rotor rotation rate at hover of a 10" prop (~5000 rpm), where the vibration tones sit.
     rotor_freq_hz: float = field(85.0, "Hz", "[est] 10in prop at hover", lo=1.0, hi=199.0)
     # Relative error of the observer's thrust scale against the true rotor curve.

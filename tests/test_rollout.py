@@ -29,15 +29,16 @@ def stack(ps):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *ps)
 
 
-def case(L=1.04, m=0.378, kick=1.2, kc=0.0, **scenario):
+def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None):
     p = P.SimParams()
+    vib = {} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}
     return P.with_values(p, {"payload.cable_length_m": L, "payload.mass_kg": m,
                              "scenario.kick_force_n": kick, "damper.kc": kc,
-                             "scenario.control_on_s": 3.0,
-                             **{f"scenario.{k}": v for k, v in scenario.items()}})
+                             "scenario.control_on_s": 3.0, **vib})
 
 
-CASES = [case(kick=0.0), case(L=1.04), case(L=0.4), case(L=1.04, m=0.2)]
+CASES = [case(kick=0.0, vibration=0.0), case(L=1.04), case(L=0.4), case(L=1.04, m=0.2),
+         case(kick=0.0)]
 
 
 @pytest.fixture(scope="module")
@@ -48,12 +49,23 @@ def result():
 
 
 def test_hover_holds_position_and_altitude(result):
+    """No kick, no vibration: the stack holds the hover point to well within 5 cm."""
     trace, figs = result
     veh = trace["vehicle_ned"][0]
     assert np.all(np.isfinite(veh))
     assert np.max(np.abs(veh[:, :2])) < 0.05  # 5 cm horizontally
     assert np.max(np.abs(veh[:, 2] + 1.0)) < 0.05  # 5 cm in altitude (target 1 m up)
     assert not figs["diverged"][0]
+
+
+def test_hover_with_vibration_stays_close(result):
+    """With the calibrated vibration the altitude loop (accel PID on the noisy IMU) wanders
+    a few cm, as real vehicles do; horizontally the hold stays within 5 cm."""
+    trace, _ = result
+    veh = trace["vehicle_ned"][4]
+    assert np.all(np.isfinite(veh))
+    assert np.max(np.abs(veh[:, :2])) < 0.05
+    assert np.max(np.abs(veh[:, 2] + 1.0)) < 0.15
 
 
 @pytest.mark.parametrize("i", [1, 2, 3])
@@ -80,6 +92,7 @@ def test_swing_decays_passively(result):
 def test_new_lengths_and_masses_do_not_recompile(result):
     before = TRACES
     keys = jax.random.split(jax.random.PRNGKey(1), len(CASES))
-    other = [case(L=0.74, m=0.471), case(L=0.28), case(L=1.5, m=0.134), case(L=0.9, kc=0.3)]
+    other = [case(L=0.74, m=0.471), case(L=0.28), case(L=1.5, m=0.134), case(L=0.9, kc=0.3),
+             case(L=0.5, vibration=1.0)]
     jax.block_until_ready(RUN(stack(other), keys))
     assert TRACES == before
