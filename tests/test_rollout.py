@@ -29,21 +29,24 @@ def stack(ps):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *ps)
 
 
-def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None):
+def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None, on=3.0, fade_th=1.0):
     p = P.SimParams()
     vib = {} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}
     return P.with_values(p, {"payload.cable_length_m": L, "payload.mass_kg": m,
                              "scenario.kick_force_n": kick, "damper.kc": kc,
-                             "scenario.control_on_s": 3.0, **vib})
+                             "scenario.control_on_s": on, "damper.fade_th_n": fade_th, **vib})
 
 
 CASES = [case(kick=0.0, vibration=0.0), case(L=1.04), case(L=0.4), case(L=1.04, m=0.2),
-         case(kick=0.0)]
+         case(kick=0.0),
+         # k_c = 0 with the damper switched on at 3 s, and one never switched on: the same run
+         case(fade_th=0.0), case(on=19.9, fade_th=0.0)]
 
 
 @pytest.fixture(scope="module")
 def result():
     keys = jax.random.split(jax.random.PRNGKey(0), len(CASES))
+    keys = keys.at[6].set(keys[5])  # the two k_c = 0 runs see the same noise
     trace, figs = RUN(stack(CASES), keys)
     return jax.tree.map(np.asarray, trace), jax.tree.map(np.asarray, figs)
 
@@ -93,6 +96,24 @@ def test_new_lengths_and_masses_do_not_recompile(result):
     before = TRACES
     keys = jax.random.split(jax.random.PRNGKey(1), len(CASES))
     other = [case(L=0.74, m=0.471), case(L=0.28), case(L=1.5, m=0.134), case(L=0.9, kc=0.3),
-             case(L=0.5, vibration=1.0)]
+             case(L=0.5, vibration=1.0), case(kc=0.1, on=5.0), case(m=0.421, fade_th=0.3)]
     jax.block_until_ready(RUN(stack(other), keys))
     assert TRACES == before
+
+
+def test_kc_zero_is_exactly_the_passive_vehicle(result):
+    """The damper at k_c = 0, switched on (fade never closing), changes nothing, bit for bit."""
+    trace, _ = result
+    for key in ("vehicle_ned", "payload_ned", "euler_rad", "throttle", "ekf_state"):
+        np.testing.assert_array_equal(trace[key][5], trace[key][6])
+    assert np.all(trace["corr_rad"][5] == 0.0)
+    # ... and the observer did see the swing while the damper was on
+    assert np.max(np.abs(trace["ekf_force_n"][5][:, 0])) > 0.1
+
+
+def test_traces_carry_observer_and_correction(result):
+    trace, _ = result
+    assert trace["ekf_state"].shape[-2:] == (2, 4)
+    assert trace["ekf_freq_hz"].shape[-1] == 2 and trace["corr_rad"].shape[-1] == 2
+    t = trace["t_s"][0]
+    assert np.allclose(np.diff(t), 0.01, atol=1e-5) and abs(t[-1] - DURATION_S) < 1e-4
