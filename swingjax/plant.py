@@ -150,10 +150,6 @@ def initial_qpos(alt_m):
     return jnp.concatenate([jnp.stack([0.0, 0.0, alt_m]), jnp.array([1.0, 0, 0, 0, 1.0, 0, 0, 0])])
 
 
-def payload_position(d) -> jnp.ndarray:
-    return d.xpos[PAYLOAD]
-
-
 def cable_angle(d) -> jnp.ndarray:
     """Angle of the cable from the downward vertical [rad] (from the kinematics, not sensors)."""
     hook = d.xpos[CABLE]
