@@ -45,7 +45,8 @@ def _py(v):
     if v.dtype == bool:
         return bool(v)
     f = float(v)
-    return f if np.isfinite(f) else (None if np.isnan(f) else f)
+    # JSON has no NaN/inf: "no decay" (tau = inf) and "not converged" (NaN) both print as null.
+    return f if np.isfinite(f) else None
 
 
 def trace_frame(trace: dict) -> pd.DataFrame:
@@ -91,7 +92,9 @@ def format_figures(f: dict) -> str:
         f"swing frequency (FFT of d_rel,x)   {num('swing_freq_hz', unit=' Hz')}",
         f"simple pendulum sqrt(g/L)/2pi      {num('pendulum_freq_hz', unit=' Hz')}",
         f"free-vehicle bound                 {num('free_vehicle_freq_hz', unit=' Hz')}",
-        f"decay time constant tau            {num('tau_s', '{:.2f}', ' s')}  (R^2 {num('tau_r2', '{:.2f}')})",
+        f"decay time constant tau            "
+        f"{num('tau_s', '{:.2f}', ' s') if f['tau_s'] is not None else 'n/a (no decay in the window)'}"
+        f"  (R^2 {num('tau_r2', '{:.2f}')})",
         f"EKF frequency (last 2 s)           {num('ekf_freq_hz', unit=' Hz')}  "
         f"(EKF-FFT {num('ekf_fft_diff_hz', '{:+.4f}', ' Hz')}, {num('ekf_fft_diff_pct', '{:+.2f}', ' %')})",
         f"EKF convergence time (+-5 %, 2 s)  {conv}",
