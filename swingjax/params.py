@@ -133,6 +133,7 @@ class FlightStack:
 @pytree_dataclass
 class Sensors:
     accel_filt_hz: float = field(20.0, "Hz", "[AP] INS_ACCEL_FILTER", lo=0.0, lo_open=True, hi=200.0)
+    gyro_filt_hz: float = field(20.0, "Hz", "[AP] INS_GYRO_FILTER", lo=0.0, lo_open=True, hi=200.0)
     # Motor-vibration noise level on the raw accelerometer (RMS of the broadband part; the
     # rotor tones carry the same RMS again). Set once [cal] from the EKF convergence time at
     # L = 1.04 m (paper 8.24 s); see README "Calibration".

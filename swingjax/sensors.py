@@ -66,7 +66,7 @@ class ImuState:
 def imu_init(key, accel0_frd, gyro0_frd, p: P.Sensors, sample_hz) -> ImuState:
     return ImuState(
         accel=biquad_init(accel0_frd, p.accel_filt_hz, sample_hz),
-        gyro=biquad_init(gyro0_frd, p.accel_filt_hz, sample_hz),
+        gyro=biquad_init(gyro0_frd, p.gyro_filt_hz, sample_hz),
         tone_phase=jax.random.uniform(key, (2, 3), maxval=2.0 * jnp.pi))
 
 
@@ -82,7 +82,7 @@ def imu_step(s: ImuState, key, t_s, accel_frd, gyro_frd, p: P.Sensors, sample_hz
     """One IMU sample: add vibration to the true specific force, filter both channels."""
     raw = accel_frd + vibration(key, t_s, s.tone_phase, p)
     acc_state, acc = biquad_apply(s.accel, raw, p.accel_filt_hz, sample_hz)
-    gyr_state, gyr = biquad_apply(s.gyro, gyro_frd, p.accel_filt_hz, sample_hz)
+    gyr_state, gyr = biquad_apply(s.gyro, gyro_frd, p.gyro_filt_hz, sample_hz)
     return ImuState(accel=acc_state, gyro=gyr_state, tone_phase=s.tone_phase), acc, gyr
 
 
