@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from swingjax import metrics, rollout
+from swingjax import flight, metrics, rollout
 from swingjax import params as P
 
 DT = rollout.DT_CTRL
@@ -31,6 +31,25 @@ def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
     the fixed-pivot value sqrt(g / l) is the other bound (a perfectly stiff position hold).
     """
     return pendulum_freq_hz(length_m + hook_m) * jnp.sqrt(1.0 + m_payload / m_vehicle)
+
+
+def lean_feedback_gain(params: P.SimParams):
+    """Share of the vehicle's own lean that comes back to it as correction (static, small angle).
+
+    The accelerometer measures the cable's pull in the body frame, so a lean of the vehicle
+    towards the payload by l reads as m_L g l more disturbance force (DESIGN, physics notes);
+    the damper turns that into k_c m_L g l / m_Q more lean in the same direction. A positive
+    feedback loop of gain G = k_c m_L g / m_Q (m_Q the damper's configured vehicle mass) around
+    the attitude loop: it amplifies the correction by 1 / (1 - G) and adds lag, and at G = 1 the
+    correction alone holds the vehicle over. The fork's per-loop injection steps the attitude
+    target by the correction every 400 Hz loop, which ArduPilot's input shaping holds at
+    ATC_INPUT_TC x 400 Hz times the correction (60 at the default 0.15 s), so G carries that
+    factor there. A parameter figure, not a measurement: it says where a rollout sits.
+    """
+    fork = ((params.flight.corr_mode == flight.CORR_FORK) & (params.damper.inject_accel < 0.5)).astype(jnp.float32)
+    held = jnp.maximum(params.flight.input_tc_s, flight.INPUT_TC_MIN_S) * rollout.PHYSICS_HZ
+    amplification = 1.0 + fork * (held - 1.0)
+    return (params.damper.kc * params.payload.mass_kg * GRAVITY / params.observer.mass_kg) * amplification
 
 
 def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float = 20.0) -> dict:
@@ -81,6 +100,7 @@ def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float
         "max_tilt_deg": jnp.rad2deg(jnp.max(tilt)),
         "max_cable_angle_deg": jnp.rad2deg(jnp.max(cable)),
         "max_corr_deg": jnp.rad2deg(jnp.max(jnp.abs(trace["corr_rad"]))),
+        "lean_feedback_gain": lean_feedback_gain(params),
         "diverged": diverged,
     }
 

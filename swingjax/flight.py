@@ -114,13 +114,16 @@ def lowpass_alpha(cutoff_hz, dt):
     return dt / (dt + rc)
 
 
+INPUT_TC_MIN_S = 0.01  # s, the floor this model puts under ATC_INPUT_TC (0 would divide by zero)
+
+
 def input_shaping_angle(error, input_tc, accel_max, rate_target, dt):
     """AC_AttitudeControl::input_shaping_angle then input_shaping_ang_vel (no rate limit).
 
     The desired rate is a sqrt law on the angle error with gain 1/ATC_INPUT_TC; the target rate
     approaches it with time constant ATC_INPUT_TC, its change limited to accel_max * dt.
     """
-    tc = jnp.maximum(input_tc, 0.01)
+    tc = jnp.maximum(input_tc, INPUT_TC_MIN_S)
     desired = sqrt_controller(error, 1.0 / tc, accel_max, dt)
     stepped = rate_target + (desired - rate_target) / tc * dt
     return jnp.clip(stepped, rate_target - accel_max * dt, rate_target + accel_max * dt)

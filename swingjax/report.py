@@ -24,7 +24,7 @@ from swingjax import study as S
 
 STAT_METRICS = ["tau_s", "tau_r2", "swing_freq_hz", "ekf_freq_hz", "ekf_fft_diff_hz", "ekf_fft_diff_pct",
                 "convergence_time_s", "drel_rms_m", "drel_max_m", "max_tilt_deg", "max_corr_deg",
-                "pivot_damping_1_s"]
+                "pivot_damping_1_s", "lean_feedback_gain"]
 RATE_METRICS = ["converged", "diverged"]
 
 

@@ -136,3 +136,33 @@ def test_the_loop_damps_when_fed_the_measured_disturbance(result):
     assert fed < 0.7 * passive, (fed, passive)
     # ... and it is the vehicle's motion that takes the energy out
     assert figs["pivot_damping_1_s"][8] > figs["pivot_damping_1_s"][7]
+
+
+def _body_from_ned(euler):
+    """(T, 3, 3) rotations NED -> body FRD from ZYX euler angles (roll, pitch, yaw)."""
+    r, p, y = euler[:, 0], euler[:, 1], euler[:, 2]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    body_to_ned = np.stack([
+        np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], -1),
+        np.stack([cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy], -1),
+        np.stack([-sp, sr * cp, cr * cp], -1)], -2)
+    return np.swapaxes(body_to_ned, -1, -2)
+
+
+def test_the_body_frame_disturbance_holds_the_vehicles_own_lean(result):
+    """Newton on the payload gives the cable's pull on the vehicle, m_L (g - a_payload) (NED);
+    the observer's input is that pull in the body frame, so the vehicle's own lean enters it
+    (the positive feedback of evaluate.lean_feedback_gain). The world-frame pull alone misses
+    it by twice as much (the rest: the IMU 2 cm above the CG, its 20 Hz filter)."""
+    trace, _ = result
+    i = 7  # passive, no vibration, L = 1.04 m, m_L = 0.378 kg
+    dt = 0.01
+    pay = trace["payload_ned"][i].astype(np.float64)
+    a_pay = (pay[2:] - 2.0 * pay[1:-1] + pay[:-2]) / dt ** 2
+    pull_ned = 0.378 * (np.array([0.0, 0.0, 9.80665]) - a_pay)
+    pull_body = np.einsum("tij,tj->ti", _body_from_ned(trace["euler_rad"][i][1:-1].astype(np.float64)), pull_ned)
+    m = trace["t_s"][i][1:-1] > 2.0
+    fx = trace["f_dist_n"][i][1:-1, 0][m]
+    miss_body, miss_world = np.std(fx - pull_body[m, 0]), np.std(fx - pull_ned[m, 0])
+    assert miss_body < 0.15 * np.std(fx), (miss_body, np.std(fx))
+    assert miss_body < 0.7 * miss_world, (miss_body, miss_world)
