@@ -34,16 +34,19 @@ def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
 
 
 def lean_feedback_gain(params: P.SimParams):
-    """Share of the vehicle's own lean that comes back to it as correction (static, small angle).
+    """Gain of the positive feedback the damper closes through the vehicle's own lean.
 
-    The accelerometer measures the cable's pull in the body frame, so a lean of the vehicle
-    towards the payload by l reads as m_L g l more disturbance force (DESIGN, physics notes);
-    the damper turns that into k_c m_L g l / m_Q more lean in the same direction. A positive
-    feedback loop of gain G = k_c m_L g / m_Q (m_Q the damper's configured vehicle mass) around
-    the attitude loop: it amplifies the correction by 1 / (1 - G) and adds lag, and at G = 1 the
-    correction alone holds the vehicle over. The fork's per-loop injection steps the attitude
-    target by the correction every 400 Hz loop, which ArduPilot's input shaping holds at
-    ATC_INPUT_TC x 400 Hz times the correction (60 at the default 0.15 s), so G carries that
+    The accelerometer measures the cable's pull in the body frame (DESIGN, physics notes), so
+    when the vehicle leans towards the payload by l faster than the payload can follow, the
+    reading grows by m_L g l, and the damper answers with k_c m_L g l / m_Q more lean the same
+    way: a loop of gain G = k_c m_L g / m_Q (m_Q the damper's configured vehicle mass) around
+    the attitude loop. (In a steady acceleration the payload trails by the lean angle and the
+    reading returns to zero, so the loop acts above the swing frequency, not statically.) The
+    lag it adds to the correction at the swing frequency grows with G and with the attitude
+    loop's own lag; tests/test_rollout.py checks the body-frame reading, studies/lean_feedback
+    finds the boundary. The fork's per-loop injection steps the attitude target by the
+    correction every 400 Hz loop, which ArduPilot's input shaping holds at ATC_INPUT_TC x 400 Hz
+    times the correction (60 at the default 0.15 s; tests/test_flight.py), so G carries that
     factor there. A parameter figure, not a measurement: it says where a rollout sits.
     """
     fork = ((params.flight.corr_mode == flight.CORR_FORK) & (params.damper.inject_accel < 0.5)).astype(jnp.float32)

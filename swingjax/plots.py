@@ -72,10 +72,20 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
     fig, ax = plt.subplots(figsize=(7.5, 4.4))
     group = [group] if isinstance(group, str) else group
     groups = [(None, summary)] if not group else list(summary.groupby(group))
+    styles = ["-", "--", ":", "-."]
+    markers = ["o", "s", "D", "v"]
+    firsts = [] if not group else list(dict.fromkeys(summary[group[0]]))
+    seconds = [] if not group or len(group) < 2 else list(dict.fromkeys(summary[group[1]]))
     tops = []
     for i, (g, s) in enumerate(groups):
         s = s.sort_values(x)
         g = g if isinstance(g, tuple) or g is None else (g,)
+        # Two grouping columns: colour by the first, line style by the second, so a dozen
+        # lines stay apart; otherwise one colour per line.
+        if g is not None and len(g) == 2 and len(seconds) <= len(styles):
+            ci, si = firsts.index(g[0]), seconds.index(g[1])
+        else:
+            ci, si = i, 0
         label = ("swingjax (median, IQR over seeds)" if g is None else ", ".join(
             f"{k}: {v}" if isinstance(v, str) else f"{k} = {v:g}" for k, v in zip(group, g)))
         med = s[f"{metric}.median"].to_numpy(float)
@@ -83,10 +93,10 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
         hi = s[f"{metric}.q75"].to_numpy(float) - med
         fin = np.isfinite(med)
         err = np.where(np.isfinite([lo, hi]), [lo, hi], np.nan)
-        ax.errorbar(s[x].to_numpy()[fin], med[fin], yerr=np.nan_to_num(err[:, fin], nan=0.0), marker="o",
-                    capsize=3, color=f"C{i % 10}", label=label)
+        ax.errorbar(s[x].to_numpy()[fin], med[fin], yerr=np.nan_to_num(err[:, fin], nan=0.0),
+                    marker=markers[si], ls=styles[si], capsize=3, color=f"C{ci % 10}", label=label)
         if (~fin).any():  # no decay / never converged: marked at the top of the plot
-            ax.plot(s[x].to_numpy()[~fin], np.full((~fin).sum(), np.nan), "^", color=f"C{i % 10}")
+            ax.plot(s[x].to_numpy()[~fin], np.full((~fin).sum(), np.nan), "^", color=f"C{ci % 10}")
         tops += list(med[fin])
     if reference is not None and len(reference):
         yerr = reference["std"].to_numpy(float) if "std" in reference else None

@@ -66,8 +66,14 @@ def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None =
                 sd = ref[ref["quantity"] == f"{m}.std"]
                 refpts = pd.DataFrame({"x": r[x].to_numpy(), "mean": r["paper"].to_numpy(),
                                        "std": sd["paper"].to_numpy() if len(sd) == len(r) else np.nan})
-        name = f"{m}_vs_{x}.png"
-        plots.metric_vs_x(summary, x, m, group, out / name, refpts)
+        x_plot = st.report.get("x_plot", x)
+        if x_plot != x:  # a figure fixed by each condition; the lines still follow x
+            name = f"{m}_vs_{x_plot}.png"
+            plots.metric_vs_x(summary.assign(**{x_plot: summary[f"{x_plot}.median"]}), x_plot, m,
+                              group, out / name, None)
+        else:
+            name = f"{m}_vs_{x}.png"
+            plots.metric_vs_x(summary, x, m, group, out / name, refpts)
         made.append(name)
     if traces and st.report["representative"]:
         made += _trace_plots(st, out)

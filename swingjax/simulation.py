@@ -101,7 +101,7 @@ def format_figures(f: dict) -> str:
         f"|d_rel| RMS / max in window        {num('drel_rms_m', unit=' m')} / {num('drel_max_m', unit=' m')}",
         f"max tilt / cable angle / corr.     {num('max_tilt_deg', '{:.1f}', ' deg')} / "
         f"{num('max_cable_angle_deg', '{:.1f}', ' deg')} / {num('max_corr_deg', '{:.1f}', ' deg')}",
-        f"lean feedback gain k_c m_L g / m_Q {num('lean_feedback_gain', '{:.2f}')}  (1 = the correction alone holds the lean)",
+        f"lean feedback gain k_c m_L g / m_Q {num('lean_feedback_gain', '{:.2f}')}  (feedback through the own lean; see README)",
         f"diverged                           {'YES' if f['diverged'] else 'no'}",
     ]
     return "\n".join(lines)

@@ -9,7 +9,8 @@
                  corr_mode = "fork"|"shaped"|"desired"
     [reference]  the paper's published numbers: source, columns (condition names, then
                  "metric.stat" with stat in mean/std/min/max/median/rate), rows, n (trials)
-    [report]     x (the axis of the main plot), metrics (what the summary and plots show),
+    [report]     x (the axis of the main plot), x_plot (optional: plot against a figure fixed by
+                 each condition instead, e.g. lean_feedback_gain), metrics (what the summary and plots show),
                  representative (list of inline tables: conditions whose traces are plotted)
     [[check]]    the paper's trends, evaluated on the summary (report.py says the kinds)
     [[variant]]  named settings of swept names (name = "energy gate", gate_energy = 1); every grid
@@ -31,7 +32,10 @@ from swingjax import params as P
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
 STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings"}
 REFERENCE_KEYS = {"source", "columns", "rows", "n", "notes"}
-REPORT_KEYS = {"x", "metrics", "representative"}
+REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
+# Figures that are fixed by a condition's parameters, so a plot can use them as its axis
+# (report.x_plot) while the lines still follow report.x.
+PLOT_AXIS_FIGURES = {"lean_feedback_gain"}
 CHECK_KINDS = {"argmin_in", "ratio_below", "ratio_above", "not_below", "rate_at_least",
                "rate_below", "increases", "decreases"}
 MODES = sweep.MODES
@@ -276,6 +280,9 @@ def _report(path, table, names) -> dict:
     x = table.get("x", names[0])
     if x not in names:
         raise _err(path, "report.x", f"{x!r} is not swept (swept: {', '.join(names)})")
+    x_plot = table.get("x_plot", x)
+    if x_plot != x and x_plot not in PLOT_AXIS_FIGURES:
+        raise _err(path, "report.x_plot", f"{x_plot!r}: expected {x!r} or one of {', '.join(sorted(PLOT_AXIS_FIGURES))}")
     metrics = table.get("metrics", ["tau_s"])
     _expect(path, "report.metrics", metrics, list, "a list of metric names")
     reps = table.get("representative", [])
@@ -285,7 +292,7 @@ def _report(path, table, names) -> dict:
         for k in r:
             if k not in names:
                 raise _err(path, f"report.representative[{i}].{k}", "not a swept name")
-    return {"x": x, "metrics": list(metrics), "representative": list(reps)}
+    return {"x": x, "x_plot": x_plot, "metrics": list(metrics), "representative": list(reps)}
 
 
 def _checks(path, items, names) -> tuple:

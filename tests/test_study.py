@@ -45,6 +45,7 @@ freq_mode = "frozen"
     (GOOD.replace("kc = [0.0, 0.3]", 'kc = ["a"]'), "grid.kc", "a list of numbers"),
     (GOOD + "[[check]]\nkind = \"argmin_in\"\n", "check[0].claim", "missing"),
     ("[study\n", "", "not valid TOML"),
+    (GOOD + '[report]\nx = "kc"\nx_plot = "tau_s"\n', "report.x_plot", "expected 'kc' or one of lean_feedback_gain"),
 ])
 def test_malformed_study_files_are_refused_naming_file_key_and_reason(tmp_path, text, key, reason):
     path = tmp_path / "t.toml"
