@@ -119,6 +119,65 @@ def simulate(
                 typer.echo(f"wrote {path}")
 
 
+@app.command()
+def track(
+    length: float = typer.Option(1.04, help="cable length L [m]; sets the swing frequency sqrt(g/L)/2pi"),
+    freq_hz: Optional[float] = typer.Option(None, help="swing frequency [Hz] instead of the one of --length"),
+    tau: str = typer.Option("inf,4,2,1.6,1", help="decay time constants of the swing to check [s], comma separated"),
+    rmeas: float = typer.Option(46.0, help="observer measurement noise R_MEAS [N^2]"),
+    q_d: float = typer.Option(9.5367432e-12, help="observer process noise Q_D [N^2]"),
+    q_dd: float = typer.Option(2.3841858e-11, help="observer process noise Q_DD [(N/s)^2]"),
+    q_c: float = typer.Option(4.7683716e-13, help="observer process noise Q_C [N^2]"),
+    pred_time: float = typer.Option(0.0, help="damper PRED_TIME [s] (force d + PRED_TIME d_dot + c)"),
+    as_json: bool = typer.Option(False, "--json", help="print the rows as JSON"),
+):
+    """How closely the observer's estimate follows a swing that decays (no simulation: its
+    steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
+    and the fastest decay it can follow."""
+    from swingjax import evaluate, tracking
+    from swingjax import params as P
+
+    flags = {"observer.r_meas": "--rmeas", "observer.q_d": "--q-d", "observer.q_dd": "--q-dd",
+             "observer.q_c": "--q-c", "damper.pred_time_s": "--pred-time", "payload.cable_length_m": "--length"}
+    try:
+        params = P.with_values(P.SimParams(), {
+            "observer.r_meas": rmeas, "observer.q_d": q_d, "observer.q_dd": q_dd, "observer.q_c": q_c,
+            "damper.pred_time_s": pred_time, "payload.cable_length_m": length}, where=flags)
+    except P.ParamError as e:
+        fail(str(e))
+    if freq_hz is not None and not (math.isfinite(freq_hz) and 0.05 <= freq_hz <= 5.0):
+        fail(f"--freq-hz {freq_hz:g} must be between 0.05 and 5 Hz")
+    f = float(evaluate.pendulum_freq_hz(length)) if freq_hz is None else freq_hz
+    taus = []
+    for part in tau.split(","):
+        try:
+            t = float(part)
+        except ValueError:
+            fail(f"--tau {tau!r}: {part.strip()!r} is not a number")
+        if not t > 0.0:
+            fail(f"--tau {tau!r}: {part.strip()} s must be > 0 (inf = an undamped swing)")
+        taus.append(t)
+    rows = []
+    for t in taus:
+        r = tracking.response(params.observer, f, 0.0 if math.isinf(t) else 1.0 / t, pred_time)
+        rows.append({"tau_s": t, **r})
+    limit = rows[0]["follow_limit_1_s"]
+    settle = tracking.settle_time_s(params.observer, 2.0 * math.pi * f)
+    if as_json:
+        typer.echo(json.dumps({"freq_hz": f, "follow_limit_1_s": limit, "settle_s": settle, "rows": rows}))
+        return
+    typer.echo(f"swing {f:.3f} Hz; R_MEAS {rmeas:g}, Q_D {q_d:g}, Q_DD {q_dd:g}, Q_C {q_c:g}, PRED_TIME {pred_time:g} s")
+    typer.echo(f"in steady state the estimate follows swings that decay slower than {limit:.3g} 1/s "
+               f"(tau > {1.0 / limit:.3g} s)")
+    typer.echo(f"the filter reaches that steady state {settle:.1f} s after a reset (P0 = 10 I)" if math.isfinite(settle)
+               else "the filter does not reach that steady state within 10 minutes of a reset: in flight it is a "
+                    "growing-memory fit of an undamped sinusoid and follows no decay")
+    typer.echo("  tau [s]   gain   phase [deg]")
+    for r in rows:
+        verdict = "" if r["follows"] else "   cannot follow: the estimate outlives the swing"
+        typer.echo(f"  {r['tau_s']:7.2f}  {r['gain']:5.2f}   {r['phase_deg']:+7.1f}{verdict}")
+
+
 class Scenario(str, Enum):
     hover_kick = "hover-kick"
     zigzag = "zigzag"

@@ -12,6 +12,10 @@ When the swing decays faster than the oscillator poles (sigma > `follow_limit_1_
 own ringing outlasts the swing and G no longer describes the output: the damper then pushes on a
 swing that is gone.
 
+The steady state is reached only once P has forgotten P0: `settle_time_s` says when. With the
+fork's code-default Q (~1e-11) that takes far longer than a flight, and during a flight the
+filter is a growing-memory fit instead (its gain still falling like 1/t).
+
 Steady-state P from scipy's discrete algebraic Riccati equation, in float64 (a design tool, not
 part of the jitted loop; the EKF itself runs float32 in observer.py). The innovation clip and
 the gates are nonlinear and left out: this is the small-signal behaviour.
@@ -70,3 +74,20 @@ def response(p: P.Observer, freq_hz: float, decay_1_s: float, pred_time_s: float
     limit = follow_limit_1_s(A, dt)
     return {"gain": float(abs(G)), "phase_deg": float(np.degrees(np.angle(G))),
             "follow_limit_1_s": limit, "follows": bool(float(decay_1_s) < limit)}
+
+
+def settle_time_s(p: P.Observer, omega_rad_s: float, max_s: float = 600.0, tol: float = 0.1) -> float:
+    """Time [s] after which the Kalman gain from P0 = p0 I stays within `tol` (relative, per
+    component of the d, d_dot gains) of its steady state; inf if not within `max_s`."""
+    F, H, Q, R = matrices(p, omega_rad_s)
+    _, K_ss, _ = steady_state(p, omega_rad_s)
+    Pk = float(p.p0) * np.eye(3)
+    last_out = 0
+    n = int(round(max_s / float(p.dt_s)))
+    for k in range(1, n + 1):
+        Pm = F @ Pk @ F.T + Q
+        K = (Pm @ H.T / (H @ Pm @ H.T + R)).ravel()
+        Pk = (np.eye(3) - np.outer(K, H)) @ Pm
+        if np.any(np.abs(K[:2] - K_ss[:2]) > tol * np.abs(K_ss[:2])):
+            last_out = k
+    return float("inf") if last_out == n else last_out * float(p.dt_s)

@@ -56,3 +56,23 @@ def test_simulate_json(tmp_path):
     import pandas as pd
     frame = pd.read_parquet(out)
     assert len(frame) == 1200 and "vehicle_ned_0" in frame.columns
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--rmeas", "-1"], "--rmeas"),
+    (["--tau", "2,x"], "--tau"),
+    (["--tau", "0"], "--tau"),
+    (["--freq-hz", "50"], "--freq-hz"),
+])
+def test_track_refuses_bad_input_in_one_line(args, needle):
+    r = swingjax("track", *args)
+    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_track_tells_whether_the_estimate_follows_a_damped_swing():
+    r = swingjax("track", "--rmeas", "4.6", "--q-d", "1e-3", "--q-dd", "1e-2", "--tau", "inf,1.6,0.5", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    undamped, damped, fast = out["rows"]
+    assert abs(undamped["gain"] - 1.0) < 1e-3 and damped["follows"] and not fast["follows"]
+    assert 0.5 < out["follow_limit_1_s"] < 2.0 and 0 < out["settle_s"] < 60
