@@ -31,13 +31,19 @@ def stack(ps):
     return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *ps)
 
 
-def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None, on=3.0, fade_th=1.0, measured=0.0, mode=0.0):
+def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None, on=3.0, fade_th=1.0, measured=0.0, mode=0.0,
+         observer=None):
     p = P.SimParams()
     vib = {} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}
+    obs = {f"observer.{k}": v for k, v in (observer or {}).items()}
     return P.with_values(p, {"payload.cable_length_m": L, "payload.mass_kg": m,
                              "scenario.kick_force_n": kick, "damper.kc": kc,
                              "scenario.control_on_s": on, "damper.fade_th_n": fade_th,
-                             "damper.measured_force": measured, "flight.corr_mode": mode, **vib})
+                             "damper.measured_force": measured, "flight.corr_mode": mode, **vib, **obs})
+
+
+# An observer tuned to follow a damped swing (tracking.py: oscillator poles at 2.1 1/s).
+FOLLOWING = {"r_meas": 1.0, "q_d": 1e-3, "q_dd": 1e-2}
 
 
 CASES = [case(kick=0.0, vibration=0.0), case(L=1.04), case(L=0.4), case(L=1.04, m=0.2),
@@ -47,7 +53,11 @@ CASES = [case(kick=0.0, vibration=0.0), case(L=1.04), case(L=0.4), case(L=1.04, 
          # the damper fed the measured disturbance (no EKF), correction before shaping, and its
          # passive twin (same noise: no vibration)
          case(vibration=0.0, fade_th=0.0, mode=2.0),
-         case(kc=0.1, vibration=0.0, fade_th=0.0, measured=1.0, mode=2.0)]
+         case(kc=0.1, vibration=0.0, fade_th=0.0, measured=1.0, mode=2.0),
+         # the paper's k_c = 0.3 with the EKF in the loop, where the lean feedback allows it
+         # (0.134 kg: G = 0.28), clean IMU, before shaping; and its passive twin
+         case(m=0.134, vibration=0.0, fade_th=0.3, mode=2.0, observer=FOLLOWING),
+         case(m=0.134, kc=0.3, vibration=0.0, fade_th=0.3, mode=2.0, observer=FOLLOWING)]
 
 
 @pytest.fixture(scope="module")
@@ -104,7 +114,8 @@ def test_new_lengths_and_masses_do_not_recompile(result):
     keys = jax.random.split(jax.random.PRNGKey(1), len(CASES))
     other = [case(L=0.74, m=0.471), case(L=0.28), case(L=1.5, m=0.134), case(L=0.9, kc=0.3),
              case(L=0.5, vibration=1.0), case(kc=0.1, on=5.0), case(m=0.421, fade_th=0.3),
-             case(kc=0.3, measured=1.0), case(L=0.6, mode=1.0)]
+             case(kc=0.3, measured=1.0), case(L=0.6, mode=1.0), case(m=0.25, observer=FOLLOWING),
+             case(kc=0.2, mode=2.0, observer={"r_meas": 4.6})]
     jax.block_until_ready(RUN(stack(other), keys))
     assert TRACES == before
 
@@ -166,3 +177,15 @@ def test_the_body_frame_disturbance_holds_the_vehicles_own_lean(result):
     miss_body, miss_world = np.std(fx - pull_body[m, 0]), np.std(fx - pull_ned[m, 0])
     assert miss_body < 0.15 * np.std(fx), (miss_body, np.std(fx))
     assert miss_body < 0.7 * miss_world, (miss_body, miss_world)
+
+
+def test_the_papers_gain_with_the_ekf_in_the_loop_damps_a_light_payload(result):
+    """The sign convention end to end: F_x > 0 -> nose-down correction -> a swing that decays
+    faster than passive, at the paper's k_c = 0.3, through the EKF. At 0.378 kg the same k_c is
+    G = 0.79 and pumps in this model (studies/lean_feedback, README)."""
+    _, figs = result
+    passive, damped = 9, 10
+    assert figs["lean_feedback_gain"][damped] < 0.3
+    assert figs["tau_s"][damped] < 0.8 * figs["tau_s"][passive], (figs["tau_s"][damped], figs["tau_s"][passive])
+    assert figs["drel_rms_m"][damped] < 0.85 * figs["drel_rms_m"][passive]
+    assert figs["pivot_damping_1_s"][damped] > 1.3 * figs["pivot_damping_1_s"][passive]
