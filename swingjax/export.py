@@ -467,8 +467,9 @@ def _render(values, fmt, target, provenance, where):
             "values rounded to float32 as the vehicle stores them"]
     for item in provenance:
         head.extend(str(item).splitlines() or [""])
+    merged = {**defaults(), **{k: float(v) for k, v in (values or {}).items()}}
+    head.extend(_lean_feedback_note(merged, target))
     if target == "obs-fork":
-        merged = {**defaults(), **{k: float(v) for k, v in (values or {}).items()}}
         head.append(f"{', '.join(FORK_GATED_ONLY)}: only in the fork's gated version of AP_Observer, "
                     "which has no fade (it reuses the FADE_ indices); OBS_FADE_*: only in its fade "
                     "version. A vehicle reports the names it does not have.")
@@ -480,6 +481,25 @@ def _render(values, fmt, target, provenance, where):
     lines = ["# " + _printable(h) if h else "#" for h in head]
     lines += [f"{name}{sep}{format_value(v)}" for name, v, _ in rows]
     return "\n".join(lines) + "\n", rows
+
+
+# What the lean_feedback study found with ArduPilot's default attitude loop: damping up to a lean
+# feedback gain of ~0.4, pumping from ~0.5 (evaluate.lean_feedback_gain; README, Findings).
+LEAN_FEEDBACK_DAMPS_UP_TO = 0.4
+FORK_INJECTION_GAIN = 0.15 * 400.0  # ATC_INPUT_TC (default) x loop rate: tests/test_flight.py
+
+
+def _lean_feedback_note(merged: dict, target: str) -> list[str]:
+    """Header lines: the payload mass up to which this k_c stays inside the simulated boundary."""
+    kc, m_q = merged["damper.kc"], merged["observer.mass_kg"]
+    if kc <= 0.0:
+        return []
+    per_kg = kc * 9.80665 / m_q * (FORK_INJECTION_GAIN if target == "obs-fork" else 1.0)
+    via = " through the fork's per-loop injection (x60 at ATC_INPUT_TC 0.15 s)" if target == "obs-fork" else ""
+    return [f"lean feedback G = k_c m_L g / m_Q = {per_kg:.3g} per kg of payload{via}; swingjax's model "
+            f"damps up to G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
+            f"from ~0.5 (studies/lean_feedback), i.e. payloads up to {LEAN_FEEDBACK_DAMPS_UP_TO / per_kg:.3g} kg "
+            "at this gain; check yours before flying"]
 
 
 def _printable(text: str) -> str:
