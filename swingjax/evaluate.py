@@ -49,7 +49,8 @@ def lean_feedback_gain(params: P.SimParams):
     times the correction (60 at the default 0.15 s; tests/test_flight.py), so G carries that
     factor there. A parameter figure, not a measurement: it says where a rollout sits.
     """
-    fork = ((params.flight.corr_mode == flight.CORR_FORK) & (params.damper.inject_accel < 0.5)).astype(jnp.float32)
+    fork = jnp.asarray((jnp.asarray(params.flight.corr_mode) == flight.CORR_FORK)
+                       & (jnp.asarray(params.damper.inject_accel) < 0.5), jnp.float32)
     held = jnp.maximum(params.flight.input_tc_s, flight.INPUT_TC_MIN_S) * rollout.PHYSICS_HZ
     amplification = 1.0 + fork * (held - 1.0)
     return (params.damper.kc * params.payload.mass_kg * GRAVITY / params.observer.mass_kg) * amplification
