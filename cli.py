@@ -168,7 +168,7 @@ def track(
         return
     typer.echo(f"swing {f:.3f} Hz; R_MEAS {rmeas:g}, Q_D {q_d:g}, Q_DD {q_dd:g}, Q_C {q_c:g}, PRED_TIME {pred_time:g} s")
     typer.echo(f"in steady state the estimate follows swings that decay slower than {limit:.3g} 1/s "
-               f"(tau > {1.0 / limit:.3g} s)")
+               + (f"(tau > {1.0 / limit:.3g} s)" if limit > 0 else "(none that decays)"))
     typer.echo(f"the filter reaches that steady state {settle:.1f} s after a reset (P0 = 10 I)" if math.isfinite(settle)
                else "the filter does not reach that steady state within 10 minutes of a reset: in flight it is a "
                     "growing-memory fit of an undamped sinusoid and follows no decay")

@@ -5,8 +5,9 @@ With the frequency frozen, the paper's EKF is a plain 3-state Kalman filter on x
 filter from the measured force z to the estimate  F_hat = d + t_pred d_dot + c:
     x+_k = A x+_{k-1} + K z_k,   A = (I - K H) F,   F_hat_k = C x+_k,   C = [1, t_pred, 1].
 Its oscillator has no damping term, so it can follow a decaying swing only as fast as the
-poles of its oscillator part decay (the third pole, the bias c's, is slow by design: Q_C is tiny). For an input z_k = Re(lambda^k), lambda = exp((-sigma + j w) dt), the forced
-response is G(lambda) = C (I - A / lambda)^-1 K: a swing that decays with rate sigma is
+poles of its oscillator part decay (the third pole, the bias c's, is slow by design: Q_C is
+tiny). For an input z_k = Re(lambda^k), lambda = exp((-sigma + j w) dt), the forced response
+is G(lambda) = C (I - A / lambda)^-1 K: a swing that decays with rate sigma is
 estimated |G| times too large (or small) and arg G out of phase. An undamped swing has G = 1.
 When the swing decays faster than the oscillator poles (sigma > `follow_limit_1_s`), the filter's
 own ringing outlasts the swing and G no longer describes the output: the damper then pushes on a
