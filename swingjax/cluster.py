@@ -92,7 +92,7 @@ class ChunkWorker:
     def probe(self) -> TaskDevice:
         import jax
         device = jax.local_devices()[0]
-        return TaskDevice(device.platform, int(sweep._free_memory_bytes(device)))
+        return TaskDevice(device.platform, int(sweep.free_memory_bytes(device)))
 
     def compute(self, spec: sweep.SweepSpec, c: int, size: int) -> pd.DataFrame:
         _crash_if_asked()

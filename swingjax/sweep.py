@@ -181,7 +181,7 @@ def chunk_function(leaves: tuple, duration_s: float, window_s: float):
 
 # ---------------------------------------------------------------- devices and chunk size
 
-def _free_memory_bytes(device) -> int:
+def free_memory_bytes(device) -> int:
     stats = None
     try:
         stats = device.memory_stats()
@@ -203,7 +203,7 @@ def auto_chunk_size(n_rollouts: int, devices, bytes_per_rollout: int = BYTES_PER
     """Largest chunk that fits MEMORY_FRACTION of the free memory of every device, a multiple of
     the device count; capped (CPU: progress granularity; GPU: beyond the throughput plateau)."""
     n_dev = len(devices)
-    per_dev = min(_free_memory_bytes(d) for d in devices) * MEMORY_FRACTION // max(bytes_per_rollout, 1)
+    per_dev = min(free_memory_bytes(d) for d in devices) * MEMORY_FRACTION // max(bytes_per_rollout, 1)
     cap = CPU_CHUNK_MAX if devices[0].platform == "cpu" else GPU_CHUNK_MAX
     size = int(min(per_dev * n_dev, cap * n_dev))
     need = -(-n_rollouts // n_dev) * n_dev   # no point in a chunk bigger than the sweep
