@@ -336,7 +336,7 @@ def test_generated_docs_have_every_parameter(tmp_path):
     assert not E.sync_applet_docs(stale)
 
 
-def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated_boundary(tmp_path):
+def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated_boundary():
     # G = k_c m_L g / m_Q: k_c 0.1 on a 1.4 kg vehicle is 0.70 per kg, so G 0.4 at 0.571 kg;
     # the fork's per-loop injection multiplies it by 60.
     text = E.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4})

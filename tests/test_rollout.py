@@ -140,7 +140,8 @@ def test_traces_carry_observer_and_correction(result):
 
 def test_the_loop_damps_when_fed_the_measured_disturbance(result):
     """The diagnostic path (no EKF): a follow correction from the measured body-frame force does
-    shorten tau, so the flight loop can damp; with the EKF it does not (README, Findings)."""
+    shorten tau, so the flight loop can damp; with the EKF at the authors' R_MEAS it does not
+    (README, Findings)."""
     _, figs = result
     passive, fed = figs["tau_s"][7], figs["tau_s"][8]
     assert np.isfinite(passive) and np.isfinite(fed)
