@@ -1,41 +1,91 @@
-"""The planar linear model of the lean feedback loop (swingjax/lean_loop.py): analytic limits and
-the properties the MJX studies found (one boundary G across masses, lowered by attitude lag, and
-a faster mode than the swing that crosses)."""
+"""The planar linear model of the lean feedback loop (swingjax/lean_loop.py): its analytic limits,
+the properties the MJX studies found (one boundary G across masses, lowered by the attitude lag,
+a faster mode than the swing that crosses), and its attitude response against the MJX vehicle's."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate
+from swingjax import evaluate, flight, frames, plant, rollout, sensors
 from swingjax import lean_loop as LL
+from swingjax import params as P
 
 
-def test_without_position_hold_or_attitude_lag_the_swing_is_the_free_vehicle_pendulum():
-    f = LL.mode_freqs_hz(0.0, 1e-4, k_p=0.0, k_d=0.0)
+def test_without_position_hold_the_swing_is_the_free_vehicle_pendulum():
+    (f, rate), _ = LL.modes(0.0, input_tc_s=1e-3, pos_p=0.0, vel_p=0.0, vel_d=0.0)
     want = float(evaluate.coupled_freq_hz(1.04, 0.05, 1.4, 0.378))
-    assert len(f) == 1 and abs(f[0] / want - 1.0) < 1e-3, (f, want)
+    assert abs(f / want - 1.0) < 1e-3 and abs(rate) < 1e-9, (f, want, rate)
 
 
-def test_the_passive_hold_is_stable_and_an_instant_attitude_response_tolerates_g_up_to_one():
-    for tau in (0.05, 0.15, 0.3):
-        assert LL.growth_1_s(0.0, tau) < 0.0
-    # With l following its command at once, l = (G alpha - ...) / (1 - G): singular at G = 1.
-    assert 0.97 < LL.critical_gain(0.005) <= 1.0
-    assert 0.99 < LL.critical_gain(0.001) <= 1.0
+def test_the_held_passive_swing_lies_between_the_bounds_and_decays():
+    assert LL.growth_1_s(0.0) < 0.0
+    swing = [(f, r) for f, r in LL.modes(0.0) if 0.4 < f < 0.6]
+    assert len(swing) == 1
+    f, rate = swing[0]
+    assert float(evaluate.pendulum_freq_hz(1.09)) < f < float(evaluate.coupled_freq_hz(1.04, 0.05, 1.4, 0.378))
+    # the MJX vehicle: 0.50 Hz, envelope decay 0.25 1/s (tau 4.0 s) with ArduPilot's defaults
+    assert 0.15 < rate < 0.4, rate
 
 
 def test_attitude_lag_lowers_the_boundary_and_the_mode_that_crosses_is_faster_than_the_swing():
-    taus = [0.02, 0.05, 0.1, 0.15, 0.2]
-    crit = [LL.critical_gain(t) for t in taus]
+    tcs = [0.05, 0.1, 0.15, 0.2]
+    crit = [LL.critical_gain(input_tc_s=t) for t in tcs]
     assert all(a > b for a, b in zip(crit, crit[1:])), crit
-    for t, gc in zip(taus, crit):
-        swing = LL.mode_freqs_hz(0.0, t)[-1]      # the pendulum-like mode of the held vehicle
-        assert LL.unstable_mode_hz(1.001 * gc, t) > 1.15 * swing
+    for t, gc in zip(tcs, crit):
+        assert LL.growing_mode_hz(1.001 * gc, input_tc_s=t) > 1.3 * 0.50
 
 
-@pytest.mark.parametrize("tau", [0.05, 0.1, 0.15])
-def test_the_boundary_is_one_g_for_every_payload_mass(tau):
-    crit = np.array([LL.critical_gain(tau, m_payload_kg=m) for m in (0.134, 0.25, 0.378, 0.471)])
-    assert crit.max() / crit.min() < 1.2, crit
-    # ... while the k_c that reaches it differs by about the mass ratio 0.471 / 0.134 = 3.5
-    kc = crit * 1.4 / (np.array([0.134, 0.25, 0.378, 0.471]) * LL.GRAVITY_M_S2)
+@pytest.mark.parametrize("tc", [0.1, 0.15, 0.2])
+def test_the_boundary_is_one_g_for_every_payload_mass(tc):
+    masses = np.array([0.134, 0.25, 0.378, 0.471])
+    crit = np.array([LL.critical_gain(input_tc_s=tc, m_payload_kg=m) for m in masses])
+    assert crit.max() / crit.min() < 1.15, crit
+    kc = crit * 1.4 / (masses * LL.GRAVITY_M_S2)  # ... reached at k_c that differ ~3x
     assert kc.max() / kc.min() > 2.5
+
+
+@pytest.fixture(scope="module")
+def mjx_pitch_response():
+    """Gain and phase of the MJX vehicle's pitch against its commanded pitch (the position loop's
+    lean plus a sine correction added before the input shaping), payload nearly massless."""
+    f_hz, dur = 0.75, 12.0
+    n = int(dur * rollout.PHYSICS_HZ)
+
+    def one(input_tc):
+        p = P.with_values(P.SimParams(), {"payload.mass_kg": 0.002, "sensors.vibration_rms_m_s2": 0.0,
+                                           "scenario.kick_force_n": 0.0})
+        p = P.replace(p, flight=P.replace(p.flight, input_tc_s=input_tc))
+        model = plant.apply(plant.base_model(), p.airframe, p.payload)
+        hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
+        d0 = rollout._initial_data(model, p, hover)
+        key = jax.random.PRNGKey(0)
+        imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
+                                p.sensors, rollout.PHYSICS_HZ)
+        target = frames.nwu_to_ned(d0.qpos[0:3])
+
+        def body(carry, k):
+            corr = 0.02 * jnp.sin(2.0 * jnp.pi * f_hz * k * rollout.DT)
+            c = flight.Command(pos_target_ned=target, yaw_target_rad=jnp.zeros(()), corr_euler=jnp.stack([0.0, corr]),
+                               corr_mode=jnp.asarray(flight.CORR_DESIRED), accel_offset_ne=jnp.zeros(2))
+            carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
+            pitch = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
+            return carry, (pitch, carry[1].roll_pitch_target[1] + corr)
+        carry0 = (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key)
+        return jax.lax.scan(body, carry0, jnp.arange(n))[1]
+    tcs = np.array([0.05, 0.15], np.float32)
+    pitch, cmd = (np.asarray(v) for v in jax.jit(jax.vmap(one))(jnp.asarray(tcs)))
+    t = np.arange(n) * rollout.DT
+    m = t > 4.0
+    z = lambda x: np.mean(x[..., m] * np.exp(-2j * np.pi * f_hz * t[m]), axis=-1)
+    return f_hz, tcs, z(pitch) / z(cmd)
+
+
+def test_the_mjx_vehicle_follows_its_lean_command_like_the_models_input_shaping(mjx_pitch_response):
+    # TC^2 l'' + TC l' + l = l_cmd: 55 deg of lag at 0.75 Hz for TC 0.15 s, 14 deg for 0.05 s.
+    f_hz, tcs, h_mjx = mjx_pitch_response
+    w = 2.0 * np.pi * f_hz
+    h_model = 1.0 / (1.0 - (tcs * w) ** 2 + 1j * tcs * w)
+    lag_mjx, lag_model = -np.degrees(np.angle(h_mjx)), -np.degrees(np.angle(h_model))
+    np.testing.assert_allclose(lag_mjx, lag_model, atol=6.0)
+    np.testing.assert_allclose(np.abs(h_mjx), np.abs(h_model), rtol=0.15)
