@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 import swingjax
-from swingjax import grid
+from swingjax import evaluate, flight, grid
 from swingjax import params as P
 from swingjax.simulation import write_atomic
 
@@ -486,7 +486,6 @@ def _render(values, fmt, target, provenance, where):
 # What the lean_feedback study found with ArduPilot's default attitude loop: damping up to a lean
 # feedback gain of ~0.4, pumping from ~0.5 (evaluate.lean_feedback_gain; README, Findings).
 LEAN_FEEDBACK_DAMPS_UP_TO = 0.4
-FORK_INJECTION_GAIN = 0.15 * 400.0  # ATC_INPUT_TC (default) x loop rate: tests/test_flight.py
 
 
 def _lean_feedback_note(merged: dict, target: str) -> list[str]:
@@ -494,7 +493,11 @@ def _lean_feedback_note(merged: dict, target: str) -> list[str]:
     kc, m_q = merged["damper.kc"], merged["observer.mass_kg"]
     if kc <= 0.0:
         return []
-    per_kg = kc * 9.80665 / m_q * (FORK_INJECTION_GAIN if target == "obs-fork" else 1.0)
+    # G per kg of payload; the fork's injection carries its ATC_INPUT_TC x 400 Hz (default TC).
+    mode = flight.CORR_FORK if target == "obs-fork" else flight.CORR_DESIRED
+    one_kg = P.with_values(P.SimParams(), {"damper.kc": kc, "observer.mass_kg": m_q, "payload.mass_kg": 1.0,
+                                           "flight.corr_mode": mode}, where="export")
+    per_kg = float(evaluate.lean_feedback_gain(one_kg))
     via = " through the fork's per-loop injection (x60 at ATC_INPUT_TC 0.15 s)" if target == "obs-fork" else ""
     return [f"lean feedback G = k_c m_L g / m_Q = {per_kg:.3g} per kg of payload{via}; swingjax's model "
             f"damps up to G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "

@@ -16,18 +16,22 @@ def swingjax(*args, timeout=300):
 
 
 @pytest.mark.parametrize("args, needle", [
-    (["--length", "-1"], "--length"),
-    (["--length", "0"], "--length"),
-    (["--mass", "0"], "--mass"),
-    (["--mass", "nan"], "--mass"),
-    (["--vehicle-mass", "-2"], "--vehicle-mass"),
-    (["--kc", "inf"], "--kc"),
-    (["--duration", "1"], "--duration"),
-    (["--bogus", "3"], "--bogus"),
-    (["--freq-mode", "sometimes"], "sometimes"),
+    (["simulate", "--length", "-1"], "--length"),
+    (["simulate", "--length", "0"], "--length"),
+    (["simulate", "--mass", "0"], "--mass"),
+    (["simulate", "--mass", "nan"], "--mass"),
+    (["simulate", "--vehicle-mass", "-2"], "--vehicle-mass"),
+    (["simulate", "--kc", "inf"], "--kc"),
+    (["simulate", "--duration", "1"], "--duration"),
+    (["simulate", "--bogus", "3"], "--bogus"),
+    (["simulate", "--freq-mode", "sometimes"], "sometimes"),
+    (["track", "--rmeas", "-1"], "--rmeas"),
+    (["track", "--tau", "2,x"], "--tau"),
+    (["track", "--tau", "0"], "--tau"),
+    (["track", "--freq-hz", "50"], "--freq-hz"),
 ])
 def test_bad_input_is_one_line_exit_2(args, needle):
-    r = swingjax("simulate", *args)
+    r = swingjax(*args)
     assert r.returncode == 2, r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
@@ -56,17 +60,6 @@ def test_simulate_json(tmp_path):
     import pandas as pd
     frame = pd.read_parquet(out)
     assert len(frame) == 1200 and "vehicle_ned_0" in frame.columns
-
-
-@pytest.mark.parametrize("args, needle", [
-    (["--rmeas", "-1"], "--rmeas"),
-    (["--tau", "2,x"], "--tau"),
-    (["--tau", "0"], "--tau"),
-    (["--freq-hz", "50"], "--freq-hz"),
-])
-def test_track_refuses_bad_input_in_one_line(args, needle):
-    r = swingjax("track", *args)
-    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
 def test_track_tells_whether_the_estimate_follows_a_damped_swing():
