@@ -89,6 +89,9 @@ def settle_time_s(p: P.Observer, omega_rad_s: float, max_s: float = 600.0, tol: 
         Pm = F @ Pk @ F.T + Q
         K = (Pm @ H.T / (H @ Pm @ H.T + R)).ravel()
         Pk = (np.eye(3) - np.outer(K, H)) @ Pm
-        if np.any(np.abs(K[:2] - K_ss[:2]) > tol * np.abs(K_ss[:2])):
+        err = np.abs(K[:2] - K_ss[:2])
+        if np.any(err > tol * np.abs(K_ss[:2])):
             last_out = k
+        elif np.all(err < 1e-6 * np.abs(K_ss[:2])):
+            break  # at the steady state to rounding: the recursion stays there
     return float("inf") if last_out == n else last_out * float(p.dt_s)
