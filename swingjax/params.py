@@ -234,13 +234,23 @@ class Scenario:
     # Path: 0 = hover at the origin; 1 = the paper's triangular-wave ("zigzag") waypoint path of
     # III-F: the position target jumps from vertex to vertex, North +-amp, East + step at each
     # reversal, the next jump once the vehicle is within the arrival radius and has dwelt there.
-    path: float = field(0.0, "enum", "0 hover, 1 zigzag ([paper] III-F)", lo=0.0, hi=1.0)
+    path: float = field(0.0, "enum", "0 hover, 1 zigzag ([paper] III-F), 2 pump-then-release (MoCap flights)",
+                        lo=0.0, hi=2.0)
     zigzag_start_s: float = field(5.0, "s", "-", lo=0.0)
     zigzag_amp_m: float = field(0.4, "m", "[paper] III-F North amplitude +-0.4 m", lo=0.0, hi=10.0)
     zigzag_east_step_m: float = field(0.1, "m", "[paper] III-F East step 0.1 m", lo=-10.0, hi=10.0)
     zigzag_reversals: float = field(6.0, "-", "[paper] III-F 6 reversals", lo=1.0, hi=100.0)
     zigzag_dwell_s: float = field(0.8, "s", "[paper] III-F vertex dwell 0.8 s", lo=0.0, hi=60.0)
     arrival_radius_m: float = field(0.10, "m", "[est] a waypoint counts as reached", lo=0.0, lo_open=True)
+    # Pump-then-release (path 2): how the authors' pilot excites the swing in the MoCap flights
+    # (flightdata/README: the vehicle moved in x until d_rel reaches 0.6-0.8 m, then let go).
+    pump_start_s: float = field(2.0, "s", "-", lo=0.0)
+    pump_amp_m: float = field(0.5, "m", "[est] the pilot's +-x excursion", lo=0.0, hi=5.0)
+    # pi/2: the target steps against the swing's velocity, so the pivot accelerates against it
+    # and every half cycle adds energy (DESIGN physics notes); reaches 0.7 m in ~5 s at L = 1 m.
+    pump_phase_rad: float = field(1.5708, "rad", "[est] lead of the pilot's motion on the swing", lo=-3.1416, hi=3.1416)
+    release_amp_m: float = field(0.7, "m", "[flight] d_rel,x at release, 0.6-0.8 m", lo=0.0, lo_open=True, hi=5.0)
+    pump_max_s: float = field(60.0, "s", "let go after this long whatever the swing", lo=0.0, lo_open=True)
 
 
 @pytree_dataclass

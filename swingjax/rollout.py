@@ -106,10 +106,14 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
     k_scale, k_offset = sensors.thrust_model(params)
     on_step = jnp.round(params.scenario.control_on_s * PHYSICS_HZ).astype(jnp.int32)
     inject_accel = params.damper.inject_accel
+    swing_omega = jnp.sqrt(flight.GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
 
     def tick(carry, _):
         d, fs, imu, obs, dmp, path, step, key, acc, thr = carry
-        path, target = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario, DT_CTRL)
+        rel = frames.nwu_to_ned(d.xpos[plant.PAYLOAD] - d.xpos[plant.VEHICLE])
+        rel_vel = frames.nwu_to_ned(_point_velocity(d, plant.PAYLOAD) - _point_velocity(d, plant.VEHICLE))
+        path, target = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario, DT_CTRL,
+                                     rel, rel_vel, swing_omega)
         # 100 Hz: observer and damper on the latest filtered IMU sample and throttle output.
         f_dist = sensors.disturbance_force(acc, thr, k_scale, k_offset, params.observer)
         obs = observer.step(obs, f_dist[:2], params.observer)
@@ -129,6 +133,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
+        out["release_s"] = path.release_s
         if outputs == "trace":
             out["target_ned"] = target
         return (d, fs, imu, obs, dmp, path, step, key, acc, thr), out

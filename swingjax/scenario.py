@@ -7,10 +7,17 @@ odd k and -amp for even k, East (k - 1) * step; the target jumps to vertex 1 at 
 and to the next vertex once the vehicle has been within arrival_radius_m of the current one for
 zigzag_dwell_s; after `reversals` reversals it stays at the last vertex (reversals + 1 vertices).
 ArduPilot's position controller shapes each jump with its jerk and acceleration limits.
+
+Pump-then-release (path 2), the excitation of the authors' MoCap flights: from pump_start_s the
+pilot moves the vehicle in North by +-pump_amp_m in step with the swing (the target follows the
+sign of the swing's phase advanced by pump_phase_rad, like a pilot who leads the payload), and lets
+go once the amplitude of the payload's North offset from the vehicle reaches release_amp_m (or pump_max_s has
+passed): the target then stays where the vehicle was at that moment, as Loiter brakes and holds.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from swingjax import params as P
@@ -21,10 +28,16 @@ from swingjax.params import pytree_dataclass
 class PathState:
     vertex: jnp.ndarray        # 0 = not started (hover at the origin), k >= 1 = current vertex
     dwell_s: jnp.ndarray       # time spent within the arrival radius of the current vertex
+    release_s: jnp.ndarray     # pump: time the pilot let go (inf while pumping or not pumping)
+    hold_ne: jnp.ndarray       # pump: the North-East target held after the release
 
 
 def init() -> PathState:
-    return PathState(vertex=jnp.zeros((), jnp.int32), dwell_s=jnp.zeros(()))
+    return PathState(vertex=jnp.zeros((), jnp.int32), dwell_s=jnp.zeros(()),
+                     release_s=jnp.full((), jnp.inf), hold_ne=jnp.zeros(2))
+
+
+PATH_HOVER, PATH_ZIGZAG, PATH_PUMP = 0.0, 1.0, 2.0
 
 
 def vertex_ne(k, sc: P.Scenario):
@@ -34,9 +47,29 @@ def vertex_ne(k, sc: P.Scenario):
     return jnp.where(k >= 1, jnp.stack([north, east]), jnp.zeros(2))
 
 
-def step(state: PathState, t_s, pos_ned, sc: P.Scenario, dt) -> tuple[PathState, jnp.ndarray]:
-    """Advance the waypoint logic one tick; returns (state, position target NED)."""
-    zig = sc.path >= 0.5
+def _pump_target(state: PathState, t_s, pos_ned, rel_ned, rel_vel_ned, sc: P.Scenario, omega_rad_s):
+    """North-East target of the pump and its release latch (rel = payload - vehicle, NED)."""
+    pumping = (t_s >= sc.pump_start_s) & ~jnp.isfinite(state.release_s)
+    # Swing phase from the North offset and its rate, advanced by pump_phase_rad.
+    lead = jnp.cos(sc.pump_phase_rad) * rel_ned[0] - jnp.sin(sc.pump_phase_rad) * rel_vel_ned[0] / omega_rad_s
+    drive = jnp.stack([sc.pump_amp_m * jnp.sign(lead), 0.0])
+    amplitude = jnp.hypot(rel_ned[0], rel_vel_ned[0] / omega_rad_s)
+    let_go = pumping & ((amplitude >= sc.release_amp_m) | (t_s >= sc.pump_start_s + sc.pump_max_s))
+    release_s = jnp.where(let_go, t_s, state.release_s)
+    hold_ne = jnp.where(let_go, pos_ned[:2], state.hold_ne)
+    target_ne = jnp.where(jnp.isfinite(release_s), hold_ne,
+                          jnp.where(t_s >= sc.pump_start_s, drive, jnp.zeros(2)))
+    return P.replace(state, release_s=release_s, hold_ne=hold_ne), target_ne
+
+
+def step(state: PathState, t_s, pos_ned, sc: P.Scenario, dt, rel_ned=None, rel_vel_ned=None,
+         omega_rad_s=1.0) -> tuple[PathState, jnp.ndarray]:
+    """Advance the path one tick; returns (state, position target NED).
+
+    `rel_ned`, `rel_vel_ned` (payload minus vehicle) and the swing's angular frequency drive
+    the pump; the other paths ignore them.
+    """
+    zig = (sc.path >= 0.5) & (sc.path < 1.5)
     last = jnp.round(sc.zigzag_reversals).astype(jnp.int32) + 1
     started = (t_s >= sc.zigzag_start_s) & zig
     vertex = jnp.where(started & (state.vertex == 0), 1, state.vertex)
@@ -46,5 +79,11 @@ def step(state: PathState, t_s, pos_ned, sc: P.Scenario, dt) -> tuple[PathState,
     vertex = jnp.where(advance, vertex + 1, vertex)
     dwell = jnp.where(advance, 0.0, dwell)
     target_ne = vertex_ne(vertex, sc)
+    state = P.replace(state, vertex=vertex, dwell_s=dwell)
+    if rel_ned is not None:
+        pumped, pump_ne = _pump_target(state, t_s, pos_ned, rel_ned, rel_vel_ned, sc, omega_rad_s)
+        pump = sc.path >= 1.5
+        state = jax.tree_util.tree_map(lambda a, b: jnp.where(pump, a, b), pumped, state)
+        target_ne = jnp.where(pump, pump_ne, target_ne)
     target = jnp.concatenate([target_ne, jnp.stack([-sc.hover_alt_m])])
-    return PathState(vertex=vertex, dwell_s=dwell), target
+    return state, target

@@ -438,6 +438,8 @@ SCENARIOS = {
     "hover-kick": {"scenario.path": 0.0},
     # III-F: the triangular-wave path from control ON on, no kick; the paper's 8 s window.
     "zigzag": {"scenario.path": 1.0, "scenario.kick_force_n": 0.0},
+    # The MoCap flights' excitation: the vehicle pumps the swing up to release_amp_m, then holds.
+    "pump-release": {"scenario.path": 2.0, "scenario.kick_force_n": 0.0},
 }
 SCENARIO_WINDOW_S = {"zigzag": 8.0}
 
