@@ -110,3 +110,16 @@ def quat_to_rotvec(q):
 def tilt_cos(q):
     """cos of the angle between body z and earth z (cos(roll) cos(pitch))."""
     return quat_to_matrix(q)[..., 2, 2]
+
+
+def ned_to_mocap(p_ned):
+    """NED (..., 3) -> the OptiTrack MoCap axes of the flight records: x North, y Up, z East.
+
+    Motive's frame is right-handed and Y-up; x = North and z = East are the paper's labels of its
+    MoCap plots ("XZ (North-East) plane"), and x cross y = North x Up = East closes the frame.
+    Only x and the up axis enter the swing figures' signs: flipping z flips a vehicle's z and
+    its d_rel,z together. Works on numpy and JAX arrays alike (returns the input's kind).
+    """
+    import numpy as np  # local: the rest of this module is JAX-only
+
+    return p_ned[..., [0, 2, 1]] * np.array([1.0, -1.0, 1.0], dtype=p_ned.dtype)
