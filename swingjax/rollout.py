@@ -133,9 +133,9 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
-        out["release_s"] = path.release_s
         if outputs == "trace":
             out["target_ned"] = target
+            out["release_s"] = path.release_s
         return (d, fs, imu, obs, dmp, path, step, key, acc, thr), out
 
     carry0 = (d0, fs0, imu0, obs0, dmp0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0, hover_thr)
