@@ -21,7 +21,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
+from swingjax._mjx import mjx
 
 from swingjax import flight, plant, rollout, sweep
 from swingjax import params as P

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from swingjax._mjx import mjx
 
 from swingjax import params as P
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from mujoco import mjx
+from swingjax._mjx import mjx
 
 from swingjax import damper, flight, frames, observer, plant, scenario, sensors
 from swingjax import params as P
