@@ -1,0 +1,456 @@
+"""ArduPilot DataFlash logs (.BIN) through pymavlink's DFReader, and their parameters in this model's terms.
+
+`read_dataflash` gives one pandas frame per message type (a `t_s` column from `TimeUS`, the
+fields as DFReader decodes them, multi-instance types with their instance column such as IMU's
+`I`) and the PARM set. DFReader itself is lenient: it skips bytes it cannot parse, prints to the
+terminal (its C indexer straight to file descriptor 2) and stops silently at a cut-off message.
+So its output is silenced and the log's integrity is judged here from DFReader's own message
+index: every byte must belong to a message; the only tolerated flaw is a last message cut off
+at the end of the file, which every published log of the paper's vehicle has (the files are
+whole 4 KiB logger blocks); it is reported in `DataFlashLog.notes` (refused with strict=True).
+
+`sim_settings` maps a log's PARM set onto dotted SimParams names through one table
+(`AP_PARAMS`: ArduPilot name -> leaf, scale, ArduPilot unit), reporting what it cannot map.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from swingjax.flightdata import FlightDataError
+
+# Every binary DataFlash log starts with the FMT message that defines FMT (type 128):
+# header bytes 0xA3 0x95, then the type id (pymavlink DFReader_binary HEAD1, HEAD2, 0x80).
+MAGIC = b"\xa3\x95\x80"
+# Per-type frames are built from these DFReader message attributes.
+TIME_COLUMN = "TimeUS"
+
+
+@dataclasses.dataclass(frozen=True)
+class DataFlashLog:
+    path: Path
+    messages: dict          # {type: DataFrame}, only types present (and asked for)
+    params: dict            # {PARM name: value}, last value in the log wins
+    units: dict             # {type: {column: unit}} from the log's FMTU/UNIT messages ("" = none)
+    notes: tuple = ()       # what the reader tolerated (a cut-off last message)
+
+    def has(self, type_: str) -> bool:
+        return type_ in self.messages and len(self.messages[type_]) > 0
+
+    def frame(self, type_: str) -> pd.DataFrame:
+        if not self.has(type_):
+            raise FlightDataError(f"{self.path}: no {type_} messages")
+        return self.messages[type_]
+
+    def column(self, type_: str, name: str) -> np.ndarray:
+        f = self.frame(type_)
+        if name not in f.columns:
+            raise FlightDataError(f"{self.path}: {type_} has no column {name!r} "
+                                  f"(it has {', '.join(map(str, f.columns))})")
+        return f[name].to_numpy(dtype=np.float64)
+
+    def imu(self, instance: int = 0) -> pd.DataFrame:
+        """IMU rows of one instance (ArduPilot logs each IMU as its own row, column `I`)."""
+        return self.instance("IMU", instance)
+
+    def instance(self, type_: str, instance: int = 0) -> pd.DataFrame:
+        """Rows of one instance of a multi-instance type (column `I`); a type without it has only 0."""
+        f = self.frame(type_)
+        if "I" not in f.columns:
+            if instance != 0:
+                raise FlightDataError(f"{self.path}: {type_} has one instance, not {instance}")
+            return f
+        rows = f[f["I"] == instance]
+        if rows.empty:
+            raise FlightDataError(f"{self.path}: no {type_} instance {instance} "
+                                  f"(instances: {sorted(int(i) for i in f['I'].unique())})")
+        return rows.reset_index(drop=True)
+
+    def rate_hz(self, type_: str, instance: int = 0) -> float:
+        """Logging rate: 1 / median interval of `t_s` (per instance for multi-instance types),
+        robust to the gaps where logging paused."""
+        t = self.instance(type_, instance)["t_s"].to_numpy()
+        if t.size < 2:
+            raise FlightDataError(f"{self.path}: fewer than two {type_} messages, no rate")
+        return float(1.0 / np.median(np.diff(t)))
+
+
+def _float32_value(v) -> float:
+    """PARM values are float32: the shortest decimal that is the same float32 (0.15, not 0.15000000596)."""
+    return float(str(np.float32(v)))
+
+
+@contextlib.contextmanager
+def _silenced():
+    """Keep DFReader's prints (Python's and its C indexer's fprintf(stderr)) off the terminal."""
+    for s in (sys.stdout, sys.stderr):
+        s.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                yield
+    finally:
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in saved:
+            os.close(fd)
+
+
+def _check_start(path: Path) -> None:
+    if not path.exists():
+        raise FlightDataError(f"{path}: no such file")
+    if not path.is_file():
+        raise FlightDataError(f"{path}: not a file")
+    size = path.stat().st_size
+    if size == 0:
+        raise FlightDataError(f"{path}: empty file")
+    with path.open("rb") as fh:
+        head = fh.read(4)
+    if head[:3] != MAGIC:
+        kind = "a text DataFlash log (only binary .BIN logs are read)" if head == b"FMT," else \
+            f"not a DataFlash binary log (it starts with bytes {head[:3].hex(' ')}, not the FMT header a3 95 80)"
+        raise FlightDataError(f"{path}: {kind}")
+
+
+def _integrity(reader, path: Path, strict: bool) -> list[str]:
+    """Judge the log from DFReader's index: bytes outside every message mean corruption."""
+    offs, lens, names = [], [], []
+    for t in range(256):
+        if reader.counts[t] and t in reader.formats:
+            o = np.asarray(reader.offsets[t], dtype=np.int64)
+            offs.append(o)
+            lens.append(np.full(o.size, reader.formats[t].len, dtype=np.int64))
+            names.append(np.full(o.size, t, dtype=np.int64))
+    if not offs:
+        raise FlightDataError(f"{path}: no DataFlash messages could be read")
+    o, n, ty = np.concatenate(offs), np.concatenate(lens), np.concatenate(names)
+    order = np.argsort(o, kind="stable")
+    o, n, ty = o[order], n[order], ty[order]
+    size = reader.data_len
+    notes = []
+    cut = o + n > size
+    if cut.any():
+        k = int(np.argmax(cut))
+        if k != o.size - 1:
+            raise FlightDataError(f"{path}: corrupt: a {reader.formats[int(ty[k])].name} message at byte "
+                                  f"{int(o[k])} runs past the end of the file while others follow it")
+        name = reader.formats[int(ty[k])].name
+        if name == "FMT":
+            raise FlightDataError(f"{path}: truncated inside its message definitions (FMT) at byte {size}")
+        what = (f"the last message ({name} at byte {int(o[k])}, {int(n[k])} bytes) is cut off "
+                f"{int(o[k] + n[k] - size)} bytes short at the end of the file")
+        if strict:
+            raise FlightDataError(f"{path}: truncated: {what}")
+        notes.append(f"{what}; it is ignored")
+        o, n = o[:k], n[:k]
+    if o.size == 0:
+        raise FlightDataError(f"{path}: truncated: not one complete message")
+    gaps = o[1:] - (o[:-1] + n[:-1])
+    if o[0] > 0 or (gaps != 0).any():
+        k = int(np.argmax(gaps != 0)) if (gaps != 0).any() else -1
+        at = 0 if o[0] > 0 else int(o[k] + n[k])
+        bad = int(o[0]) if o[0] > 0 else int(gaps[k])
+        raise FlightDataError(f"{path}: corrupt: {abs(bad)} bytes at byte {at} are not DataFlash messages "
+                              f"({int(np.abs(gaps).sum()) + int(o[0])} such bytes in all)")
+    end = int(o[-1] + n[-1])
+    if end < size and not cut.any():
+        with path.open("rb") as fh:
+            fh.seek(end)
+            tail = fh.read()
+        if len(tail) < len(MAGIC) and MAGIC.startswith(tail):  # cut inside the next header
+            if strict:
+                raise FlightDataError(f"{path}: truncated: the file ends inside a message header at byte {end}")
+            notes.append(f"the file ends {len(tail)} bytes into the header of a further message; ignored")
+        elif tail.strip(b"\x00") and tail.strip(b"\xff"):
+            raise FlightDataError(f"{path}: corrupt: {size - end} bytes after byte {end} are not DataFlash messages")
+        else:
+            notes.append(f"{size - end} bytes of padding after the last message")
+    return notes
+
+
+def read_dataflash(path, types=None, require=(), strict: bool = False) -> DataFlashLog:
+    """Read a binary DataFlash log through pymavlink's DFReader.
+
+    types: message types to build frames of (None = every type in the log; asking only for
+    what is needed is much faster: DFReader then skips the others by its index).
+    require: types ("IMU") or columns ("CTUN.ThO") that must be present; a missing one is a
+    FlightDataError naming the file and all that is missing. PARM is always read for `params`.
+    strict: also refuse a log whose last message is cut off (e.g. one this project wrote).
+    """
+    from pymavlink import DFReader
+
+    path = Path(path)
+    _check_start(path)
+    try:
+        with _silenced():
+            reader = DFReader.DFReader_binary(str(path))
+    except Exception as e:  # DFReader raises bare Exceptions (e.g. an unknown format character)
+        raise FlightDataError(f"{path}: DFReader cannot parse it: {e}") from None
+    try:
+        notes = _integrity(reader, path, strict)
+        present = {reader.formats[t].name for t in range(256) if reader.counts[t] and t in reader.formats}
+        wanted = set(present) if types is None else set(types) | {r.partition(".")[0] for r in require}
+        wanted.discard("FMT")
+        read = sorted((wanted | {"PARM"}) & present)
+        rows = {name: [] for name in read}
+        columns = {}
+        with _silenced():
+            while True:
+                m = reader.recv_match(type=read, strict=True)
+                if m is None:
+                    break
+                name = m.get_type()
+                cols = columns.setdefault(name, list(m.fmt.columns))
+                rows[name].append([getattr(m, c) for c in cols])
+        params = {k: _float32_value(v) for k, v in reader.params.items()}
+        units = {}
+        for t in range(256):
+            fmt = reader.formats.get(t)
+            if fmt is not None and fmt.name in columns and fmt.units is not None:
+                units[fmt.name] = dict(zip(fmt.columns, fmt.units))
+    except FlightDataError:
+        raise
+    except Exception as e:
+        raise FlightDataError(f"{path}: DFReader cannot parse it: {type(e).__name__}: {e}") from None
+    finally:
+        with contextlib.suppress(Exception):
+            reader.close()
+    messages = {}
+    for name, r in rows.items():
+        if name not in wanted or not r:
+            continue
+        frame = pd.DataFrame.from_records(r, columns=columns[name])
+        if TIME_COLUMN in frame.columns:
+            frame.insert(0, "t_s", frame[TIME_COLUMN].to_numpy(dtype=np.float64) * 1e-6)
+        messages[name] = frame
+    log = DataFlashLog(path=path, messages=messages, params=params, units=units, notes=tuple(notes))
+    missing = []
+    for req in require:
+        type_, _, col = req.partition(".")
+        if not log.has(type_):
+            missing.append(f"no {type_} messages")
+        elif col and col not in log.messages[type_].columns:
+            missing.append(f"no {type_}.{col} column")
+    if missing:
+        raise FlightDataError(f"{path}: " + ", ".join(dict.fromkeys(missing)))
+    return log
+
+
+# ---------------------------------------------------------------------------------------------
+# ArduPilot parameters -> SimParams
+
+
+@dataclasses.dataclass(frozen=True)
+class ApParam:
+    """One ArduPilot parameter: model leaf = value * scale (units of ArduPilot's parameter docs)."""
+    name: str
+    dotted: str | None      # SimParams leaf; None = the model does not represent it
+    scale: float = 1.0
+    unit: str = "-"         # ArduPilot's unit of the value in the log
+    # For a roll (or second) parameter that shares one model leaf: the parameter that is used.
+    same_as: str | None = None
+    # 0 means "disabled / no limit" in ArduPilot, which the model's leaf cannot express.
+    zero_off: bool = False
+    # For unrepresented parameters: the value the model behaves as (a different log value is
+    # noted; None = always noted), and why it is not represented.
+    implied: float | None = None
+    note: str = ""
+
+
+_CDEG = math.radians(0.01)   # centidegrees -> rad
+_CM = 0.01                   # cm -> m
+
+AP_TABLE = (
+    # Attitude controller (AC_AttitudeControl; roll and pitch share one set of gains in the model).
+    ApParam("ATC_INPUT_TC", "flight.input_tc_s", 1.0, "s"),
+    ApParam("ATC_ANG_PIT_P", "flight.ang_p", 1.0, "1/s"),
+    ApParam("ATC_ANG_RLL_P", "flight.ang_p", 1.0, "1/s", same_as="ATC_ANG_PIT_P"),
+    ApParam("ATC_ANG_YAW_P", "flight.ang_yaw_p", 1.0, "1/s"),
+    ApParam("ATC_ACCEL_P_MAX", "flight.accel_rp_max_rad_s2", _CDEG, "cdeg/s/s", zero_off=True),
+    ApParam("ATC_ACCEL_R_MAX", "flight.accel_rp_max_rad_s2", _CDEG, "cdeg/s/s", same_as="ATC_ACCEL_P_MAX",
+            zero_off=True),
+    ApParam("ATC_ACCEL_Y_MAX", "flight.accel_y_max_rad_s2", _CDEG, "cdeg/s/s", zero_off=True),
+    ApParam("ATC_RAT_PIT_P", "flight.rate_rp_p", 1.0, "-"),
+    ApParam("ATC_RAT_PIT_I", "flight.rate_rp_i", 1.0, "-"),
+    ApParam("ATC_RAT_PIT_D", "flight.rate_rp_d", 1.0, "-"),
+    ApParam("ATC_RAT_PIT_IMAX", "flight.rate_rp_imax", 1.0, "-"),
+    # One first-order filter stands for the target (FLTT) and the derivative (FLTD) filter.
+    ApParam("ATC_RAT_PIT_FLTD", "flight.rate_filt_hz", 1.0, "Hz"),
+    ApParam("ATC_RAT_PIT_FLTT", "flight.rate_filt_hz", 1.0, "Hz", same_as="ATC_RAT_PIT_FLTD"),
+    ApParam("ATC_RAT_RLL_P", "flight.rate_rp_p", 1.0, "-", same_as="ATC_RAT_PIT_P"),
+    ApParam("ATC_RAT_RLL_I", "flight.rate_rp_i", 1.0, "-", same_as="ATC_RAT_PIT_I"),
+    ApParam("ATC_RAT_RLL_D", "flight.rate_rp_d", 1.0, "-", same_as="ATC_RAT_PIT_D"),
+    ApParam("ATC_RAT_RLL_IMAX", "flight.rate_rp_imax", 1.0, "-", same_as="ATC_RAT_PIT_IMAX"),
+    ApParam("ATC_RAT_RLL_FLTD", "flight.rate_filt_hz", 1.0, "Hz", same_as="ATC_RAT_PIT_FLTD"),
+    ApParam("ATC_RAT_RLL_FLTT", "flight.rate_filt_hz", 1.0, "Hz", same_as="ATC_RAT_PIT_FLTD"),
+    ApParam("ATC_RAT_YAW_P", "flight.rate_yaw_p", 1.0, "-"),
+    ApParam("ATC_RAT_YAW_I", "flight.rate_yaw_i", 1.0, "-"),
+    ApParam("ATC_RAT_YAW_FLTE", "flight.rate_yaw_filt_hz", 1.0, "Hz"),
+    ApParam("ATC_RAT_YAW_FLTT", "flight.rate_filt_hz", 1.0, "Hz", same_as="ATC_RAT_PIT_FLTD"),
+    ApParam("ATC_RAT_YAW_IMAX", "flight.rate_rp_imax", 1.0, "-", same_as="ATC_RAT_PIT_IMAX"),
+    ApParam("ATC_RAT_YAW_D", None, implied=0.0, note="the model's yaw rate loop is PI"),
+    ApParam("ATC_RAT_PIT_FLTE", None, unit="Hz", implied=0.0, note="no rate error filter on roll/pitch in the model"),
+    ApParam("ATC_RAT_RLL_FLTE", None, unit="Hz", implied=0.0, note="no rate error filter on roll/pitch in the model"),
+    ApParam("ATC_RAT_PIT_FF", None, implied=0.0, note="no rate feed-forward gain in the model"),
+    ApParam("ATC_RAT_RLL_FF", None, implied=0.0, note="no rate feed-forward gain in the model"),
+    ApParam("ATC_RAT_PIT_SMAX", None, implied=0.0, note="no slew-rate limit in the model"),
+    ApParam("ATC_RAT_RLL_SMAX", None, implied=0.0, note="no slew-rate limit in the model"),
+    ApParam("ATC_RATE_FF_ENAB", None, implied=1.0, note="the model always feeds the shaped rate forward"),
+    ApParam("ATC_RATE_P_MAX", None, unit="deg/s", implied=0.0, note="no body-rate limit in the model"),
+    ApParam("ATC_RATE_R_MAX", None, unit="deg/s", implied=0.0, note="no body-rate limit in the model"),
+    ApParam("ATC_ANGLE_BOOST", None, implied=1.0, note="the model always applies the angle boost"),
+    ApParam("ANGLE_MAX", "flight.angle_max_rad", _CDEG, "cdeg"),
+    # Position controller (AC_PosControl; @Units from its parameter docs).
+    ApParam("PSC_ANGLE_MAX", None, unit="deg", implied=0.0,
+            note="0 = ANGLE_MAX; a non-zero lean limit of the position controller is not modelled"),
+    ApParam("PSC_POSXY_P", "flight.pos_p", 1.0, "1/s"),
+    ApParam("PSC_VELXY_P", "flight.vel_p", 1.0, "1/s"),
+    ApParam("PSC_VELXY_I", "flight.vel_i", 1.0, "1/s^2"),
+    ApParam("PSC_VELXY_D", "flight.vel_d", 1.0, "-"),
+    ApParam("PSC_VELXY_IMAX", "flight.vel_imax_m_s2", _CM, "cm/s/s"),
+    ApParam("PSC_VELXY_FLTE", "flight.vel_filt_e_hz", 1.0, "Hz"),
+    ApParam("PSC_VELXY_FLTD", "flight.vel_filt_d_hz", 1.0, "Hz"),
+    ApParam("PSC_VELXY_FF", None, implied=0.0, note="no velocity feed-forward gain in the model"),
+    ApParam("PSC_JERK_XY", "flight.shape_jerk_xy_m_s3", 1.0, "m/s/s/s"),
+    ApParam("WPNAV_ACCEL", "flight.shape_accel_xy_m_s2", _CM, "cm/s/s"),
+    ApParam("WPNAV_SPEED", "flight.shape_vel_xy_m_s", _CM, "cm/s"),
+    ApParam("LOIT_ACC_MAX", None, unit="cm/s/s",
+            note="LOITER shapes the pilot's sticks with LOIT_*; the model shapes a position target with WPNAV_*"),
+    ApParam("LOIT_SPEED", None, unit="cm/s",
+            note="LOITER shapes the pilot's sticks with LOIT_*; the model shapes a position target with WPNAV_*"),
+    ApParam("PSC_POSZ_P", "flight.posz_p", 1.0, "1/s"),
+    ApParam("PSC_VELZ_P", "flight.velz_p", 1.0, "1/s"),
+    ApParam("PSC_VELZ_I", None, implied=0.0, note="the model's vertical velocity loop is P only"),
+    ApParam("PSC_VELZ_D", None, implied=0.0, note="the model's vertical velocity loop is P only"),
+    ApParam("PSC_ACCZ_P", "flight.accz_p", 1.0, "-"),
+    ApParam("PSC_ACCZ_I", "flight.accz_i", 1.0, "-"),
+    ApParam("PSC_ACCZ_IMAX", "flight.accz_imax", 1.0, "d%"),
+    ApParam("PSC_ACCZ_FLTE", "flight.accz_filt_hz", 1.0, "Hz"),
+    ApParam("PSC_ACCZ_D", None, implied=0.0, note="the model's vertical accel loop is PI"),
+    ApParam("PILOT_ACCEL_Z", None, unit="cm/s/s", implied=250.0, note="fixed at 250 in flight.py"),
+    ApParam("PILOT_SPEED_UP", None, unit="cm/s", implied=250.0, note="fixed at 250 in flight.py"),
+    ApParam("SCHED_LOOP_RATE", None, unit="Hz", implied=400.0, note="the model's flight stack runs at 400 Hz"),
+    # Motors (AP_MotorsMulticopter).
+    ApParam("MOT_THST_EXPO", "flight.thst_expo", 1.0, "-"),
+    ApParam("MOT_SPIN_MIN", "flight.spin_min", 1.0, "-"),
+    ApParam("MOT_SPIN_MAX", "flight.spin_max", 1.0, "-"),
+    ApParam("MOT_THST_HOVER", None,
+            note="the model's hover throttle follows from its rotor thrust (airframe.rotor_thrust_max_n), "
+                 "taken as learned"),
+    ApParam("MOT_HOVER_LEARN", None, implied=2.0,
+            note="the model takes the hover throttle as learned; 0 flies the altitude loop's feed-forward "
+                 "on MOT_THST_HOVER as set, leaving the rest to PSC_ACCZ_I"),
+    # Sensors (AP_InertialSensor).
+    ApParam("INS_ACCEL_FILTER", "sensors.accel_filt_hz", 1.0, "Hz"),
+    ApParam("INS_GYRO_FILTER", "sensors.gyro_filt_hz", 1.0, "Hz"),
+    ApParam("INS_HNTCH_ENABLE", None, implied=0.0, note="no harmonic notch in the model"),
+    ApParam("INS_HNTC2_ENABLE", None, implied=0.0, note="no harmonic notch in the model"),
+    # The authors' older observer (an RLS on a fixed frequency, KeitaTK/Ardupilot-UmemotoLab, 2025),
+    # not the paper's EKF that this model runs: reported, not mapped.
+    ApParam("OBS_CORR_GAIN", None, note="gain of the authors' older RLS observer, not the EKF damper's k_c"),
+    ApParam("OBS_DIST_FREQ", None, unit="Hz",
+            note="the older RLS observer's fixed frequency; the EKF estimates it (observer.w_init_rad_s is its start)"),
+    ApParam("OBS_RLS_LAMBDA", None, note="forgetting factor of the older RLS observer; no EKF counterpart"),
+    ApParam("OBS_RLS_COV_INIT", None, note="initial covariance of the older RLS observer; no EKF counterpart"),
+    ApParam("OBS_FILT_CUTOFF", None, unit="Hz", note="input filter of the older RLS observer; no EKF counterpart"),
+    ApParam("OBS_PRED_TIME", None, unit="s", note="look-ahead of the older RLS observer (the EKF's is damper.pred_time_s)"),
+)
+AP_PARAMS = {p.name: p for p in AP_TABLE}
+# Prefixes whose unlisted parameters are named in the notes (the flight-control families);
+# the rest (calibration, I/O, failsafes, logging, ...) are counted in one line.
+NAMED_PREFIXES = ("ATC_", "PSC_", "MOT_", "OBS_", "WPNAV_", "LOIT_")
+
+
+def _in_range(value: float, meta: dict) -> str:
+    """'' if inside the leaf's documented range, else why not."""
+    lo, hi = meta.get("lo"), meta.get("hi")
+    unit = meta.get("unit", "")
+    if not math.isfinite(value):
+        return "not a finite number"
+    if lo is not None and (value <= lo if meta.get("lo_open") else value < lo):
+        return f"below the model's range ({'>' if meta.get('lo_open') else '>='} {lo:g} {unit})"
+    if hi is not None and value > hi:
+        return f"above the model's range (<= {hi:g} {unit})"
+    return ""
+
+
+def sim_settings(params: dict, where: str) -> tuple[dict, list]:
+    """A log's PARM set -> ({dotted SimParams name: value}, notes).
+
+    Every mapped value is converted to the model's unit and checked against the leaf's range;
+    one note line (name, value, why) per value that is out of range, unknown to the model, a roll
+    gain that differs from the pitch gain the model uses, or an unrepresented parameter whose
+    value differs from what the model assumes. The settings pass `params.with_values`.
+    """
+    from swingjax import params as P
+
+    settings, notes, by_leaf = {}, [], {}
+    for p in AP_TABLE:
+        if p.name not in params:
+            continue
+        v = float(params[p.name])
+        shown = f"{p.name} = {v:g}" + ("" if p.unit == "-" else f" {p.unit}")
+        if p.dotted is None:
+            if p.implied is None or v != p.implied:
+                assumes = "" if p.implied is None else f" (the model behaves as {p.implied:g})"
+                notes.append(f"{shown}: not represented in the model{assumes}: {p.note}")
+            continue
+        if p.same_as is not None:
+            ref = params.get(p.same_as)
+            if ref is not None and float(ref) != v:
+                notes.append(f"{shown}: differs from {p.same_as} = {float(ref):g}; the model has one value "
+                             f"({p.dotted}) and uses {p.same_as}'s")
+            if ref is not None:
+                continue
+        if p.zero_off and v == 0.0:
+            notes.append(f"{shown}: 0 disables the limit in ArduPilot, which {p.dotted} cannot express; "
+                         f"kept the model's value")
+            continue
+        group, _, leaf = p.dotted.partition(".")
+        meta = P.field_meta(group, leaf)
+        value = v * p.scale
+        why = _in_range(value, meta)
+        if why:
+            notes.append(f"{shown}: {p.dotted} = {value:g} {meta.get('unit', '')} is {why}; kept the model's value")
+            continue
+        if p.dotted in by_leaf:  # a second name for a leaf already set (no same_as link): keep the first
+            continue
+        by_leaf[p.dotted] = p.name
+        settings[p.dotted] = value
+    # Cross-leaf constraints of params.validate (spin_min < spin_max, w_min < w_max).
+    if "flight.spin_min" in settings or "flight.spin_max" in settings:
+        d = P.SimParams().flight
+        lo, hi = settings.get("flight.spin_min", d.spin_min), settings.get("flight.spin_max", d.spin_max)
+        if lo >= hi:
+            notes.append(f"MOT_SPIN_MIN/MAX: spin_min {lo:g} >= spin_max {hi:g}; kept the model's values")
+            settings.pop("flight.spin_min", None)
+            settings.pop("flight.spin_max", None)
+    groups: dict = {}
+    others = 0
+    for name in sorted(params):
+        if name in AP_PARAMS:
+            continue
+        prefix = next((pre for pre in NAMED_PREFIXES if name.startswith(pre)), None)
+        if prefix is None:
+            others += 1
+        else:
+            groups.setdefault(prefix, []).append(name)
+    for prefix, names in groups.items():
+        notes.append(f"{prefix}*: {len(names)} further parameters have no counterpart in the model: {', '.join(names)}")
+    if others:
+        notes.append(f"{others} other parameters (calibration, I/O, failsafes, EKF3, logging, ...) have no "
+                     f"counterpart in the model and are not listed")
+    P.with_values(P.SimParams(), settings, where=where)  # the contract: these settings are valid
+    return settings, notes
