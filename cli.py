@@ -442,6 +442,57 @@ def bench(
         typer.echo(B.format_report(result))
 
 
+@app.command()
+def replay(
+    log: Path = typer.Argument(..., help="an ArduPilot DataFlash log (.BIN)"),
+    set_: list[str] = typer.Option([], "--set", help="observer setting NAME=VALUE (q_w, r_meas, observer.q_d, "
+                                   "or a sweep name: qw, rmeas, w_init [Hz], ...); default the authors' values"),
+    every: float = typer.Option(5.0, help="step of the printed frequency table [s]"),
+    plot: Optional[Path] = typer.Option(None, help="write the frequency and force traces to this .png"),
+    force: bool = typer.Option(False, help="overwrite an existing --plot file"),
+    as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
+):
+    """Run this project's observer on a flight log's own accelerometer (at the log's IMU rate);
+    print its frequency over time beside the FFT peak of the measured force, and its convergence."""
+    from swingjax import params as P
+    from swingjax.flightdata import FlightDataError
+
+    _check_out(plot, force, "--plot")
+    if plot is not None and plot.suffix != ".png":
+        fail(f"--plot {plot}: expected a .png file name")
+    if not (math.isfinite(every) and every > 0.0):
+        fail(f"--every {every:g} s must be > 0")
+    try:
+        from swingjax.flightdata import replay as R
+        settings = R.observer_settings(set_)
+        out = R.replay_file(log, settings, every_s=every)
+    except (FlightDataError, P.ParamError) as e:
+        fail(str(e))
+    figs = out["figures"]
+    if plot is not None:
+        from swingjax import plots
+        plots.replay(out["traces"], figs, plot)
+    if as_json:
+        typer.echo(json.dumps(_finite(figs)))
+    else:
+        for note in figs.get("notes", []):
+            typer.echo(f"note: {note}", err=True)
+        typer.echo(R.format_replay(figs))
+        if plot is not None:
+            typer.echo(f"wrote {plot}")
+
+
+def _finite(v):
+    """JSON has no NaN: None instead, recursively."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
 @app.callback()
 def _root() -> None:
     """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""

@@ -166,3 +166,38 @@ def paths_ne(runs: list, path: Path) -> None:
         ax.set_aspect("equal", adjustable="datalim")
         ax.legend(fontsize=8)
     _save(fig, path)
+
+
+def replay(traces: dict, figs: dict, path: Path) -> None:
+    """Observer replay on a flight log: estimated frequency against the FFT peak, and the
+    measured force with the estimate (traces and figures of flightdata.replay.replay)."""
+    t = traces["t_s"] - (figs.get("takeoff_s") or traces["t_s"][0])
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for k, axis in enumerate(("x", "y")):
+        ax[0].plot(t, traces["freq_hz"][:, k], color=f"C{k}", lw=1, label=f"observer frequency, body {axis}")
+    for k, a in enumerate(figs.get("axes", [])):
+        f0 = a["fft_peak_hz"]
+        if np.isfinite(f0):
+            ax[0].axhline(f0, color=f"C{k}", ls="--", lw=0.8, label=f"FFT peak {a['axis']} {f0:.3f} Hz")
+            ax[0].axhspan(0.95 * f0, 1.05 * f0, color=f"C{k}", alpha=0.07)
+    w = figs.get("window")
+    if w is not None:
+        t0 = figs.get("takeoff_s") or traces["t_s"][0]
+        for a in ax:
+            a.axvspan(w[0] - t0, w[1] - t0, color="gray", alpha=0.08)
+    ax[0].set_ylabel("Hz")
+    ax[0].set_title(f"{Path(figs['file']).name}: observer at {figs['rate_hz']:.1f} Hz (shaded: swing window)",
+                    fontsize=9)
+    ax[0].legend(loc="upper right", fontsize=7)
+    for k, axis in enumerate(("x", "y")):
+        ax[1].plot(t, traces["force_n"][:, k], color=f"C{k}", lw=0.5, alpha=0.5, label=f"measured m_Q f_{axis}")
+        ax[1].plot(t, traces["force_est_n"][:, k], color=f"C{k}", lw=1.2, label=f"estimate d + c, {axis}")
+    if w is not None:  # scale to the swing window, not to the touch-down spikes
+        inside = (traces["t_s"] >= w[0]) & (traces["t_s"] <= w[1])
+        if inside.any():
+            top = 1.2 * float(np.max(np.abs(traces["force_n"][inside])))
+            ax[1].set_ylim(-top, top)
+    ax[1].set_ylabel("N")
+    ax[1].set_xlabel("time from take-off [s]")
+    ax[1].legend(loc="upper right", fontsize=7)
+    _save(fig, path)

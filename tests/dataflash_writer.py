@@ -52,6 +52,7 @@ ARDUCOPTER = {
     "PARM": ("QNff", ("TimeUS", "Name", "Value", "Default")),
     "MODE": ("QMBB", ("TimeUS", "Mode", "ModeNum", "Rsn")),
     "MSG": ("QZ", ("TimeUS", "Message")),
+    "ARM": ("QBIBB", ("TimeUS", "ArmState", "ArmChecks", "Forced", "Method")),
     "IMU": ("QBffffffIIfBBHH", ("TimeUS", "I", "GyrX", "GyrY", "GyrZ", "AccX", "AccY", "AccZ",
                                 "EG", "EA", "T", "GH", "AH", "GHz", "AHz")),
     "ATT": ("QffffffB", ("TimeUS", "DesRoll", "Roll", "DesPitch", "Pitch", "DesYaw", "Yaw", "AEKF")),
@@ -75,7 +76,7 @@ def _pack(fmt: MessageFormat, values) -> bytes:
     out = []
     for c, v in zip(fmt.format, values):
         if c in "nNZ":
-            out.append(v.encode("ascii") if isinstance(v, str) else bytes(v))
+            out.append(v.encode("utf-8") if isinstance(v, str) else bytes(v))  # ArduPilot logs UTF-8 (e.g. "ω")
         elif c in _SCALE:
             out.append(int(round(v * _SCALE[c])))
         elif c in "fdg":
@@ -111,3 +112,36 @@ def write_log(path: Path, fmts: dict, records) -> Path:
 def parm_records(params: dict, time_us: int = 0):
     """PARM records for {name: value} (Default = NaN, as ArduPilot logs a parameter without one)."""
     return [("PARM", (time_us, name, float(value), float("nan"))) for name, value in params.items()]
+
+
+# Records of the messages this project reads, from arrays (times in s, ArduPilot's units).
+
+def time_us(t_s) -> list:
+    return [int(round(t * 1e6)) for t in t_s]
+
+
+def imu_records(t_s, acc_frd, gyro_frd=None, instance: int = 0):
+    """IMU rows: specific force (n, 3) [m/s^2] and gyro (n, 3) [rad/s], body FRD."""
+    gyro_frd = [(0.0, 0.0, 0.0)] * len(t_s) if gyro_frd is None else gyro_frd
+    return [("IMU", (us, instance, *g, *a, 0, 0, 40.0, 1, 1, 1000, 1000))
+            for us, a, g in zip(time_us(t_s), acc_frd, gyro_frd)]
+
+
+def att_records(t_s, des_roll_deg, roll_deg, des_pitch_deg, pitch_deg):
+    return [("ATT", (us, dr, r, dp, p, 0.0, 0.0, 0))
+            for us, dr, r, dp, p in zip(time_us(t_s), des_roll_deg, roll_deg, des_pitch_deg, pitch_deg)]
+
+
+def ctun_records(t_s, throttle_out, alt_m, alt_target_m):
+    return [("CTUN", (us, u, 1.0, u, 0.35, dalt, alt, alt, 0.0, 0.0, alt, 0, 0))
+            for us, u, alt, dalt in zip(time_us(t_s), throttle_out, alt_m, alt_target_m)]
+
+
+def msg_records(t_s, texts):
+    return [("MSG", (us, text)) for us, text in zip(time_us(t_s), texts)]
+
+
+def by_time(*record_lists):
+    """Merge record lists into one, ordered by TimeUS (the first field), as a logger writes them."""
+    merged = [r for records in record_lists for r in records]
+    return sorted(merged, key=lambda r: r[1][0])

@@ -134,6 +134,8 @@ def _integrity(reader, path: Path, strict: bool) -> list[str]:
             lens.append(np.full(o.size, reader.formats[t].len, dtype=np.int64))
             names.append(np.full(o.size, t, dtype=np.int64))
     if not offs:
+        if reader.data_len < reader.formats[0x80].len:
+            raise FlightDataError(f"{path}: truncated inside its message definitions (FMT) at byte {reader.data_len}")
         raise FlightDataError(f"{path}: no DataFlash messages could be read")
     o, n, ty = np.concatenate(offs), np.concatenate(lens), np.concatenate(names)
     order = np.argsort(o, kind="stable")
