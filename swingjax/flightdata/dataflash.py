@@ -31,7 +31,7 @@ from swingjax.flightdata import FlightDataError
 # Every binary DataFlash log starts with the FMT message that defines FMT (type 128):
 # header bytes 0xA3 0x95, then the type id (pymavlink DFReader_binary HEAD1, HEAD2, 0x80).
 MAGIC = b"\xa3\x95\x80"
-# Per-type frames are built from these DFReader message attributes.
+# The time stamp of every modern (ArduPilot >= 3.3) message, in microseconds since boot; t_s is it in s.
 TIME_COLUMN = "TimeUS"
 
 

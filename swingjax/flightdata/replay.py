@@ -6,14 +6,15 @@ horizontal components m_Q f_IMU,x/y are the measurement. The log has the acceler
 its logging rate (IMU ~25 Hz per instance, ATT/CTUN 10 Hz), so the observer runs at that rate:
 IMU instance 0 is interpolated linearly onto a uniform grid at its median interval and
 observer.dt_s is set to it. What that costs against the fork's 100 Hz update:
-  * the accelerometer (INS_ACCEL_FILTER, 20 Hz) is sampled at 25 Hz: vibration between 12.5 and
-    ~40 Hz, which the 2-pole 20 Hz filter hardly attenuates, aliases into 0-12.5 Hz; at 100 Hz
-    only what passes above 50 Hz does. Nyquist (12.5 Hz) is far above any swing (0.3-1 Hz);
-  * the discretisation stays valid: omega dt <= 0.14 rad at the clamp's 0.91 Hz, where the
-    symplectic-Euler oscillator's frequency error is (omega dt)^2 / 24 < 0.1 %;
-  * the fork adds Q per step, not per second, and takes one measurement per step: at 25 Hz the
-    filter gets 4x less process noise and 4x fewer measurements per second, so with the same
-    Q and R it adapts more slowly than onboard (scale q_* by 100 Hz / rate to compensate).
+  * the accelerometer (INS_ACCEL_FILTER, a 2-pole 20 Hz low-pass: -3 dB at 20 Hz, -12 dB at
+    40 Hz) is sampled at 25 Hz, so vibration between 12.5 and ~40 Hz aliases into 0-12.5 Hz
+    with little attenuation; at 100 Hz only what passes above 50 Hz does. Nyquist (12.5 Hz) is
+    far above any swing (0.3-1 Hz);
+  * the discretisation stays valid: omega dt <= 0.23 rad at the clamp's 0.91 Hz, where the
+    symplectic-Euler oscillator's frequency error is (omega dt)^2 / 24 < 0.3 %;
+  * the fork adds Q and takes one measurement per step: at 25 Hz the filter gets 4x less
+    process noise and 4x fewer measurements per second than onboard (the per-second
+    equivalent of the fork's tuning is q_* x 4, r_meas / 4, through --set).
 The swing window is the longest airborne hover segment (logfigures.hover_segments); the
 reference is the FFT peak (metrics.fft_peak_hz) of the measured force there, and convergence is
 metrics.convergence_time (within 5 % for 2 s) counted from take-off; the observer itself runs
@@ -23,7 +24,6 @@ from the first sample of the log, as onboard.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import re
 
@@ -245,7 +245,9 @@ def format_replay(fig: dict) -> str:
                  f"{fig['takeoff_s']:.1f} s; times below count from take-off")
     for ax in fig["axes"]:
         clamp = "" if ax["peak_in_clamp"] else " (outside the observer's clamp)"
-        conv = (f"converges after {ax['convergence_s']:.1f} s" if ax["converged"] else "does not converge") + \
+        conv = ("does not converge" if not ax["converged"] else
+                "is within 5 % from take-off on (W_INIT)" if ax["convergence_s"] == 0.0 else
+                f"converges after {ax['convergence_s']:.1f} s") + \
             ("" if not math.isfinite(ax["stays_from_s"]) else f", stays from {ax['stays_from_s']:.1f} s")
         lines.append(f"  {ax['axis']}: FFT peak {ax['fft_peak_hz']:.3f} Hz{clamp}, 0.3-1 Hz force {ax['band_rms_n']:.3f} N RMS; "
                      f"estimate {conv}; last {FINAL_S:g} s {ax['final_hz']:.3f} Hz ({ax['final_err_pct']:+.1f} %), "
