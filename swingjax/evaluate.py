@@ -120,25 +120,19 @@ def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s
                           the vehicle's motion supplies (> 0 damps, < 0 pumps);
       pivot_work_per_cycle  the pivot's work per swing period, as a fraction of the mean energy.
     Positions are truth at 100 Hz; derivatives are central differences (the swing is < 2 Hz).
+    The computation is `metrics.pivot_energy`, the one the flight records' episodes use.
     """
     n = rollout.n_ticks(duration_s)
     n_win = min(rollout.n_ticks(window_s), n)
     sc = params.scenario
-    m = params.payload.mass_kg
     L = params.payload.cable_length_m + params.airframe.hook_below_cg_m
-    veh, pay = trace["vehicle_ned"], trace["payload_ned"]
-    r = pay - veh
-    r_dot = (r[2:] - r[:-2]) / (2.0 * DT)
-    a_piv = (veh[2:] - 2.0 * veh[1:-1] + veh[:-2]) / DT ** 2
-    power = -m * jnp.sum(a_piv * r_dot, axis=-1)
-    energy = 0.5 * m * jnp.sum(r_dot ** 2, axis=-1) + m * GRAVITY * (L - r[1:-1, 2])
     start = jnp.clip(jnp.round(sc.control_on_s / DT).astype(jnp.int32), 1, n - n_win)
-    idx = jnp.arange(n - 2) + 1          # time index of the central differences
-    w = ((idx >= start) & (idx < start + n_win - 1)).astype(power.dtype)
-    sum_p = jnp.sum(w * power)
-    sum_e = jnp.maximum(jnp.sum(w * energy), 1e-12)
+    idx = jnp.arange(n)
+    window = (idx >= start) & (idx < start + n_win - 1)
+    e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT, L, window,
+                             down=(0.0, 0.0, 1.0), half_width=1, gravity_m_s2=GRAVITY)
     freq = pendulum_freq_hz(L)
     return {
-        "pivot_damping_1_s": -sum_p / (2.0 * sum_e),
-        "pivot_work_per_cycle": sum_p / sum_e / freq,
+        "pivot_damping_1_s": e["pivot_damping_1_s"],
+        "pivot_work_per_cycle": -2.0 * e["pivot_damping_1_s"] / freq,
     }

@@ -34,6 +34,7 @@ __all__ = [
     "final_freq_error",
     "rms_max",
     "relative_displacement",
+    "pivot_energy",
 ]
 
 _F32 = jnp.float32
@@ -393,3 +394,101 @@ def relative_displacement(vehicle_pos, payload_pos):
     """
     d = (jnp.asarray(vehicle_pos, _F32)[..., :2] - jnp.asarray(payload_pos, _F32)[..., :2])
     return dict(dx_m=d[..., 0], dy_m=d[..., 1], norm_m=jnp.sqrt(jnp.sum(d * d, axis=-1)))
+
+
+# ----------------------------------------------------------------------------------------------
+# Swing energy in the pivot frame (how the vehicle's own motion feeds or drains the swing)
+# ----------------------------------------------------------------------------------------------
+
+STANDARD_GRAVITY_M_S2 = 9.80665  # CGPM 1901
+
+
+def derivative_weights(half_width: int) -> tuple[np.ndarray, np.ndarray]:
+    """Savitzky-Golay weights of the first and second derivative at the centre of 2m+1 samples.
+
+    A least-squares polynomial through samples -m..m, of degree 2 for m = 1 (plain central
+    differences, (x[+1] - x[-1]) / 2 and x[+1] - 2 x[0] + x[-1]) and 3 for m >= 2 (a smoothing
+    differentiator: exact for cubics, gain 1 - O((w m)^4) on the first and 1 - O((w m)^2) on the
+    second derivative at w rad/sample, and white noise averaged over the 2m+1 samples).
+    Returns (d1, d2) per sample and per sample^2; divide by dt and dt^2.
+    """
+    if half_width < 1:
+        raise ValueError(f"derivative_weights: half_width must be >= 1, got {half_width}")
+    k = np.arange(-half_width, half_width + 1, dtype=np.float64)
+    order = 2 if half_width == 1 else 3
+    fit = np.linalg.pinv(np.vander(k, order + 1, increasing=True))
+    return fit[1], 2.0 * fit[2]
+
+
+def _apply_weights(x, weights, m: int):
+    # sum_j w_j x[k + j] for k = m .. n-m-1 (static slices; no wrap-around).
+    n = x.shape[0]
+    return sum(float(c) * x[j:n - 2 * m + j] for j, c in enumerate(weights))
+
+
+@partial(jax.jit, static_argnames=("half_width",))
+def pivot_energy(vehicle, payload, dt, length_m, window, valid=None, down=(0.0, 0.0, 1.0),
+                 half_width: int = 1, gravity_m_s2=STANDARD_GRAVITY_M_S2):
+    """Swing energy in the pivot (vehicle) frame and the power the pivot's motion puts into it.
+
+    Static: `half_width`. `vehicle`, `payload`: (n, 3) positions [m] in any right-handed frame,
+    `down` the unit vector of gravity in it ((0, 0, 1) NED, (0, -1, 0) for the Y-up MoCap
+    axes). `length_m`: the distance from the vehicle point to the payload at rest (the
+    potential is zero there). `window` (n,) bool: the samples to sum over; `valid` (n,) bool,
+    optional: measured samples (a derivative whose 2m+1 stencil touches an invalid one is left
+    out). Per unit payload mass (the mass cancels in every figure below), with r = payload -
+    vehicle: E = 1/2 |r'|^2 + g (L - r . down), and the pivot's pseudo-force power
+    P = -a_pivot . r' (the taut cable does no work in that frame; drag and the cable's
+    stretch are the rest of dE/dt). Derivatives are Savitzky-Golay (`derivative_weights`):
+    `half_width` 1 = central differences (the simulator's 100 Hz truth); a 50 Hz MoCap trace
+    needs a wider stencil before the second derivative (m = 5: +-0.1 s).
+
+    Returns dict of float32 scalars:
+      pivot_damping_1_s   -sum(P) / (2 sum(E)): the part of the amplitude's decay rate 1/tau
+                          the pivot supplies (> 0 damps, < 0 pumps);
+      energy_damping_1_s  -sum(dE/dt) / (2 sum(E)): the amplitude decay rate the energy itself
+                          shows over the window (same weighting);
+      pivot_share         sum(P) / sum(dE/dt): the pivot's part of the energy change (1: all of
+                          the decay is the pivot's; 0: none; < 0: the pivot pumps while the
+                          swing still decays); NaN where the energy does not change;
+      energy_j_kg, power_w_kg  window means of E and P; n (samples summed).
+    """
+    m = half_width
+    veh = jnp.asarray(vehicle, _F32)
+    pay = jnp.asarray(payload, _F32)
+    n = veh.shape[0]
+    if n <= 2 * m + 2:
+        raise ValueError(f"pivot_energy: {n} samples are too few for half_width {m}")
+    ok = jnp.ones(n, bool) if valid is None else jnp.asarray(valid, bool)
+    veh = jnp.where(ok[:, None], veh, 0.0)
+    pay = jnp.where(ok[:, None], pay, 0.0)
+    dt = jnp.asarray(dt, _F32)
+    d1, d2 = derivative_weights(m)
+    r = pay - veh
+    r_dot = _apply_weights(r, d1, m) / dt
+    a_piv = _apply_weights(veh, d2, m) / dt ** 2
+    g_dir = jnp.asarray(down, _F32)
+    power = -jnp.sum(a_piv * r_dot, axis=-1)
+    energy = 0.5 * jnp.sum(r_dot ** 2, axis=-1) + gravity_m_s2 * (length_m - r[m:n - m] @ g_dir)
+    # Stencil check by a running count of invalid samples: k is usable if none lies in k-m..k+m.
+    bad = jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum((~ok).astype(jnp.int32))])
+    stencil_ok = (bad[2 * m + 1:] - bad[:n - 2 * m]) == 0
+    w = stencil_ok & jnp.asarray(window, bool)[m:n - m]
+    # dE/dt by central differences of E, where both neighbours are usable.
+    de = (energy[2:] - energy[:-2]) / (2.0 * dt)
+    w_de = w[1:-1] & w[2:] & w[:-2]
+    sum_p = jnp.sum(jnp.where(w, power, 0.0))
+    sum_e = jnp.maximum(jnp.sum(jnp.where(w, energy, 0.0)), 1e-12)
+    sum_p_de = jnp.sum(jnp.where(w_de, power[1:-1], 0.0))
+    sum_de = jnp.sum(jnp.where(w_de, de, 0.0))
+    sum_e_de = jnp.maximum(jnp.sum(jnp.where(w_de, energy[1:-1], 0.0)), 1e-12)
+    count = jnp.sum(w)
+    return dict(
+        pivot_damping_1_s=(-sum_p / (2.0 * sum_e)).astype(_F32),
+        energy_damping_1_s=(-sum_de / (2.0 * sum_e_de)).astype(_F32),
+        pivot_share=jnp.where(sum_de != 0, sum_p_de / jnp.where(sum_de != 0, sum_de, 1.0),
+                              jnp.nan).astype(_F32),
+        energy_j_kg=(sum_e / jnp.maximum(count, 1)).astype(_F32),
+        power_w_kg=(sum_p / jnp.maximum(count, 1)).astype(_F32),
+        n=count.astype(jnp.int32),
+    )
