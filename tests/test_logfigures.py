@@ -99,3 +99,23 @@ def test_hover_segments_of_a_simulated_trace_without_ground():
     t = np.arange(0.0, 30.0, 0.01)
     segs = LF.hover_segments(t, 0.35 + 0 * t, 1.0 + 0 * t, 1.0 + 0 * t)
     assert segs == [(pytest.approx(LF.SETTLE_S), pytest.approx(t[-1] - LF.END_TRIM_S))]
+
+
+def test_log_figures_of_a_written_log(tmp_path):
+    import dataflash_writer as W
+    from swingjax.flightdata.dataflash import read_dataflash
+
+    t, thr, alt, target = _flight()
+    t_imu = np.arange(0.0, 110.0, 0.04)
+    acc = np.tile([0.0, 0.0, -9.8], (t_imu.size, 1)) + np.random.default_rng(8).normal(0, 0.2, (t_imu.size, 3))
+    pitch_t = 2.0 * np.sin(2 * np.pi * 0.7 * t)
+    records = W.by_time(W.parm_records({"ATC_INPUT_TC": 0.15, "MOT_THST_HOVER": 0.35}),
+                        W.imu_records(t_imu, acc), W.ctun_records(t, thr, alt, target),
+                        W.att_records(t, 0 * t, 0 * t, pitch_t, pitch_t))
+    log = read_dataflash(W.write_log(tmp_path / "f.BIN", W.formats(), records), types=["IMU", "ATT", "CTUN"])
+    g = LF.log_figures(log)
+    assert g["rates"]["IMU_hz"] == pytest.approx(25.0) and g["rates"]["CTUN_hz"] == pytest.approx(10.0)
+    assert g["hover_throttle"] == pytest.approx(0.45, abs=0.002) and len(g["hover_segments"]) == 1
+    assert g["flown"] == {"ATC_INPUT_TC": 0.15, "MOT_THST_HOVER": 0.35}
+    np.testing.assert_allclose(g["accel_noise"]["broadband_rms_m_s2"], 0.2, rtol=0.1)
+    assert g["pitch_tracking"]["gain"] == pytest.approx(1.0, abs=1e-3) and g["pitch_tracking"]["rms_error_rad"] < 1e-6

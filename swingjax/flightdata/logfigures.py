@@ -207,6 +207,8 @@ def attitude_tracking(t_s, desired_rad, actual_rad, band_hz=(0.3, 1.5), windows=
     if weight == 0:
         return out
     band = (f >= lo) & (f <= hi)
+    if not np.max(sxx[band]) > 0.0 or not np.max(syy[band]) > 0.0:
+        return out  # a target (or attitude) that does not move in the band: nothing to estimate
     k = np.flatnonzero(band)[np.argmax(sxx[band])]
     h = sxy[k] / sxx[k]
     phase = float(np.angle(h))
