@@ -493,6 +493,62 @@ def _finite(v):
     return v
 
 
+@app.command()
+def episodes(
+    records: list[Path] = typer.Argument(..., help="OptiTrack MoCap CSV records (rigid bodies 1 vehicle, 2 payload)"),
+    window: float = typer.Option(20.0, help="decay window after each release [s] (the simulator's tau window)"),
+    plot: Optional[Path] = typer.Option(None, help="write one PNG per episode into this folder"),
+    force: bool = typer.Option(False, help="overwrite existing PNGs in --plot"),
+    as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
+):
+    """Swing episodes of motion-capture records: per pump-and-release, the simulator's figures
+    (cable length, frequency, amplitude, tau, pivot ratio and share, residual), then a summary
+    by cable length."""
+    from swingjax.flightdata import FlightDataError
+
+    if not (math.isfinite(window) and 5.0 <= window <= 120.0):
+        fail(f"--window {window:g} s must be between 5 and 120")
+    if plot is not None and plot.exists() and not plot.is_dir():
+        fail(f"--plot {plot}: not a folder")
+    from swingjax.flightdata import episodes as EP
+    from swingjax.flightdata.mocap import read_mocap
+
+    results, recs = [], []
+    try:
+        for path in records:
+            rec = read_mocap(path)
+            recs.append(rec)
+            results.append(EP.analyse(rec, window_s=window))
+    except FlightDataError as e:
+        fail(str(e))
+    rows = [r for res in results for r in res["episodes"] if "tau_s" in r]
+    summary = EP.summary_by_length(rows, window_s=window)
+    written = []
+    if plot is not None:
+        jobs = [(rec, res, r, plot / f"{Path(r['file']).stem}_release_{r['release_s']:.0f}s.png")
+                for rec, res in zip(recs, results) for r in res["episodes"] if "tau_s" in r]
+        existing = [str(p) for *_, p in jobs if p.exists()]
+        if existing and not force:
+            fail(f"--plot {existing[0]} exists; pass --force to overwrite it")
+        from swingjax import plots
+        plot.mkdir(parents=True, exist_ok=True)
+        for rec, res, r, p in jobs:
+            hv = res["hovers"][r["hover"]]
+            s, e = int(round(hv.start_s * rec.rate_hz)), int(round(hv.end_s * rec.rate_hz)) + 1
+            plots.swing_episode(rec.t_s[s:e], rec.vehicle[s:e], rec.payload[s:e], r, p,
+                                valid=rec.valid[s:e], pump_start_s=r["pump_start_s"], title=r["file"])
+            written.append(p)
+    if as_json:
+        typer.echo(json.dumps(EP.to_jsonable({"files": results, "summary": summary})))
+    else:
+        for res in results:
+            typer.echo(EP.format_file(res))
+            typer.echo("")
+        typer.echo(EP.format_summary(summary))
+        for p in written:
+            typer.echo(f"wrote {p}")
+
+
 @app.callback()
 def _root() -> None:
     """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""

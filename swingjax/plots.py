@@ -201,3 +201,61 @@ def replay(traces: dict, figs: dict, path: Path) -> None:
     ax[1].set_xlabel("time from take-off [s]")
     ax[1].legend(loc="upper right", fontsize=7)
     _save(fig, path)
+
+
+def swing_episode(t_s, vehicle, payload, figs: dict, path: Path, valid=None,
+                  pump_start_s: float | None = None, title: str = "") -> None:
+    """One swing episode (positions in MoCap axes, figures of flightdata.episodes.swing_figures):
+    d_rel,x and d_rel,z with the Hilbert envelopes and decay fits over the window, and the
+    vehicle's own x motion against d_rel,x scaled by the pivot ratio."""
+    t = np.asarray(t_s, float)
+    veh, pay = np.asarray(vehicle, float), np.asarray(payload, float)
+    ok = np.all(np.isfinite(veh), 1) & np.all(np.isfinite(pay), 1)
+    if valid is not None:
+        ok &= np.asarray(valid, bool)
+    d = np.where(ok[:, None], pay - veh, np.nan)
+    rel, win = figs["release_s"], figs["window_s"]
+    lo = rel - 15.0 if pump_start_s is None else max(pump_start_s - 2.0, rel - 40.0)
+    show = (t >= lo) & (t <= rel + win + 2.0)
+    inwin = (t >= rel) & (t < rel + win)
+    tw = t[inwin] - rel
+    n = int(inwin.sum())
+    nf = 1 << max(0, int(2 * n - 1).bit_length())
+
+    def env(x, off):
+        # As decay_fit: zero where unmeasured; shown only where measured (what the fit uses).
+        e = np.abs(hilbert(np.nan_to_num(x - off), N=nf))[:n]
+        return np.where(ok[inwin], e, np.nan)
+
+    ex = env(d[inwin, 0], figs["offset_x_m"])
+    ez = env(d[inwin, 2], figs["offset_z_m"])
+    fig, ax = plt.subplots(3, 1, figsize=(10, 8.5), sharex=True)
+    ax[0].plot(t[show], d[show, 0] - figs["offset_x_m"], lw=0.8, color="C0", label="d_rel,x (payload - vehicle)")
+    ax[0].plot(t[inwin], ex, lw=1.0, color="C1", label="Hilbert envelope")
+    tau = figs["tau_s"]
+    if np.isfinite(tau):
+        ax[0].plot(t[inwin], figs["residual_c_m"] + figs["fit_amplitude_m"] * np.exp(-tw / tau), "k--",
+                   lw=1.0, label=f"fit: tau {tau:.2f} s, r2 {figs['tau_r2']:.2f}, C {figs['residual_c_m']:.3f} m")
+    ax[0].set_ylabel("m")
+    ax[0].set_title(title + f"  L marker {figs['marker_distance_m']:.3f} m, f_x {figs['freq_x_hz']:.3f} Hz, "
+                    f"A0 {figs['amplitude0_x_m']:.2f} m ({figs['amplitude0_x_deg']:.0f} deg)", fontsize=9)
+    ax[1].plot(t[show], d[show, 2] - figs["offset_z_m"], lw=0.8, color="C2", label="d_rel,z")
+    amp = np.hypot(ex, ez)
+    ax[1].plot(t[inwin], amp, lw=1.0, color="C3", label="swing amplitude sqrt(env_x^2 + env_z^2)")
+    tm = figs["tau_mag_s"]
+    if np.isfinite(tm):
+        ax[1].plot(t[inwin], figs["residual_c_mag_m"] + figs["fit_amplitude_mag_m"] * np.exp(-tw / tm), "k--",
+                   lw=1.0, label=f"fit: tau_mag {tm:.2f} s")
+    ax[1].set_ylabel("m")
+    vx = veh[:, 0] - np.nanmedian(veh[inwin, 0])
+    ax[2].plot(t[show], vx[show], lw=1.0, color="C4", label="vehicle x - its window median")
+    ax[2].plot(t[show], figs["pivot_ratio_x"] * (d[show, 0] - figs["offset_x_m"]), lw=0.8, ls=":", color="C0",
+               label=f"{figs['pivot_ratio_x']:.3f} x d_rel,x (vehicle at {figs['pivot_phase_x_deg']:.0f} deg; "
+                     f"pivot share of the decay {figs['pivot_share']:.2f})")
+    ax[2].set_ylabel("m")
+    ax[2].set_xlabel("time [s]")
+    for a in ax:
+        a.axvspan(rel, rel + win, color="gray", alpha=0.07)
+        a.axvline(rel, color="gray", ls=":", lw=1)
+        a.legend(loc="upper right", fontsize=7)
+    _save(fig, path)

@@ -196,7 +196,7 @@ def _frames(df: pd.DataFrame, period_ns: float) -> np.ndarray:
     return frame
 
 
-def _runs(mask: np.ndarray):
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """(start, stop) index pairs of the True runs of a boolean array."""
     m = np.concatenate([[False], mask, [False]]).astype(np.int8)
     edges = np.flatnonzero(np.diff(m))
@@ -298,10 +298,10 @@ def read_mocap(path, gap_factor: float = GAP_FACTOR) -> MocapRecord:
         pos[b] = g
         valid[name] = ~bad
         for kind, m in (("lost", lost), ("held", held)):
-            for a, z in _runs(place(m.astype(float), 0.0) > 0.5):
+            for a, z in true_runs(place(m.astype(float), 0.0) > 0.5):
                 spans.append(Span(name, kind, float(t[a]), float(t[z - 1]), int(z - a)))
     for kind, m in (("gap", inserted), ("non_monotonic", place(non_mono.astype(float), 0.0) > 0.5)):
-        for a, z in _runs(m):
+        for a, z in true_runs(m):
             spans.append(Span("both", kind, float(t[a]), float(t[z - 1]), int(z - a)))
     spans.sort(key=lambda s: s.start_s)
     quat_g[~valid["vehicle"]] = np.nan
