@@ -296,7 +296,6 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
     fx = float(metrics.fft_peak_hz(np.where(v, dx - dx[v].mean(), 0.0), dt, FMIN_HZ, FMAX_HZ, pad_to=pad))
     fz = float(metrics.fft_peak_hz(np.where(v, dz - dz[v].mean(), 0.0), dt, FMIN_HZ, FMAX_HZ, pad_to=pad))
 
-    tw = t[sl]
     per = int(round(1.0 / fx / dt)) if np.isfinite(fx) else int(round(1.0 / dt))
     first = np.zeros(n_win, bool)
     first[:max(1, per)] = True
