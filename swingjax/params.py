@@ -251,6 +251,7 @@ class Scenario:
     pump_phase_rad: float = field(1.5708, "rad", "[est] lead of the pilot's motion on the swing", lo=-3.1416, hi=3.1416)
     release_amp_m: float = field(0.7, "m", "[flight] d_rel,x at release, 0.6-0.8 m", lo=0.0, lo_open=True, hi=5.0)
     pump_max_s: float = field(60.0, "s", "let go after this long whatever the swing", lo=0.0, lo_open=True)
+    pump_force_n: float = field(0.0, "N", "0 = the vehicle pumps; > 0 a force on the payload does", lo=0.0, hi=20.0)
 
 
 @pytree_dataclass

@@ -54,8 +54,9 @@ def _point_velocity(d, body):
     return lin + jnp.cross(ang, d.xipos[body] - root_com)
 
 
-def _external_forces(d, step, params: P.SimParams):
-    """Quadratic air drag on vehicle and payload, plus the scripted excitation on the payload."""
+def _external_forces(d, step, params: P.SimParams, pump_nwu):
+    """Quadratic air drag on vehicle and payload, plus the scripted excitation on the payload
+    (the kick, and the pump's push when it pumps by force)."""
     a, pl, sc = params.airframe, params.payload, params.scenario
     v_veh = _point_velocity(d, plant.VEHICLE)
     v_pay = _point_velocity(d, plant.PAYLOAD)
@@ -67,11 +68,11 @@ def _external_forces(d, step, params: P.SimParams):
     # Heading from North towards East; world is NWU, so East is -y.
     kick = on * sc.kick_force_n * jnp.stack([jnp.cos(sc.kick_heading_rad), -jnp.sin(sc.kick_heading_rad), 0.0])
     xfrc = jnp.zeros((d.xfrc_applied.shape[0], 6))
-    xfrc = xfrc.at[plant.VEHICLE, :3].set(f_veh).at[plant.PAYLOAD, :3].set(f_pay + kick)
+    xfrc = xfrc.at[plant.VEHICLE, :3].set(f_veh).at[plant.PAYLOAD, :3].set(f_pay + kick + pump_nwu)
     return xfrc
 
 
-def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr):
+def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr, pump_nwu):
     d, fs, imu, step, key = carry
     # The applet sets its offset once per 100 Hz tick, i.e. before the first of the four loops.
     command = P.replace(command, offset_set=(substep == 0).astype(jnp.float32))
@@ -82,7 +83,7 @@ def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr
                                      frames.flu_to_frd(gyro_flu), params.sensors, PHYSICS_HZ)
     fs, actuator, throttle = flight.step(fs, _measure(d, acc, gyr), command, params.flight, hover_thr, DT)
     thrust = flight.rotor_thrust_n(actuator, params.airframe, params.flight)
-    d = d.replace(ctrl=thrust, xfrc_applied=_external_forces(d, step, params))
+    d = d.replace(ctrl=thrust, xfrc_applied=_external_forces(d, step, params, pump_nwu))
     d = plant.step(model, d)
     return (d, fs, imu, step + 1, key), (acc, throttle)
 
@@ -112,8 +113,8 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         d, fs, imu, obs, dmp, path, step, key, acc, thr = carry
         rel = frames.nwu_to_ned(d.xpos[plant.PAYLOAD] - d.xpos[plant.VEHICLE])
         rel_vel = frames.nwu_to_ned(_point_velocity(d, plant.PAYLOAD) - _point_velocity(d, plant.VEHICLE))
-        path, target = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario, DT_CTRL,
-                                     rel, rel_vel, swing_omega)
+        path, target, pump_ned = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario,
+                                               DT_CTRL, rel, rel_vel, swing_omega)
         # 100 Hz: observer and damper on the latest filtered IMU sample and throttle output.
         f_dist = sensors.disturbance_force(acc, thr, k_scale, k_offset, params.observer)
         obs = observer.step(obs, f_dist[:2], params.observer)
@@ -129,7 +130,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
             corr_euler=(1.0 - inject_accel) * jnp.stack([dphi, dtheta]),
             corr_mode=params.flight.corr_mode,
             accel_offset_ne=inject_accel * accel_off)
-        body = lambda c, x: _physics_step(c, x, model, params, command, hover_thr)
+        body = lambda c, x: _physics_step(c, x, model, params, command, hover_thr, frames.ned_to_nwu(pump_ned))
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)

@@ -11,15 +11,26 @@ from swingjax import rollout
 DURATION_S = 20.0
 
 
-@pytest.fixture(scope="module")
-def pumped():
-    params = P.with_values(P.SimParams(), {
+def _config(**extra):
+    return P.with_values(P.SimParams(), {
         "scenario.path": 2.0, "scenario.kick_force_n": 0.0, "scenario.duration_s": DURATION_S,
         "scenario.release_amp_m": 0.5, "payload.cable_length_m": 0.95,
-        "sensors.vibration_rms_m_s2": 0.0})
-    params = jax.tree_util.tree_map(lambda v: jnp.asarray(v, jnp.float32), params)
-    run = jax.jit(lambda p: rollout.simulate(p, jax.random.PRNGKey(0), duration_s=DURATION_S))
-    return {k: np.asarray(v) for k, v in run(params).items()}
+        "sensors.vibration_rms_m_s2": 0.0, **extra})
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Pumped by the vehicle, and by a 2 N push on the payload (one batch, one compile)."""
+    configs = [_config(), _config(**{"scenario.pump_force_n": 2.0})]
+    batch = jax.tree_util.tree_map(lambda *v: jnp.asarray(np.stack(v), jnp.float32), *configs)
+    run = jax.jit(jax.vmap(lambda p: rollout.simulate(p, jax.random.PRNGKey(0), duration_s=DURATION_S)))
+    out = {k: np.asarray(v) for k, v in run(batch).items()}
+    return [{k: v[i] for k, v in out.items()} for i in range(len(configs))]
+
+
+@pytest.fixture
+def pumped(runs):
+    return runs[0]
 
 
 def test_pump_releases_at_the_asked_amplitude_and_then_holds(pumped):
@@ -43,3 +54,17 @@ def test_pump_releases_at_the_asked_amplitude_and_then_holds(pumped):
     # Left alone, the passive swing decays.
     late = t >= DURATION_S - 3.0
     assert np.abs(dx[late]).max() < 0.8 * np.abs(dx[first]).max()
+
+
+def test_pump_by_force_keeps_the_vehicle_home_and_releases_at_the_offset(runs):
+    tr = runs[1]
+    t, release = tr["t_s"], tr["release_s"][-1]
+    assert np.isfinite(release) and release < 8.0
+    dx = tr["payload_ned"][:, 0] - tr["vehicle_ned"][:, 0]
+    # Released once the swing's energy reaches 0.5 m: the swing peaks there, within the push
+    # still under way in the last tick and the vehicle's share of the relative motion.
+    first = (t >= release) & (t < release + 1.5)
+    assert 0.45 <= np.abs(dx[first]).max() <= 0.6
+    # The vehicle is not driven: its target stays home and it moves a few cm under the swing.
+    assert np.abs(tr["target_ned"][:, :2]).max() == 0.0
+    assert np.abs(tr["vehicle_ned"][t < release, 0]).max() < 0.15
