@@ -549,6 +549,72 @@ def episodes(
             typer.echo(f"wrote {p}")
 
 
+@app.command()
+def validate(
+    records: list[Path] = typer.Argument(..., help="MoCap .csv records and DataFlash .BIN logs, or folders of them "
+                                         "(a folder's *.csv but MANIFEST.csv, and its *.BIN)"),
+    params_from: Optional[Path] = typer.Option(None, help="also simulate with the gains flown in this log's PARM"),
+    mass: float = typer.Option(0.378, help="payload mass of the MoCap flights [kg] (not recorded; the paper's)"),
+    out: Path = typer.Option(Path("validation"), help="folder for report.md, CSV tables and plots"),
+    force: bool = typer.Option(False, help="overwrite an existing report in --out"),
+    as_json: bool = typer.Option(False, "--json", help="print the summary table as JSON records"),
+):
+    """Model vs flight: simulate each real swing episode and hover as it was flown and compare the
+    same figures side by side (swing frequency, tau, pivot ratio and phase, hover throttle,
+    accelerometer noise in the swing band, attitude tracking)."""
+    import time
+
+    mocap, dataflash = [], []
+    for p in records:
+        if p.is_dir():
+            mocap += sorted(q for q in p.glob("*.csv") if q.name != "MANIFEST.csv")
+            dataflash += sorted(q for q in p.iterdir() if q.suffix.lower() == ".bin")
+        elif not p.is_file():
+            fail(f"{p}: no such file or folder")
+        elif p.suffix.lower() == ".csv":
+            mocap.append(p)
+        elif p.suffix.lower() == ".bin":
+            dataflash.append(p)
+        else:
+            fail(f"{p}: expected a MoCap .csv record or a DataFlash .BIN log")
+    if not mocap and not dataflash:
+        fail(f"{records[0]}: no .csv record or .BIN log in it")
+    if params_from is not None and not params_from.is_file():
+        fail(f"--params-from {params_from}: no such file")
+    if not (math.isfinite(mass) and 0.0 < mass <= 20.0):
+        fail(f"--mass {mass:g} kg must be in (0, 20]")
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out}: exists and is not a folder")
+    from swingjax.flightdata import validation_report as VR
+
+    existing = [out / f for f in VR.FILES if (out / f).exists()]
+    if existing and not force:
+        fail(f"--out {existing[0]} exists; pass --force to overwrite it")
+    from swingjax import params as P
+    from swingjax.flightdata import FlightDataError
+    from swingjax.flightdata import validate as V
+
+    say = (lambda s: None) if as_json else (lambda s: typer.echo(s, err=True))
+    t0 = time.perf_counter()
+    try:
+        result = V.run(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say)
+    except (FlightDataError, P.ParamError) as e:
+        fail(str(e))
+    command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
+    written = VR.write(result, out, command, time.perf_counter() - t0)
+    if as_json:
+        typer.echo(json.dumps([{k: _finite(v) for k, v in r.items()} for r in result["summary"].to_dict("records")]))
+        return
+    for name in result["gain_sets"]:
+        gaps = VR.gaps(result["summary"], name)
+        typer.echo(f"{name} gains: {len(gaps)} figure(s) outside x{VR.RATIO_BAND[0]:.2f}-x{VR.RATIO_BAND[1]:g} "
+                   f"(angles {VR.ANGLE_BAND_DEG:g} deg) of the flights" + (":" if gaps else ""))
+        for g in gaps:
+            typer.echo(f"  {g}")
+    for p in written:
+        typer.echo(f"wrote {p}")
+
+
 @app.callback()
 def _root() -> None:
     """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""

@@ -252,6 +252,7 @@ class Scenario:
     release_amp_m: float = field(0.7, "m", "[flight] d_rel,x at release, 0.6-0.8 m", lo=0.0, lo_open=True, hi=5.0)
     pump_max_s: float = field(60.0, "s", "let go after this long whatever the swing", lo=0.0, lo_open=True)
     pump_force_n: float = field(0.0, "N", "0 = the vehicle pumps; > 0 a force on the payload does", lo=0.0, hi=20.0)
+    pump_force_after_s: float = field(0.0, "s", "the force takes over from the vehicle this far into the pump", lo=0.0)
 
 
 @pytree_dataclass

@@ -259,3 +259,63 @@ def swing_episode(t_s, vehicle, payload, figs: dict, path: Path, valid=None,
         a.axvline(rel, color="gray", ls=":", lw=1)
         a.legend(loc="upper right", fontsize=7)
     _save(fig, path)
+
+
+def flight_overlay(episodes, path: Path) -> None:
+    """Real and simulated d_rel,x and vehicle x after the release, one column per cable length.
+
+    `episodes`: rows of `flightdata.validate` (dicts with `trace` and, per gain set, `sim_trace`
+    arrays of (t - release, d_rel,x, vehicle x)) for one episode per cable length.
+    """
+    groups = sorted({r["group"] for r in episodes})
+    fig, ax = plt.subplots(2, len(groups), figsize=(4.2 * len(groups), 6.5), squeeze=False, sharex=True)
+    style = {"default": ("C1", "-"), "flown": ("C3", "--")}
+    for j, g in enumerate(groups):
+        rows = [r for r in episodes if r["group"] == g]
+        real = rows[0]["trace"]
+        for i in (0, 1):
+            ax[i, j].plot(real[0], real[1 + i], color="k", lw=1.0, label=f"flight ({rows[0]['file'][7:22]})")
+        for r in rows:
+            sim = r.get("sim_trace")
+            if sim is None or not np.size(sim):
+                continue
+            color, ls = style.get(r["gains"], ("C0", "-"))
+            for i in (0, 1):
+                ax[i, j].plot(sim[0], sim[1 + i], color=color, ls=ls, lw=0.9, label=f"model, {r['gains']} gains")
+        ax[0, j].set_title(f"L {rows[0]['marker_distance_m']:.2f} m (marker)", fontsize=10)
+        ax[1, j].set_xlabel("time after release [s]")
+        for i in (0, 1):
+            ax[i, j].axvline(0.0, color="gray", ls=":", lw=1)
+            ax[i, j].legend(loc="upper right", fontsize=7)
+    ax[0, 0].set_ylabel("d_rel,x = payload - vehicle [m]")
+    ax[1, 0].set_ylabel("vehicle x - its median [m]")
+    _save(fig, path)
+
+
+def validation_ratios(summary, path: Path, band=(2.0 / 3.0, 1.5)) -> None:
+    """Model / flight per figure and group (ratios on a log axis; angle differences apart)."""
+    ratio = summary[summary["compare"] == "ratio"]
+    names = list(dict.fromkeys(ratio["gains"]))
+    fig, ax = plt.subplots(1, len(names), figsize=(6.5 * len(names), 0.28 * ratio.groupby("gains").size().max() + 1.5),
+                           squeeze=False)
+    for j, name in enumerate(names):
+        rows = ratio[ratio["gains"] == name].reset_index(drop=True)
+        y = np.arange(len(rows))
+        v = rows["sim_vs_real"].to_numpy(float)
+        finite = np.isfinite(v) & (v > 0)
+        shown = np.clip(v, 0.02, 50.0)
+        ax[0, j].scatter(shown[finite], y[finite], color="C0", s=18, zorder=3)
+        off = ~finite
+        ax[0, j].scatter(np.full(off.sum(), 50.0), y[off], marker=">", color="C3", s=22, zorder=3,
+                         label="not finite (no decay, or no value)")
+        ax[0, j].axvspan(*band, color="C2", alpha=0.12, label=f"within x{band[1]:g}")
+        ax[0, j].axvline(1.0, color="gray", lw=1)
+        ax[0, j].set_xscale("log")
+        ax[0, j].set_xlim(0.02, 60.0)
+        ax[0, j].set_yticks(y)
+        ax[0, j].set_yticklabels([f"{g}: {f}" for g, f in zip(rows["group"], rows["figure"])], fontsize=7)
+        ax[0, j].invert_yaxis()
+        ax[0, j].set_xlabel("model / flight (medians)")
+        ax[0, j].set_title(f"{name} gains", fontsize=10)
+        ax[0, j].legend(loc="lower right", fontsize=7)
+    _save(fig, path)

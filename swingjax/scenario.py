@@ -13,9 +13,10 @@ pilot moves the vehicle in North by +-pump_amp_m in step with the swing (the tar
 sign of the swing's phase advanced by pump_phase_rad, like a pilot who leads the payload), and lets
 go once the swing's North amplitude reaches release_amp_m (or pump_max_s has
 passed): the target then stays where the vehicle was at that moment, as Loiter brakes and holds.
-With pump_force_n > 0 the vehicle holds instead and a horizontal force of that size pushes the
-payload along its velocity (an invisible hand): it reaches any release amplitude, also on short
-cables where the simulated vehicle cannot move fast enough to pump the swing itself.
+With pump_force_n > 0, from pump_force_after_s into the pump on, the vehicle holds instead and a
+horizontal force of that size pushes the payload along its velocity (an invisible hand): it
+reaches any release amplitude, also on short cables where the simulated vehicle cannot move fast
+enough to pump the swing itself.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def _pump_target(state: PathState, t_s, pos_ned, rel_ned, rel_vel_ned, sc: P.Sce
     pumping = (t_s >= sc.pump_start_s) & ~jnp.isfinite(state.release_s)
     # Swing phase from the North offset and its rate, advanced by pump_phase_rad.
     lead = jnp.cos(sc.pump_phase_rad) * rel_ned[0] - jnp.sin(sc.pump_phase_rad) * rel_vel_ned[0] / omega_rad_s
-    by_force = sc.pump_force_n > 0.0
+    by_force = (sc.pump_force_n > 0.0) & (t_s >= sc.pump_start_s + sc.pump_force_after_s)
     drive = jnp.where(by_force, 0.0, sc.pump_amp_m * jnp.sign(lead)) * jnp.array([1.0, 0.0])
     # Let go once the swing's energy reaches the asked North amplitude (a pendulum from the
     # vehicle, exact at any angle: cos(theta_max) = (g r_down - |r'|^2 / 2) / (g l)) and the
