@@ -16,10 +16,10 @@ everything else in the SI unit of params.py; the fork takes everything in SI (ra
 fork's W_FREEZE is 1 - params.Observer.freq_online. Each row's `applet_scale` / `fork_scale`
 (+ `fork_offset`) is the conversion: target value = offset + scale * SI value.
 
-Ranges. A row's range is the params.py range unless params.py has no upper bound (ArduPilot's
-@Range needs both ends) or the target documents a narrower one (the fork's ranges from
-docs/research-notes.md A.2: CORR_GAIN 0..1, EKF_R_MEAS 1e-4..1000, PRED_TIME 0..0.5); each
-override says why. Open lower bounds (params.py `lo_open`) stay open.
+Ranges. A row's range is the params.py range (one source: simulate, sweep and export accept and
+refuse the same values), unless the fork documents a narrower one for its own parameter
+(docs/research-notes.md A.2: CORR_GAIN 0..1, PRED_TIME 0..0.5). Open lower bounds (params.py
+`lo_open`) stay open.
 
 Values. The vehicle stores every parameter as float32, so each value is rounded to float32 and
 written as the shortest decimal that reads back as that same float32 (numpy's `unique`
@@ -151,9 +151,7 @@ def _freq(key, index, name, display, what, fork):
     return Exported(key, index, name, display,
                     f"{what} Frequencies are in Hz here; the EKF state and the fork's OBS_ "
                     f"parameter are in rad/s.",
-                    applet_scale=1.0 / TWO_PI, applet_units="Hz", fork_name=fork,
-                    # params.py only requires > 0; 0.1-3 Hz covers cables of 25 m down to 3 cm.
-                    lo=TWO_PI * 0.1, hi=TWO_PI * 3.0)
+                    applet_scale=1.0 / TWO_PI, applet_units="Hz", fork_name=fork)
 
 
 def _gate(key, index, name, display, what, fork_default, fork=None, note=""):
@@ -183,20 +181,20 @@ PARAMETERS: tuple[Exported, ...] = (
              applet_units="s", fork_name="OBS_PRED_TIME", fork_lo=0.0, fork_hi=0.5),
     Exported("observer.q_d", 5, "Q_D", "Swing EKF process noise of d",
              "Per-step variance added to P of the oscillating force d.", user="Advanced",
-             fork_name="OBS_EKF_Q_D", hi=1.0),  # params.py: >= 0 only; 1 N^2 per step = white noise
+             fork_name="OBS_EKF_Q_D"),
     Exported("observer.q_dd", 6, "Q_DD", "Swing EKF process noise of d_dot",
              "Per-step variance added to P of the force rate d_dot.", user="Advanced",
-             fork_name="OBS_EKF_Q_DD", hi=1.0),
+             fork_name="OBS_EKF_Q_DD"),
     Exported("observer.q_c", 7, "Q_C", "Swing EKF process noise of c",
              "Per-step variance added to P of the force bias c.", user="Advanced",
-             fork_name="OBS_EKF_Q_C", hi=1.0),
+             fork_name="OBS_EKF_Q_C"),
     Exported("observer.q_w", 8, "Q_W", "Swing EKF process noise of omega",
              "Per-step variance added to P of the swing angular frequency omega (rad/s)^2. "
              "Larger: faster but noisier frequency estimate.",
-             fork_name="OBS_EKF_Q_W", hi=1.0),  # params.py: >= 0 only; 1 (rad/s)^2 per step
+             fork_name="OBS_EKF_Q_W"),
     Exported("observer.r_meas", 9, "R_MEAS", "Swing EKF measurement noise",
              "Variance of the measured horizontal disturbance force.", user="Advanced",
-             fork_name="OBS_EKF_R_MEAS", lo=1e-4, hi=1000.0),  # the fork's documented range
+             fork_name="OBS_EKF_R_MEAS"),
     _freq("observer.w_init_rad_s", 10, "FRQ_INIT", "Swing frequency initial value",
           "Swing frequency the EKF starts from (and keeps when FRQ_EST = 0); sqrt(g/L)/(2 pi) "
           "for a cable of length L.", "OBS_EKF_W_INIT"),
@@ -208,13 +206,13 @@ PARAMETERS: tuple[Exported, ...] = (
           "OBS_EKF_W_MAX"),
     Exported("observer.inn_max_n", 13, "INN_MAX", "Swing EKF innovation limit",
              "Innovations are clipped to +-INN_MAX before the state update (spike rejection).",
-             applet_units="N", fork_name="OBS_EKF_INN_MAX", hi=100.0),  # params.py: > 0 only
+             applet_units="N", fork_name="OBS_EKF_INN_MAX"),
     Exported("observer.p0", 14, "P0", "Swing EKF initial covariance",
              "The EKF starts (and restarts on reset) with P = P0 * I.", user="Advanced",
-             fork_fixed=FORK_P0, hi=1000.0),  # params.py: > 0 only
+             fork_fixed=FORK_P0),
     Exported("observer.amp_freeze_n", 15, "AMP_FRZ", "Swing frequency freeze amplitude",
              "Below this estimated swing amplitude sqrt(d^2+(d_dot/omega)^2) the frequency is "
-             "not observable and is held.", user="Advanced", applet_units="N", hi=100.0,
+             "not observable and is held.", user="Advanced", applet_units="N",
              fork_note="the fork (fade version) has no amplitude freeze"),
     Exported("observer.freq_online", 16, "FRQ_EST", "Swing frequency estimation",
              "1: the EKF estimates the swing frequency; 0: it is held at FRQ_INIT.",
@@ -222,27 +220,27 @@ PARAMETERS: tuple[Exported, ...] = (
              fork_name="OBS_W_FREEZE", fork_scale=-1.0, fork_offset=1.0),
     Exported("damper.fade_th_n", 17, "FADE_TH", "Swing correction fade threshold",
              "The correction of an axis fades out when its estimated amplitude has stayed below "
-             "FADE_TH for FADE_DLY.", applet_units="N", fork_name="OBS_FADE_TH", hi=100.0),
+             "FADE_TH for FADE_DLY.", applet_units="N", fork_name="OBS_FADE_TH"),
     Exported("damper.fade_dly_s", 18, "FADE_DLY", "Swing correction fade delay",
              "Time the amplitude must stay below FADE_TH before the correction fades out.",
-             applet_units="s", fork_name="OBS_FADE_DLY", hi=60.0),  # params.py: >= 0 only
+             applet_units="s", fork_name="OBS_FADE_DLY"),
     Exported("damper.fade_in_s", 19, "FADE_IN_T", "Swing correction fade-in time constant",
              "Time constant of the first-order fade back in.", applet_units="s",
-             fork_name="OBS_FADE_IN_T", hi=10.0),  # params.py: > 0 only
+             fork_name="OBS_FADE_IN_T"),
     Exported("damper.fade_out_s", 20, "FADE_OUT_T", "Swing correction fade-out time constant",
              "Time constant of the first-order fade out.", applet_units="s",
-             fork_name="OBS_FADE_OUT_T", hi=10.0),
+             fork_name="OBS_FADE_OUT_T"),
     Exported("observer.mass_kg", 21, "MASS", "Vehicle mass for the swing force",
              "Vehicle mass (without payload): the disturbance force is MASS * accel.",
-             applet_units="kg", fork_fixed=FORK_MASS_KG, hi=50.0),  # params.py: > 0 only
+             applet_units="kg", fork_fixed=FORK_MASS_KG),
     Exported("observer.k_scale_kg", 22, "THR_SCALE", "Thrust model scale",
              "Thrust T = (THR_SCALE*u + THR_OFS)*g with u = motors:get_throttle(); only the "
              "vertical disturbance force uses it.", user="Advanced", applet_units="kg",
-             fork_fixed=FORK_THRUST_SCALE_KG, default=FORK_THRUST_SCALE_KG, lo=0.0, hi=100.0,
+             fork_fixed=FORK_THRUST_SCALE_KG, default=FORK_THRUST_SCALE_KG,
              source="[fork] AP_Observer.h THRUST_SCALE"),
     Exported("observer.k_offset_kg", 23, "THR_OFS", "Thrust model offset",
              "See THR_SCALE.", user="Advanced", applet_units="kg",
-             fork_fixed=FORK_THRUST_OFFSET_KG, default=FORK_THRUST_OFFSET_KG, lo=-100.0, hi=100.0,
+             fork_fixed=FORK_THRUST_OFFSET_KG, default=FORK_THRUST_OFFSET_KG,
              source="[fork] AP_Observer.h THRUST_OFFSET"),
     Exported("applet.rc_enable_fn", 24, "RC_EN", "Swing correction switch",
              "RCx_OPTION number of the switch that turns the correction on (high position) "

@@ -11,15 +11,20 @@ Sources named below:
   [fork]   the authors' onboard observer, KeitaTK/Ardupilot-UmemotoLab libraries/AP_Observer.
   [est]    engineering estimate for a 450 mm, 1.4 kg, Pixhawk-6C-class quad-X; see the comment.
   [cal]    calibrated once against the paper (only two such numbers exist; see README).
+
+This module imports no JAX (so the command line checks its arguments in milliseconds): the
+groups are registered as JAX pytrees when JAX is imported, before or after this module.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.abc
+import importlib.util
 import math
+import sys
 from typing import Any
 
-import jax
 import numpy as np
 
 
@@ -34,9 +39,40 @@ def field(default: float, unit: str, source: str, lo: float | None = None,
     return dataclasses.field(default=default, metadata=meta)
 
 
+_UNREGISTERED: list = []
+
+
 def pytree_dataclass(cls):
+    """A frozen dataclass that is a JAX pytree (every field a leaf), registered once JAX is imported."""
     cls = dataclasses.dataclass(frozen=True)(cls)
-    return jax.tree_util.register_dataclass(cls)
+    if "jax" in sys.modules:
+        sys.modules["jax"].tree_util.register_dataclass(cls)
+    else:
+        _UNREGISTERED.append(cls)
+        if not any(isinstance(f, _RegisterWhenJaxLoads) for f in sys.meta_path):
+            sys.meta_path.insert(0, _RegisterWhenJaxLoads())
+    return cls
+
+
+class _RegisterWhenJaxLoads(importlib.abc.MetaPathFinder):
+    """Finds `jax` like the normal finders, and registers the waiting dataclasses right after its import."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "jax":
+            return None
+        sys.meta_path.remove(self)
+        spec = importlib.util.find_spec(name)
+        if spec is None or spec.loader is None:
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_then_register(module):
+            exec_module(module)
+            while _UNREGISTERED:
+                module.tree_util.register_dataclass(_UNREGISTERED.pop(0))
+
+        spec.loader.exec_module = exec_then_register
+        return spec
 
 
 def replace(obj, **changes):
@@ -147,24 +183,31 @@ class Sensors:
 @pytree_dataclass
 class Observer:
     """The periodic-disturbance EKF. Defaults are the authors' onboard values [fork]."""
-    q_d: float = field(9.5367432e-12, "N^2", "[fork] EKF_Q_D", lo=0.0)
-    q_dd: float = field(2.3841858e-11, "N^2/s^2", "[fork] EKF_Q_DD", lo=0.0)
-    q_c: float = field(4.7683716e-13, "N^2", "[fork] EKF_Q_C", lo=0.0)
-    q_w: float = field(0.0005, "rad^2/s^2", "[fork] EKF_Q_W, [paper] Table 4", lo=0.0)
-    r_meas: float = field(46.0, "N^2", "[fork] EKF_R_MEAS", lo=0.0, lo_open=True)
-    w_init_rad_s: float = field(3.7699, "rad/s", "[fork] EKF_W_INIT (0.6 Hz)", lo=0.0, lo_open=True)
-    w_min_rad_s: float = field(2.1991, "rad/s", "[fork] EKF_W_MIN (0.35 Hz)", lo=0.0, lo_open=True)
-    w_max_rad_s: float = field(5.7180, "rad/s", "[fork] EKF_W_MAX (0.91 Hz)", lo=0.0, lo_open=True)
-    inn_max_n: float = field(0.70, "N", "[fork] EKF_INN_MAX", lo=0.0, lo_open=True)
-    p0: float = field(10.0, "-", "[fork] P0 = 10 I", lo=0.0, lo_open=True)
+    # Upper ends of the ranges here are what one exported parameter file may carry (export.py
+    # takes its ranges from these fields, so simulate, sweep and export accept the same values):
+    # a process noise of 1 per 100 Hz step is already white noise on the state.
+    q_d: float = field(9.5367432e-12, "N^2", "[fork] EKF_Q_D", lo=0.0, hi=1.0)
+    q_dd: float = field(2.3841858e-11, "N^2/s^2", "[fork] EKF_Q_DD", lo=0.0, hi=1.0)
+    q_c: float = field(4.7683716e-13, "N^2", "[fork] EKF_Q_C", lo=0.0, hi=1.0)
+    q_w: float = field(0.0005, "rad^2/s^2", "[fork] EKF_Q_W, [paper] Table 4", lo=0.0, hi=1.0)
+    # 1e-4..1000: the fork's documented range of EKF_R_MEAS (docs/research-notes.md A.2).
+    r_meas: float = field(46.0, "N^2", "[fork] EKF_R_MEAS", lo=1e-4, hi=1000.0)
+    # 0.1-3 Hz: the swing of cables from 25 m down to 3 cm.
+    w_init_rad_s: float = field(3.7699, "rad/s", "[fork] EKF_W_INIT (0.6 Hz)", lo=2 * math.pi * 0.1, hi=2 * math.pi * 3.0)
+    w_min_rad_s: float = field(2.1991, "rad/s", "[fork] EKF_W_MIN (0.35 Hz)", lo=2 * math.pi * 0.1, hi=2 * math.pi * 3.0)
+    w_max_rad_s: float = field(5.7180, "rad/s", "[fork] EKF_W_MAX (0.91 Hz)", lo=2 * math.pi * 0.1, hi=2 * math.pi * 3.0)
+    inn_max_n: float = field(0.70, "N", "[fork] EKF_INN_MAX", lo=0.0, lo_open=True, hi=100.0)
+    p0: float = field(10.0, "-", "[fork] P0 = 10 I", lo=0.0, lo_open=True, hi=1000.0)
     # Below this oscillation amplitude sqrt(d^2+(d_dot/w)^2) omega is not observable: freeze it.
-    amp_freeze_n: float = field(0.05, "N", "[paper] II-C 'freezing the state update'", lo=0.0)
+    amp_freeze_n: float = field(0.05, "N", "[paper] II-C 'freezing the state update'", lo=0.0, hi=100.0)
     # 1 = omega estimated online, 0 = omega frozen at w_init (paper's gain-damping experiment).
     freq_online: float = field(1.0, "flag", "[paper] III-C/III-D", lo=0.0, hi=1.0)
     # Vehicle mass and thrust curve the observer believes in: T = (k_scale u + k_offset) g.
-    mass_kg: float = field(1.4, "kg", "[paper] vehicle mass m_Q", lo=0.0, lo_open=True)
-    k_scale_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)")
-    k_offset_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)")
+    mass_kg: float = field(1.4, "kg", "[paper] vehicle mass m_Q", lo=0.0, lo_open=True, hi=50.0)
+    k_scale_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)",
+                              lo=0.0, hi=100.0)
+    k_offset_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)",
+                               lo=-100.0, hi=100.0)
     g_m_s2: float = field(9.7985, "m/s^2", "[fork] local g in the thrust model", lo=9.0, hi=10.5)
     dt_s: float = field(0.01, "s", "[paper] 100 Hz observer", lo=0.0, lo_open=True, hi=0.1)
     # Robustness gates of the fork's gated version (AP_Observer.cpp with EKF_EN_GAT..EKF_RB_NIS;
@@ -207,10 +250,10 @@ class Damper:
     kc: float = field(0.0, "rad/(m/s^2)", "[paper] k_c; 0 = passive vehicle", lo=0.0, hi=5.0)
     theta_max_rad: float = field(0.5, "rad", "[fork] MAX_CORR_ANG, [paper] Table 2", lo=0.0, lo_open=True, hi=1.0)
     pred_time_s: float = field(0.0, "s", "[fork] PRED_TIME", lo=-1.0, hi=1.0)
-    fade_th_n: float = field(1.0, "N", "[fork] FADE_TH", lo=0.0)
-    fade_dly_s: float = field(2.0, "s", "[fork] FADE_DLY", lo=0.0)
-    fade_in_s: float = field(0.1, "s", "[fork] FADE_IN_T", lo=0.0, lo_open=True)
-    fade_out_s: float = field(1.0, "s", "[fork] FADE_OUT_T", lo=0.0, lo_open=True)
+    fade_th_n: float = field(1.0, "N", "[fork] FADE_TH", lo=0.0, hi=100.0)
+    fade_dly_s: float = field(2.0, "s", "[fork] FADE_DLY", lo=0.0, hi=60.0)
+    fade_in_s: float = field(0.1, "s", "[fork] FADE_IN_T", lo=0.0, lo_open=True, hi=10.0)
+    fade_out_s: float = field(1.0, "s", "[fork] FADE_OUT_T", lo=0.0, lo_open=True, hi=10.0)
     # 0 = correction quaternion into the attitude target (the authors' fork); 1 = feed-forward
     # acceleration g tan(angle) through the position controller (a stock-ArduPilot Lua applet).
     inject_accel: float = field(0.0, "flag", "see flight.py", lo=0.0, hi=1.0)

@@ -37,3 +37,24 @@ def test_defaults_are_valid_and_documented():
     P.validate(P.SimParams())
     for group, name, _, meta in P.iter_leaves(P.SimParams()):
         assert meta.get("unit") and meta.get("source"), f"{group}.{name} lacks unit/source"
+
+
+def test_params_import_no_jax_and_become_pytrees_when_jax_loads():
+    """The command line checks values before JAX is imported; JAX still sees every leaf after."""
+    import subprocess
+    import sys
+    code = ("import sys; from swingjax import params as P; assert 'jax' not in sys.modules; "
+            "p = P.with_values(P.SimParams(), {'damper.kc': 0.1}); import jax; "
+            "n = len(jax.tree.leaves(p)); assert n == len(list(P.iter_leaves(p))), n; "
+            "print(float(jax.jit(lambda q: q.damper.kc * 2)(p)))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert abs(float(r.stdout) - 0.2) < 1e-6
+
+
+def test_ranges_are_the_exported_ones():
+    """One source of ranges: a Q_W that export refuses is refused by the simulator too."""
+    with pytest.raises(P.ParamError, match="observer.q_w = 1e\\+30"):
+        P.with_values(P.SimParams(), {"observer.q_w": 1e30})
+    with pytest.raises(P.ParamError, match="observer.r_meas"):
+        P.with_values(P.SimParams(), {"observer.r_meas": 2000.0})
