@@ -251,8 +251,8 @@ def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None 
 
 
 def _compare(real, sim, how: str) -> float:
-    if how == "diff":
-        return float(sim - real)
+    if how == "diff":   # angles: the difference wrapped into [-180, 180) deg
+        return float((sim - real + 180.0) % 360.0 - 180.0)
     return float(sim / real) if real not in (0.0,) and np.isfinite(real) else float("nan")
 
 
