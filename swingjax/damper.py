@@ -49,11 +49,13 @@ def correction_angles(force_xy, kc, theta_max, m_q):
 class DamperState:
     fade_timer_s: jax.Array  # (2,) time the amplitude of axis X, Y has been below FADE_TH
     fade_gain: jax.Array     # (2,) output gain of axis X (pitch), Y (roll), in [0, 1]
+    kc: jax.Array            # () scheduled k_c [rad/(m/s^2)]; NaN until the first step
 
 
 def init() -> DamperState:
     return DamperState(fade_timer_s=jnp.zeros(2, jnp.float32),
-                       fade_gain=jnp.ones(2, jnp.float32))
+                       fade_gain=jnp.ones(2, jnp.float32),
+                       kc=jnp.full((), jnp.nan, jnp.float32))
 
 
 def fade_update(state: DamperState, amplitude_xy, p: params.Damper, dt) -> DamperState:
@@ -63,7 +65,32 @@ def fade_update(state: DamperState, amplitude_xy, p: params.Damper, dt) -> Dampe
     target = jnp.where(timer > _f32(p.fade_dly_s), 0.0, 1.0)
     tau = jnp.where(target > state.fade_gain, _f32(p.fade_in_s), _f32(p.fade_out_s))
     gain = state.fade_gain + dt / (dt + tau) * (target - state.fade_gain)
-    return DamperState(fade_timer_s=timer, fade_gain=gain)
+    return DamperState(fade_timer_s=timer, fade_gain=gain, kc=state.kc)
+
+
+def scheduled_kc_target(m_est_kg, payload_present, p: params.Damper, m_q, g):
+    """k_c that holds the lean feedback at G* = g_target: G* m_Q / (m_L g), clipped to [kc_min, kc_max].
+
+    Without a detected payload it falls back to the configured kc (clipped the same way).
+    """
+    m_l = jnp.maximum(_f32(m_est_kg), 1e-3)  # a guard only: below mest_lift_kg the fallback applies
+    target = _f32(p.g_target) * _f32(m_q) / (m_l * _f32(g))
+    target = jnp.where(payload_present, target, _f32(p.kc))
+    return jnp.clip(target, _f32(p.kc_min), _f32(p.kc_max))
+
+
+def schedule_step(state: DamperState, m_est_kg, payload_present, p: params.Damper, m_q, g, dt) -> DamperState:
+    """Move the scheduled k_c towards its target at most kc_rate per second; never above kc_max."""
+    target = scheduled_kc_target(m_est_kg, payload_present, p, m_q, g)
+    max_step = _f32(p.kc_rate) * _f32(dt)
+    kc = jnp.where(jnp.isfinite(state.kc), state.kc + jnp.clip(target - state.kc, -max_step, max_step), target)
+    kc = jnp.clip(kc, _f32(p.kc_min), _f32(p.kc_max))
+    return DamperState(fade_timer_s=state.fade_timer_s, fade_gain=state.fade_gain, kc=kc)
+
+
+def gain(state: DamperState, p: params.Damper):
+    """The k_c in use: the fixed p.kc (kc_mode 0, exactly) or the scheduled one (kc_mode 1)."""
+    return jnp.where(_f32(p.kc_mode) > 0.5, state.kc, _f32(p.kc))
 
 
 def step(state: DamperState, force_est_xy, amplitude_xy, enabled, p: params.Damper, m_q, dt):
@@ -75,8 +102,9 @@ def step(state: DamperState, force_est_xy, amplitude_xy, enabled, p: params.Damp
     """
     state = fade_update(state, amplitude_xy, p, dt)
     force = _f32(force_est_xy) * state.fade_gain
-    dphi, dtheta = correction_angles(force, p.kc, p.theta_max_rad, m_q)
-    active = (_f32(p.kc) != 0.0) & (_f32(enabled) > 0.5)
+    kc = gain(state, p)
+    dphi, dtheta = correction_angles(force, kc, p.theta_max_rad, m_q)
+    active = (kc != 0.0) & (_f32(enabled) > 0.5)
     dphi = jnp.where(active, dphi, 0.0)
     dtheta = jnp.where(active, dtheta, 0.0)
     return state, (dphi, dtheta)

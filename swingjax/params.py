@@ -260,6 +260,26 @@ class Damper:
     # Diagnostic, not the paper's method: 1 feeds the damper the measured body-frame disturbance
     # F_dist itself (no EKF, no PRED_TIME lead), to tell the estimator's part from the loop's.
     measured_force: float = field(0.0, "flag", "diagnostic (README, Findings)", lo=0.0, hi=1.0)
+    # Gain schedule (issue 18, beyond the paper): hold the lean feedback G = k_c m_L g / m_Q at
+    # g_target with m_L estimated from hover thrust (swingjax/mass_estimate.py). 0 = fixed k_c
+    # (the paper, bit for bit); 1 = k_c = clip(g_target m_Q / (m_L g), kc_min, kc_max), rate
+    # limited; until a payload is detected the gain is clip(kc, kc_min, kc_max).
+    kc_mode: float = field(0.0, "enum", "issue 18: 0 fixed, 1 scheduled", lo=0.0, hi=1.0)
+    # studies/lean_feedback: damping best at G 0.26-0.42 (correction before input shaping); 0.34 its middle.
+    g_target: float = field(0.34, "-", "studies/lean_feedback optimum G 0.26-0.42", lo=0.0, hi=2.0)
+    kc_min: float = field(0.0, "rad/(m/s^2)", "[est] lower clip of the scheduled k_c", lo=0.0, hi=5.0)
+    kc_max: float = field(0.6, "rad/(m/s^2)", "[paper] III-D's largest k_c", lo=0.0, hi=5.0)
+    kc_rate: float = field(0.1, "rad/(m/s^2)/s", "[est] 0 -> 0.3 in 3 s, slower than the swing", lo=0.0,
+                           lo_open=True, hi=10.0)
+    # Mass estimate gates and filter (mass_estimate.py says what each does).
+    mest_tau_s: float = field(2.0, "s", "[est] about one swing period at L ~ 1 m", lo=0.0, hi=60.0)
+    mest_thr_min: float = field(0.2, "-", "[est] below ArduPilot's hover band (MOT_THST_HOVER 0.2-0.8)",
+                                lo=0.0, hi=1.0)
+    mest_tilt_max_rad: float = field(0.35, "rad", "[est] 20 deg", lo=0.0, lo_open=True, hi=1.5)
+    mest_acc_max_m_s2: float = field(0.5, "m/s^2", "[est] 5% of g on the period mean", lo=0.0, lo_open=True,
+                                     hi=20.0)
+    mest_lift_kg: float = field(0.05, "kg", "[est] below: no payload hanging (resting or none)", lo=0.0, hi=20.0)
+    mest_stale_s: float = field(0.05, "s", "[est] five 100 Hz samples", lo=0.0, hi=10.0)
 
 
 @pytree_dataclass

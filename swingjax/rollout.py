@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 from swingjax._mjx import mjx
 
-from swingjax import damper, flight, frames, observer, plant, scenario, sensors
+from swingjax import damper, flight, frames, mass_estimate, observer, plant, scenario, sensors
 from swingjax import params as P
 
 PHYSICS_HZ = 400
@@ -104,13 +104,14 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
     fs0 = flight.init(frames.nwu_to_ned(d0.qpos[0:3]))
     obs0 = observer.init(params.observer)
     dmp0 = damper.init()
+    mest0 = mass_estimate.init()
     k_scale, k_offset = sensors.thrust_model(params)
     on_step = jnp.round(params.scenario.control_on_s * PHYSICS_HZ).astype(jnp.int32)
     inject_accel = params.damper.inject_accel
     swing_omega = jnp.sqrt(flight.GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
 
     def tick(carry, _):
-        d, fs, imu, obs, dmp, path, step, key, acc, thr = carry
+        d, fs, imu, obs, dmp, mest, path, step, key, acc, thr = carry
         rel = frames.nwu_to_ned(d.xpos[plant.PAYLOAD] - d.xpos[plant.VEHICLE])
         rel_vel = frames.nwu_to_ned(_point_velocity(d, plant.PAYLOAD) - _point_velocity(d, plant.VEHICLE))
         path, target, pump_ned = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario,
@@ -121,6 +122,13 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         f_est = observer.force_estimate(obs, params.damper.pred_time_s)
         f_est = jnp.where(params.damper.measured_force > 0.5, f_dist[:2], f_est)
         enabled = step >= on_step
+        # The payload mass from the same throttle and IMU sample, over the observer's swing period.
+        q_ap = frames.quat_mujoco_to_ardupilot(d.qpos[3:7])
+        omega = jnp.clip(jnp.mean(obs.x[..., observer.W]), params.observer.w_min_rad_s, params.observer.w_max_rad_s)
+        mest = mass_estimate.step(mest, thr, 0.0, acc, q_ap, omega, k_scale, k_offset, params.observer.mass_kg,
+                                  params.observer.g_m_s2, params.damper, DT_CTRL)
+        dmp = damper.schedule_step(dmp, mest.m_est_kg, mass_estimate.present(mest, params.damper), params.damper,
+                                   params.observer.mass_kg, params.observer.g_m_s2, DT_CTRL)
         dmp, (dphi, dtheta) = damper.step(dmp, f_est, observer.amplitude(obs), enabled,
                                           params.damper, params.observer.mass_kg, DT_CTRL)
         yaw = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(d.qpos[3:7]))[2]
@@ -134,12 +142,14 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
+        out["kc"] = damper.gain(dmp, params.damper)
+        out["mass_est_kg"] = mest.m_est_kg
         if outputs == "trace":
             out["target_ned"] = target
             out["release_s"] = path.release_s
-        return (d, fs, imu, obs, dmp, path, step, key, acc, thr), out
+        return (d, fs, imu, obs, dmp, mest, path, step, key, acc, thr), out
 
-    carry0 = (d0, fs0, imu0, obs0, dmp0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0, hover_thr)
+    carry0 = (d0, fs0, imu0, obs0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0, hover_thr)
     _, trace = jax.lax.scan(tick, carry0, None, length=ticks)
     trace["t_s"] = (jnp.arange(ticks) + 1) * DT_CTRL
     return trace
@@ -167,5 +177,13 @@ def _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs):
             "ekf_state": obs.x,
             "ekf_force_n": observer.force_estimate(obs, 0.0),
             "control_on": enabled,
+            # The attitude and rate loops as ArduPilot logs them (ATT.Des*, RATE, PIDR/PIDP):
+            # the shaped attitude target, the filtered rate target, its error to the filtered
+            # gyro, the rate integrator and the filtered derivative (identify reads them).
+            "att_target_euler_rad": frames.quat_to_euler(fs.att_target),
+            "rate_target_rad_s": fs.rate_target_filt,
+            "rate_err_rad_s": fs.rate_err_prev,
+            "rate_i": fs.rate_i,
+            "rate_d": fs.rate_d_filt,
         })
     return out
