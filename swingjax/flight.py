@@ -117,15 +117,17 @@ def lowpass_alpha(cutoff_hz, dt):
 INPUT_TC_MIN_S = 0.01  # s, the floor this model puts under ATC_INPUT_TC (0 would divide by zero)
 
 
-def input_shaping_angle(error, input_tc, accel_max, rate_target, dt):
+def input_shaping_angle(error, input_tc, accel_max, rate_target, dt, rate_stage=1.0):
     """AC_AttitudeControl::input_shaping_angle then input_shaping_ang_vel (no rate limit).
 
-    The desired rate is a sqrt law on the angle error with gain 1/ATC_INPUT_TC; the target rate
-    approaches it with time constant ATC_INPUT_TC, its change limited to accel_max * dt.
+    The desired rate is a sqrt law on the angle error with gain 1/ATC_INPUT_TC. With rate_stage
+    1 the target rate approaches it with time constant ATC_INPUT_TC (a second order in all);
+    with 0 it is the desired rate itself, as in ArduPilot (input_shaping_ang_vel is called with
+    input_tc 0 there). Either way its change is limited to accel_max * dt.
     """
     tc = jnp.maximum(input_tc, INPUT_TC_MIN_S)
     desired = sqrt_controller(error, 1.0 / tc, accel_max, dt)
-    stepped = rate_target + (desired - rate_target) / tc * dt
+    stepped = jnp.where(rate_stage > 0.5, rate_target + (desired - rate_target) / tc * dt, desired)
     return jnp.clip(stepped, rate_target - accel_max * dt, rate_target + accel_max * dt)
 
 
@@ -423,7 +425,7 @@ def step(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, hover_thr
     err = target - att_euler
     err = err.at[2].set(jnp.arctan2(jnp.sin(err[2]), jnp.cos(err[2])))
     accel_lim = jnp.stack([p.accel_rp_max_rad_s2, p.accel_rp_max_rad_s2, p.accel_y_max_rad_s2])
-    euler_rate_t = input_shaping_angle(err, p.input_tc_s, accel_lim, s.euler_rate_target, dt)
+    euler_rate_t = input_shaping_angle(err, p.input_tc_s, accel_lim, s.euler_rate_target, dt, p.shaping_rate_stage)
     ang_vel_t = euler_rate_to_body_rate(att_euler, euler_rate_t)
 
     # attitude_controller_run_quat: angle P on the error to the (corrected) target + feed-forward.

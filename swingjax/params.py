@@ -161,6 +161,11 @@ class FlightStack:
     # (left-multiplied into the attitude target every loop, before input shaping), 1 into the
     # shaped target seen by the angle P only, 2 added to the euler target before shaping.
     corr_mode: float = field(0.0, "enum", "[fork] AC_AttitudeControl::update_attitude_target", lo=0.0, hi=2.0)
+    # 1: a second ATC_INPUT_TC stage on the shaped target rate (this model before issue 15, and
+    # lean_loop.py); 0: ArduPilot's input_shaping_angle, whose target rate is the sqrt law on the
+    # angle error itself, only its change limited to ATC_ACCEL_*_MAX (AC_AttitudeControl.cpp).
+    shaping_rate_stage: float = field(1.0, "flag", "0 = [AP] AC_AttitudeControl::input_shaping_angle",
+                                      lo=0.0, hi=1.0)
     thst_expo: float = field(0.65, "-", "[AP] MOT_THST_EXPO", lo=-1.0, hi=1.0)
     spin_min: float = field(0.15, "-", "[AP] MOT_SPIN_MIN", lo=0.0, hi=0.5)
     spin_max: float = field(0.95, "-", "[AP] MOT_SPIN_MAX", lo=0.5, hi=1.0)
@@ -176,6 +181,20 @@ class Sensors:
     vibration_rms_m_s2: float = field(3.2, "m/s^2", "[cal] EKF convergence at L=1.04 m", lo=0.0, hi=100.0)
     # Rotor rotation rate at hover of a 10" prop (~5000 rpm), where the vibration tones sit.
     rotor_freq_hz: float = field(85.0, "Hz", "[est] 10in prop at hover", lo=1.0, hi=199.0)
+    # Shaped accelerometer noise per body axis (FRD), added to the raw specific force before
+    # INS_ACCEL_FILTER; all 0 (off) by default, set from hover logs by `swingjax identify`.
+    white_x_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="white noise RMS per 400 Hz sample, x")
+    white_y_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="white noise RMS per 400 Hz sample, y")
+    white_z_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="white noise RMS per 400 Hz sample, z")
+    tone_x_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0,
+                               doc="rotor tones at rotor_freq_hz (and half as much at twice it), x; as vibration_rms")
+    tone_y_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="rotor tones, y")
+    tone_z_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="rotor tones, z")
+    lowfreq_x_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0,
+                                  doc="RMS of a first-order low-pass noise (corner lowfreq_corner_hz), x")
+    lowfreq_y_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="low-pass noise RMS, y")
+    lowfreq_z_m_s2: float = field(0.0, "m/s^2", "[est] off", lo=0.0, hi=100.0, doc="low-pass noise RMS, z")
+    lowfreq_corner_hz: float = field(1.0, "Hz", "[est] the swing band's upper edge", lo=0.01, hi=50.0)
     # Relative error of the observer's thrust scale against the true rotor curve.
     thrust_mismatch: float = field(0.0, "-", "[est] 0 = the least-squares fit of the true curve", lo=-0.5, hi=0.5)
 

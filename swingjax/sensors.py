@@ -2,7 +2,9 @@
 
 * Specific force comes from MuJoCo's accelerometer at the IMU site (body FLU -> FRD), plus
   motor vibration: rotor-frequency tones (fundamental and first harmonic, random phase per
-  axis and rollout) and broadband noise, scaled by `Sensors.vibration_rms_m_s2`.
+  axis and rollout) and broadband noise, scaled by `Sensors.vibration_rms_m_s2`, plus a
+  shaped noise per axis (`shaped_noise`: white, rotor tones and a first-order low-pass part,
+  each with its own level; all off by default) that an airframe profile fits to hover logs.
 * ArduPilot filters both with a 2-pole low-pass (LowPassFilter2p, INS_ACCEL_FILTER and
   INS_GYRO_FILTER, 20 Hz); the authors' observer reads `AP::ins().get_accel()`, the filtered
   value, so the simulator does too.
@@ -61,13 +63,15 @@ class ImuState:
     accel: Biquad
     gyro: Biquad
     tone_phase: jnp.ndarray  # (2, 3) random phases of the two rotor tones per axis
+    lowfreq: jnp.ndarray     # (3,) state of the low-pass part of the shaped noise [m/s^2]
 
 
 def imu_init(key, accel0_frd, gyro0_frd, p: P.Sensors, sample_hz) -> ImuState:
     return ImuState(
         accel=biquad_init(accel0_frd, p.accel_filt_hz, sample_hz),
         gyro=biquad_init(gyro0_frd, p.gyro_filt_hz, sample_hz),
-        tone_phase=jax.random.uniform(key, (2, 3), maxval=2.0 * jnp.pi))
+        tone_phase=jax.random.uniform(key, (2, 3), maxval=2.0 * jnp.pi),
+        lowfreq=jnp.zeros(3))
 
 
 def vibration(key, t_s, phase, p: P.Sensors):
@@ -78,12 +82,31 @@ def vibration(key, t_s, phase, p: P.Sensors):
     return tones + p.vibration_rms_m_s2 * jax.random.normal(key, (3,))
 
 
+def shaped_noise(key, t_s, phase, lowfreq, p: P.Sensors, sample_hz):
+    """(noise (3,), next low-pass state (3,)): per-axis white, rotor tones and low-pass noise.
+
+    The low-pass part is the stationary first-order process x' = a x + sqrt(1 - a^2) s w with
+    a = exp(-2 pi f_c / sample_hz), so its RMS is s = lowfreq_*_m_s2 at any corner f_c. Its own
+    key (folded from the vibration's) leaves the vibration's draws as they were.
+    """
+    k_white, k_low = jax.random.split(jax.random.fold_in(key, 1))
+    white = jnp.stack([p.white_x_m_s2, p.white_y_m_s2, p.white_z_m_s2])
+    tone = jnp.stack([p.tone_x_m_s2, p.tone_y_m_s2, p.tone_z_m_s2])
+    low = jnp.stack([p.lowfreq_x_m_s2, p.lowfreq_y_m_s2, p.lowfreq_z_m_s2])
+    w = 2.0 * jnp.pi * p.rotor_freq_hz
+    tones = jnp.sqrt(2.0) * tone * (jnp.sin(w * t_s + phase[0]) + 0.5 * jnp.sin(2.0 * w * t_s + phase[1]))
+    a = jnp.exp(-2.0 * jnp.pi * p.lowfreq_corner_hz / sample_hz)
+    lowfreq = a * lowfreq + jnp.sqrt(1.0 - a * a) * low * jax.random.normal(k_low, (3,))
+    return white * jax.random.normal(k_white, (3,)) + tones + lowfreq, lowfreq
+
+
 def imu_step(s: ImuState, key, t_s, accel_frd, gyro_frd, p: P.Sensors, sample_hz):
     """One IMU sample: add vibration to the true specific force, filter both channels."""
-    raw = accel_frd + vibration(key, t_s, s.tone_phase, p)
+    noise, lowfreq = shaped_noise(key, t_s, s.tone_phase, s.lowfreq, p, sample_hz)
+    raw = accel_frd + vibration(key, t_s, s.tone_phase, p) + noise
     acc_state, acc = biquad_apply(s.accel, raw, p.accel_filt_hz, sample_hz)
     gyr_state, gyr = biquad_apply(s.gyro, gyro_frd, p.gyro_filt_hz, sample_hz)
-    return ImuState(accel=acc_state, gyro=gyr_state, tone_phase=s.tone_phase), acc, gyr
+    return ImuState(accel=acc_state, gyro=gyr_state, tone_phase=s.tone_phase, lowfreq=lowfreq), acc, gyr
 
 
 def fit_thrust_model(airframe: P.Airframe, fs: P.FlightStack, g_m_s2):
