@@ -388,6 +388,14 @@ def _in_range(value: float, meta: dict) -> str:
     return ""
 
 
+def to_model(p: ApParam, value: float) -> float:
+    """An ArduPilot value in the model's unit. Centidegrees go through degrees, so ArduPilot's
+    defaults land on the model's defaults exactly (110000 cdeg/s/s -> radians(1100.0))."""
+    if p.scale == _CDEG:
+        return math.radians(value / 100.0)
+    return value * p.scale
+
+
 def sim_settings(params: dict, where: str) -> tuple[dict, list]:
     """A log's PARM set -> ({dotted SimParams name: value}, notes).
 
@@ -422,7 +430,7 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
             continue
         group, _, leaf = p.dotted.partition(".")
         meta = P.field_meta(group, leaf)
-        value = v * p.scale
+        value = to_model(p, v)
         why = _in_range(value, meta)
         if why:
             notes.append(f"{shown}: {p.dotted} = {value:g} {meta.get('unit', '')} is {why}; kept the model's value")
