@@ -75,7 +75,7 @@ def scheduled_kc_target(m_est_kg, payload_present, p: params.Damper, m_q, g):
     """
     m_l = jnp.maximum(_f32(m_est_kg), 1e-3)  # a guard only: below mest_lift_kg the fallback applies
     target = _f32(p.g_target) * _f32(m_q) / (m_l * _f32(g))
-    target = jnp.where(payload_present, target, _f32(p.kc))
+    target = jnp.where(payload_present & jnp.isfinite(target), target, _f32(p.kc))
     return jnp.clip(target, _f32(p.kc_min), _f32(p.kc_max))
 
 

@@ -53,9 +53,10 @@ def sample(throttle, accel_frd, quat, k_scale_kg, k_offset_kg, m_q_kg, g_m_s2):
     """(mass [kg], vertical acceleration down [m/s^2], cos tilt) of one sample, unfiltered."""
     accel_frd = _f32(accel_frd)
     thrust_n = (_f32(k_scale_kg) * _f32(throttle) + _f32(k_offset_kg)) * _f32(g_m_s2)
-    f_dist = _f32(m_q_kg) * accel_frd + jnp.stack([0.0, 0.0, thrust_n])
     down = frames.quat_to_matrix(_f32(quat))[..., 2, :]  # body -> earth-down row
-    mass = jnp.sum(down * f_dist, axis=-1) / _f32(g_m_s2)
+    # F_dist = m_Q f_IMU + T e_z (sensors.disturbance_force), projected on earth-down.
+    f_down = _f32(m_q_kg) * jnp.sum(down * accel_frd, axis=-1) + down[..., 2] * thrust_n
+    mass = f_down / _f32(g_m_s2)
     a_down = jnp.sum(down * accel_frd, axis=-1) + _f32(g_m_s2)
     return mass, a_down, down[..., 2]
 

@@ -375,6 +375,9 @@ def validate(params: SimParams, where: str = "parameters") -> None:
     if (np.asarray(o.w_min_rad_s) >= np.asarray(o.w_max_rad_s)).any():
         raise ParamError(f"observer.w_min_rad_s = {_fmt(o.w_min_rad_s)} must be below "
                          f"observer.w_max_rad_s = {_fmt(o.w_max_rad_s)} ({where})")
+    d = params.damper
+    if (np.asarray(d.kc_min) > np.asarray(d.kc_max)).any():
+        raise ParamError(f"damper.kc_min = {_fmt(d.kc_min)} must not exceed damper.kc_max = {_fmt(d.kc_max)} ({where})")
     f = params.flight
     if (np.asarray(f.spin_min) >= np.asarray(f.spin_max)).any():
         raise ParamError(f"flight.spin_min must be below flight.spin_max ({where})")
