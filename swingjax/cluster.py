@@ -114,14 +114,6 @@ def _check_options(chunk_size, num_workers, cpus_per_task, gpus_per_task) -> Non
                            f"(one GPU per worker; a chunk is sized to one device)")
 
 
-def _settled_on_disk(out_dir: Path, resume: bool, force: bool) -> bool:
-    """True when prepare() returns the manifest's chunk size or refuses without writing anything or
-    looking at a device: a sweep to resume, or one that is there without --force."""
-    manifest = (out_dir / sweep.MANIFEST).exists()
-    held = manifest or (out_dir / sweep.TABLE).exists()
-    return (manifest and resume) or (held and not force)
-
-
 def _connect(ray, address, num_workers, cpus_per_task) -> bool:
     """ray.init unless the caller already did; True when this call must shut Ray down again."""
     if ray.is_initialized():
@@ -208,7 +200,7 @@ def run_ray(spec: sweep.SweepSpec, out_dir: Path, resume: bool = False, force: b
     out_dir = Path(out_dir)
     progress = progress or sweep.Progress(spec.n_rollouts)
     size = todo = None
-    if _settled_on_disk(out_dir, resume, force):
+    if sweep.settled(out_dir, spec, resume, force):
         # Refusals and resumes need no cluster; a fresh start writes sweep.json only once Ray is up.
         size = sweep.prepare(out_dir, spec, resume, force, chunk_size, [None])  # one device per task
         todo = sweep.pending_chunks(out_dir, spec, size, progress)

@@ -51,9 +51,10 @@ from pathlib import Path
 import numpy as np
 
 import swingjax
-from swingjax import evaluate, flight, grid
+from swingjax import grid
 from swingjax import params as P
-from swingjax.simulation import write_atomic
+from swingjax import spec as SP
+from swingjax.files import write_atomic
 
 # Scripting parameter table of the applet. Key: ArduPilot keys are 0..200 and must be unique on a
 # vehicle; 167 is not used by any applet the research notes list (12, 49, 70, 73, 81, 82 =
@@ -486,16 +487,21 @@ def _render(values, fmt, target, provenance, where):
 LEAN_FEEDBACK_DAMPS_UP_TO = 0.4
 
 
+def lean_feedback_per_kg(merged: dict, target: str) -> float:
+    """G = k_c m_L g / m_Q per kg of payload on the path `target` flies (evaluate.lean_feedback_gain;
+    the fork's injection carries its ATC_INPUT_TC x 400 Hz at the default TC)."""
+    from swingjax import evaluate  # JAX: only once the values have been checked
+    path = SP.PATH_SETTINGS[SP.TARGET_PATH[target]]
+    one_kg = P.with_values(P.SimParams(), {"damper.kc": merged["damper.kc"], "observer.mass_kg": merged["observer.mass_kg"],
+                                           "payload.mass_kg": 1.0, **path}, where="export")
+    return float(evaluate.lean_feedback_gain(one_kg))
+
+
 def _lean_feedback_note(merged: dict, target: str) -> list[str]:
     """Header lines: the payload mass up to which this k_c stays inside the simulated boundary."""
-    kc, m_q = merged["damper.kc"], merged["observer.mass_kg"]
-    if kc <= 0.0:
+    if merged["damper.kc"] <= 0.0:
         return []
-    # G per kg of payload; the fork's injection carries its ATC_INPUT_TC x 400 Hz (default TC).
-    mode = flight.CORR_FORK if target == "obs-fork" else flight.CORR_DESIRED
-    one_kg = P.with_values(P.SimParams(), {"damper.kc": kc, "observer.mass_kg": m_q, "payload.mass_kg": 1.0,
-                                           "flight.corr_mode": mode}, where="export")
-    per_kg = float(evaluate.lean_feedback_gain(one_kg))
+    per_kg = lean_feedback_per_kg(merged, target)
     via = " through the fork's per-loop injection (x60 at ATC_INPUT_TC 0.15 s)" if target == "obs-fork" else ""
     return [f"lean feedback G = k_c m_L g / m_Q = {per_kg:.3g} per kg of payload{via}; swingjax's model "
             f"damps up to G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
@@ -581,38 +587,179 @@ def values_from_file(path, target: str = "applet") -> dict[str, float]:
 
 
 def export(source, out, fmt: str = "missionplanner", target: str = "applet",
-           force: bool = False, provenance=()) -> dict[str, float]:
-    """Write `out` from a dict of SI values (dotted keys) or a tuned TOML file (DIR/tuned.toml).
+           force: bool = False, provenance=(), overrides: dict | None = None,
+           payload_mass_kg: float | None = None) -> dict[str, float]:
+    """Write `out` from a tuned TOML file (DIR/tuned.toml: `from_tuned`) or from a dict of SI values
+    by dotted key (`given_values`). `overrides` (dotted key: SI value, the CLI's --set) go on top.
 
-    The TOML's `[values]` table holds the tuned constants by sweep name (`kc`, `qw`, ... as in
-    swingjax.grid.SWEEPABLE, in the unit the user typed: converted with its scale) or by dotted
-    params.py key; its `[source]` and `[band]` tables go into the file's `#` lines together with
-    the TOML's path and SHA-256.
+    Both refuse (ExportError) what swingjax cannot vouch for: a target whose injection path the
+    sweep did not simulate, a k_c outside what it found safe, a setting other than the one
+    simulated; for given values, a k_c whose lean feedback at `payload_mass_kg` is past the
+    model's damping boundary. With `force` the file is written anyway, and each such warning
+    goes into its header (force also overwrites an existing `out`).
     """
-    prov = list(provenance)
-    where = "values"
+    overrides = dict(overrides or {})
     if isinstance(source, (str, os.PathLike)):
-        path = Path(source)
-        where = str(path)
-        try:
-            raw = path.read_bytes()
-            doc = tomllib.loads(raw.decode("utf-8"))
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
-            raise ExportError(f"cannot read tuned values from {path}: {e}") from None
-        if not isinstance(doc.get("values"), dict) or not doc["values"]:
-            raise ExportError(f"{path} has no [values] table of tuned constants")
-        values = tuned_values(doc["values"], where)
-        prov = [f"tuned constants from {path} (sha256 {hashlib.sha256(raw).hexdigest()[:16]})"]
-        band = doc.get("band", {})
-        if isinstance(band, dict) and band.get("description"):
-            prov.append(f"band: {band['description']}")
-        src = doc.get("source", {})
-        if isinstance(src, dict):
-            prov += [f"source.{k} = {v}" for k, v in src.items() if not isinstance(v, dict)]
-        prov += [f"tuned: {k} = {v!r}" for k, v in doc["values"].items()] + list(provenance)
+        values, prov, warnings, where = from_tuned(source, target, overrides)
     else:
-        values = dict(source)
+        values = {**dict(source), **overrides}
+        prov, warnings = given_values(values, target, payload_mass_kg)
+        where = "values"
+    if warnings and not force:
+        raise ExportError(f"{warnings[0]}; pass --force to write it anyway (with the warning in the header)")
+    prov = prov + [f"WARNING (written with --force): {w}" for w in warnings] + list(provenance)
     return write_param_file(values, out, fmt, target, prov, force, where)
+
+
+def _read_tuned(path: Path) -> tuple[dict, bytes]:
+    try:
+        raw = path.read_bytes()
+        doc = tomllib.loads(raw.decode("utf-8"))
+    except IsADirectoryError:
+        raise ExportError(f"--from {path}: is a folder; give DIR/tuned.toml") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise ExportError(f"cannot read tuned values from {path}: {e}") from None
+    if not isinstance(doc.get("values"), dict) or not doc["values"]:
+        raise ExportError(f"{path} has no [values] table of tuned constants")
+    return doc, raw
+
+
+def _close(a: float, b: float) -> bool:
+    return math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-12)
+
+
+def _numbers(table, what: str, where: str) -> dict:
+    if not isinstance(table, dict):
+        raise ExportError(f"{what} is not a table ({where})")
+    for k, v in table.items():
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) if not isinstance(v, list) else \
+            all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+        if not ok:
+            raise ExportError(f"{what}.{k} = {v!r} is not a number ({where})")
+    return table
+
+
+def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, str]:
+    """(SI values, header lines, warnings, where) for a tuned.toml: its tuned constants on top of
+    every fixed setting of the sweep that is a vehicle parameter, so the file holds exactly the
+    configuration that was simulated; the rest of the configuration, the spec's hash and the
+    safe region go into the header."""
+    path = Path(path)
+    where = str(path)
+    doc, raw = _read_tuned(path)
+    tuned = tuned_values(doc["values"], where)
+    conf = doc.get("configuration")
+    warnings: list[str] = []
+    prov = [f"tuned constants from {path} (sha256 {hashlib.sha256(raw).hexdigest()[:16]})"]
+    if isinstance(conf, dict):
+        fixed = {str(k): float(v) for k, v in _numbers(conf.get("fixed", {}), "configuration.fixed", where).items()}
+        swept = _numbers(conf.get("swept", {}), "configuration.swept", where)
+        paths = [str(p) for p in conf.get("paths", [])]
+        prov.append(f"sweep {conf.get('spec_sha256', '?')} (spec sha256) in "
+                    f"{doc.get('source', {}).get('run_dir', '?')}: {conf.get('n_rollouts', '?')} rollouts, "
+                    f"scenario {conf.get('scenario', '?')}, {conf.get('duration_s', '?')} s, window "
+                    f"{conf.get('window_s', '?')} s, {conf.get('seeds', '?')} seeds, swingjax "
+                    f"{conf.get('swingjax_version', '?')}")
+    else:
+        warnings.append(f"{path} has no [configuration] table (written by an older swingjax tune), so the "
+                        f"settings the sweep ran with are unknown and every untuned parameter is a default; "
+                        f"run swingjax tune again")
+        fixed, swept, paths = {}, {}, []
+    flown = SP.TARGET_PATH[target]
+    if paths:
+        prov.append("injection path simulated: " + "; ".join(SP.path_text(p) for p in paths)
+                    + f"; this file's target ({target}) flies {flown}")
+        if flown not in paths:
+            other = next((t for t, p in SP.TARGET_PATH.items() if p in paths), None)
+            warnings.append(f"target {target} flies the {flown} path, but the sweep simulated "
+                            f"{', '.join(paths)}; a k_c means something else on another path (the fork's "
+                            f"injection is held ~60 times larger)"
+                            + (f": export with --target {other}" if other else
+                               f": sweep with the {flown} path ({'--inject accel' if flown == 'applet' else '--inject attitude --corr-mode fork'})"))
+    band = doc.get("band", {}) if isinstance(doc.get("band"), dict) else {}
+    if band.get("description"):
+        prov.append(f"band: {band['description']}")
+    src = doc.get("source", {})
+    if isinstance(src, dict):
+        prov += [f"source.{k} = {v}" for k, v in src.items() if not isinstance(v, dict)]
+    kc_part = doc.get("kc", {}) if isinstance(doc.get("kc"), dict) else {}
+    if kc_part.get("tuned"):
+        prov.append(f"k_c {kc_part.get('value', '?')}: safe (helps or neutral, no diverged seed) up to "
+                    f"k_c {kc_part.get('largest_safe_kc', '?')} everywhere in the band; picked within "
+                    f"{kc_part.get('margin', '?')} x that = {kc_part.get('kc_limit', '?')}; worst tau ratio "
+                    f"{kc_part.get('worst_ratio', '?')}")
+    qw_part = doc.get("qw", {}) if isinstance(doc.get("qw"), dict) else {}
+    if qw_part.get("tuned"):
+        prov.append(f"Q_W {qw_part.get('value', '?')}: worst convergence rate "
+                    f"{qw_part.get('worst_convergence_rate', '?')}, worst median time "
+                    f"{qw_part.get('worst_median_convergence_time_s', '?')} s (judged on {qw_part.get('judged_on', '?')})")
+    # What the sweep simulated, by dotted key: fixed settings, and each swept name's values.
+    swept_dotted: dict[str, tuple[str, list]] = {}
+    for name, vals in swept.items():
+        if name in grid.SWEEPABLE:
+            for dotted, arr in grid.leaf_values(name, vals).items():
+                swept_dotted[dotted] = (name, [float(x) for x in np.ravel(arr)])
+    values = {k: v for k, v in fixed.items() if k in BY_KEY}
+    values.update(tuned)
+    for dotted, (name, options) in swept_dotted.items():
+        if dotted in BY_KEY and dotted not in tuned and dotted not in overrides:
+            raise ExportError(f"{name} was swept ({', '.join(f'{v / grid.SWEEPABLE[name].scale:g}' for v in options)}) "
+                              f"and is not a tuned constant: choose one of those with --set {name}=VALUE ({where})")
+    sim_only = {k: v for k, v in fixed.items() if k not in BY_KEY}
+    if sim_only:
+        prov.append("simulated with (not vehicle parameters): "
+                    + ", ".join(f"{k} = {_fmt_si(v)}" for k, v in sim_only.items()))
+    if swept:
+        prov.append("swept: " + "; ".join(f"{k} = {', '.join(f'{x:g}' for x in v)}" for k, v in swept.items()))
+    defaults_si = defaults()
+    base = P.SimParams()
+    for dotted, v in overrides.items():
+        if dotted.startswith("applet."):
+            prov.append(f"set on export: {dotted} = {_fmt_si(v)} (a vehicle-only setting)")
+        elif dotted == "damper.kc" and kc_part.get("tuned"):
+            safe = float(kc_part.get("largest_safe_kc", 0.0))
+            if not (0.0 <= v <= safe * (1 + 1e-9)):
+                warnings.append(f"k_c = {v:g} (--set) is outside the region the sweep found safe for "
+                                f"{band.get('description', 'the band')}: 0 <= k_c <= {safe:g}")
+            elif v > float(kc_part.get("kc_limit", safe)) * (1 + 1e-9):
+                prov.append(f"set on export: k_c = {v:g}, inside the safe region but beyond the "
+                            f"{kc_part.get('margin', '?')} margin (k_c <= {kc_part.get('kc_limit', '?')})")
+        elif dotted in swept_dotted:
+            name, options = swept_dotted[dotted]
+            if not any(_close(v, o) for o in options):
+                warnings.append(f"--set {name}: {v / grid.SWEEPABLE[name].scale:g} is not one of the swept values "
+                                f"({', '.join(f'{o / grid.SWEEPABLE[name].scale:g}' for o in options)})")
+        else:
+            group, _, leaf = dotted.partition(".")
+            simulated = fixed.get(dotted, defaults_si.get(dotted, getattr(getattr(base, group, None), leaf, math.nan)))
+            if not _close(float(v), float(simulated)):
+                warnings.append(f"--set {dotted} = {_fmt_si(v)} differs from the {_fmt_si(float(simulated))} the "
+                                f"sweep simulated")
+        if dotted.startswith("applet.") or dotted in BY_KEY:
+            values[dotted] = float(v)
+        else:
+            raise ExportError(f"{dotted!r} is not an exported parameter (--set); exported: {', '.join(BY_KEY)}")
+        if not dotted.startswith("applet."):
+            prov.append(f"set on export: {dotted} = {_fmt_si(v)}")
+    return values, prov, warnings, where
+
+
+def given_values(values: dict, target: str, payload_mass_kg: float | None) -> tuple[list, list]:
+    """(header lines, warnings) for values typed on the command line: nothing simulated them, so the
+    one check is the lean feedback of k_c at the payload mass against the model's boundary."""
+    prov = ["values given on the command line, not tuned by a sweep: nothing here simulated them"]
+    merged = {**defaults(), **{k: float(v) for k, v in values.items() if k in BY_KEY}}
+    kc = merged["damper.kc"]
+    warnings = []
+    if kc > 0.0 and math.isfinite(kc):
+        m = float(P.SimParams().payload.mass_kg if payload_mass_kg is None else payload_mass_kg)
+        g = lean_feedback_per_kg(merged, target) * m
+        if g > LEAN_FEEDBACK_DAMPS_UP_TO:
+            warnings.append(f"k_c = {kc:g} with a {m:g} kg payload{' (the default; give yours with --payload-mass)' if payload_mass_kg is None else ''} "
+                            f"is a lean feedback G = {g:.3g} on the {SP.TARGET_PATH[target]} path, past the "
+                            f"G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps (far past it the "
+                            f"simulated vehicle flips); tune k_c with swingjax sweep and swingjax tune")
+    return prov, warnings
 
 
 def tuned_values(raw: dict, where: str) -> dict[str, float]:

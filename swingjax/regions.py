@@ -51,7 +51,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from swingjax import grid
-from swingjax.simulation import write_atomic
+from swingjax.files import write_atomic
 
 
 class RegionError(ValueError):

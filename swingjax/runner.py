@@ -20,7 +20,7 @@ import pandas as pd
 from swingjax import grid, plots, report, simulation, sweep
 from swingjax import params as P
 from swingjax import study as S
-from swingjax.simulation import write_atomic
+from swingjax.files import write_atomic
 
 
 def condition_params(st: S.Study, values: dict) -> P.SimParams:

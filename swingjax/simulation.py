@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import functools
-import os
-import tempfile
 from pathlib import Path
 
 import jax
@@ -13,6 +11,7 @@ import pandas as pd
 
 from swingjax import evaluate, rollout
 from swingjax import params as P
+from swingjax.files import write_atomic  # noqa: F401  (re-exported: plots and flightdata import it from here)
 
 
 @functools.lru_cache(maxsize=8)
@@ -61,21 +60,6 @@ def trace_frame(trace: dict) -> pd.DataFrame:
             for j in range(flat.shape[1]):
                 cols[f"{name}_{j}"] = flat[:, j]
     return pd.DataFrame(cols)
-
-
-def write_atomic(path: Path, write) -> None:
-    """Write through a temporary file in the same folder, then rename: never a half file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def write_trace(trace: dict, path: Path) -> None:

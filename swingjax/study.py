@@ -26,7 +26,8 @@ import math
 import tomllib
 from pathlib import Path
 
-from swingjax import grid, sweep
+from swingjax import grid
+from swingjax import spec as SP
 from swingjax import params as P
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
@@ -38,7 +39,7 @@ REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
 PLOT_AXIS_FIGURES = {"lean_feedback_gain"}
 CHECK_KINDS = {"argmin_in", "ratio_below", "ratio_above", "not_below", "rate_at_least",
                "rate_below", "increases", "decreases"}
-MODES = sweep.MODES
+MODES = SP.MODES
 
 
 def matches(column, value):
@@ -62,7 +63,7 @@ class Study:
     title: str
     paper: str
     scenario: str
-    spec: sweep.SweepSpec
+    spec: SP.SweepSpec
     reference: dict
     report: dict
     checks: tuple
@@ -90,7 +91,7 @@ class Study:
         return out
 
     def _default(self, name):
-        return float(grid.user_value(name, sweep.base_params(self.spec.fixed)))
+        return float(grid.user_value(name, SP.base_params(self.spec.fixed)))
 
 
 def _err(path, key, reason):
@@ -113,9 +114,15 @@ def _unknown(path, table, got, allowed):
 def load(path: Path | str, seeds: int | None = None) -> Study:
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StudyError(f"{path}: no such study file") from None
+    except IsADirectoryError:
+        raise StudyError(f"{path}: is a folder, not a study file") from None
+    except UnicodeDecodeError as e:
+        raise StudyError(f"{path}: not UTF-8 text (byte {e.start}); a study file is TOML") from None
+    except OSError as e:
+        raise StudyError(f"{path}: cannot read the study file ({e.strerror or e})") from None
     except tomllib.TOMLDecodeError as e:
         raise StudyError(f"{path}: not valid TOML ({e})") from None
     _unknown(path, "", raw, TOP_KEYS)
@@ -125,29 +132,30 @@ def load(path: Path | str, seeds: int | None = None) -> Study:
     if not name or not all(c.isalnum() or c in "_-" for c in name):
         raise _err(path, "study.name", f"{name!r} must be letters, digits, '_' or '-'")
     scenario = _expect(path, "study.scenario", st.get("scenario", "hover-kick"), str, "a string")
-    if scenario not in sweep.SCENARIOS:
-        raise _err(path, "study.scenario", f"{scenario!r}: expected one of {', '.join(sweep.SCENARIOS)}")
+    if scenario not in SP.SCENARIOS:
+        raise _err(path, "study.scenario", f"{scenario!r}: expected one of {', '.join(SP.SCENARIOS)}")
     n_seeds = seeds if seeds is not None else _expect(path, "study.seeds", st.get("seeds", 32), int, "an integer")
     if n_seeds < 1:
         raise _err(path, "study.seeds", f"{n_seeds} must be a positive integer")
     duration = float(_expect(path, "study.duration_s", st.get("duration_s", 30.0), (int, float), "a number"))
-    if not (math.isfinite(duration) and 5.0 <= duration <= 3600.0):
-        raise _err(path, "study.duration_s", f"{duration:g} must be between 5 and 3600 s")
-    window = st.get("window_s", sweep.SCENARIO_WINDOW_S.get(scenario))
+    lo, hi = SP.DURATION_RANGE_S
+    if not (math.isfinite(duration) and lo <= duration <= hi):
+        raise _err(path, "study.duration_s", f"{duration:g} must be between {lo:g} and {hi:g} s")
+    window = st.get("window_s", SP.SCENARIO_WINDOW_S.get(scenario))
     if window is not None:
         window = float(_expect(path, "study.window_s", window, (int, float), "a number"))
 
     axes = _axes(path, _expect(path, "grid", raw.get("grid", {}), dict, "a table"))
     fixed = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
-    fixed.update(sweep.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
+    fixed.update(SP.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
     variants = _variants(path, raw.get("variant", []), axes, fixed)
     points = None
     if variants:
         axes, points = _variant_points(axes, variants, fixed, duration)
     try:
-        spec = sweep.make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=duration, window_s=window,
+        spec = SP.make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=duration, window_s=window,
                                where=str(path), points=points)
-    except (sweep.SweepError, P.ParamError, grid.GridError) as e:
+    except (SP.SweepError, P.ParamError, grid.GridError) as e:
         raise StudyError(f"{path}: {e}") from None
 
     names = list(spec.names) + (["variant"] if variants else [])
@@ -190,7 +198,7 @@ def _variants(path, items, axes, fixed) -> tuple:
 def _variant_points(axes, variants, fixed, duration):
     """Grid points x variants as explicit points; a variant's unset names keep the base value."""
     vnames = sorted({k for _, v in variants for k in v})
-    base = sweep.base_params(tuple(sorted({**fixed, "scenario.duration_s": float(duration)}.items())))
+    base = SP.base_params(tuple(sorted({**fixed, "scenario.duration_s": float(duration)}.items())))
     default = {k: float(grid.user_value(k, base)) for k in vnames}
     rows = []
     for p in grid.full_grid(axes):
@@ -245,10 +253,10 @@ def _fixed(path, table) -> dict:
                 raise _err(path, key, f"unknown name; use a swept name ({grid.valid_names()}), a mode "
                            f"({', '.join(MODES)}) or group.field") from None
         try:
-            settings = sweep.fixed_settings([f"{name}={float(value)!r}"], where=key)
+            settings = SP.fixed_settings([f"{name}={float(value)!r}"], where=key)
             for dotted, v in settings.items():
                 P.with_values(P.SimParams(), {dotted: v}, where=key)
-        except (sweep.SweepError, P.ParamError) as e:
+        except (SP.SweepError, P.ParamError) as e:
             raise StudyError(f"{path}: {e}") from None
         out.update(settings)
     return out

@@ -30,11 +30,12 @@ import pandas as pd
 
 from swingjax import evaluate, grid, rollout
 from swingjax import params as P
-from swingjax.simulation import write_atomic
+from swingjax.files import write_atomic
+# The spec (what a sweep runs) lives in spec.py, which imports no JAX; these are its names here too.
+from swingjax.spec import (MANIFEST, MODES, SCENARIO_WINDOW_S, SCENARIOS, SCHEMA, TABLE,  # noqa: F401
+                           SweepError, SweepSpec, base_params, fixed_settings, make_spec, mode_setting,
+                           parse_setting, read_manifest, scenario_settings)
 
-SCHEMA = 1
-MANIFEST = "sweep.json"
-TABLE = "runs.parquet"
 # Device memory per rollout and simulated second, from XLA's memory analysis of compiled
 # chunks (H200, 10 s rollouts, metrics outputs): 99 KB a rollout at batch 4096, 121 KB at
 # 32768. 16 KB/s leaves a third in hand; the traces a rollout keeps grow with its duration.
@@ -43,77 +44,6 @@ BYTES_PER_ROLLOUT_GUESS = 30 * BYTES_PER_ROLLOUT_SECOND
 CPU_CHUNK_MAX = 256       # on CPU a bigger chunk is no faster and makes the progress bar coarse
 GPU_CHUNK_MAX = 65536
 MEMORY_FRACTION = 0.5     # of the free device memory a chunk may use
-
-
-class SweepError(ValueError):
-    """A sweep that cannot run as asked (bad spec, manifest mismatch); one line."""
-
-
-@dataclasses.dataclass(frozen=True)
-class SweepSpec:
-    axes: tuple                    # grid.Axis, in the order given
-    points: tuple                  # tuple of tuples: (n_points, n_axes) in user units
-    seeds: int = 8
-    fixed: tuple = ()              # ((dotted, value), ...) applied to every rollout
-    duration_s: float = 30.0
-    window_s: float = 20.0
-    sample: str = "grid"
-
-    @property
-    def names(self) -> tuple:
-        return tuple(a.name for a in self.axes)
-
-    @property
-    def n_points(self) -> int:
-        return len(self.points)
-
-    @property
-    def n_rollouts(self) -> int:
-        return self.n_points * self.seeds
-
-    def to_json(self) -> dict:
-        return {"schema": SCHEMA, "names": list(self.names),
-                "axes": [{"name": a.name, "values": list(a.values), "log": a.log, "spec": a.spec}
-                         for a in self.axes],
-                "points": [list(p) for p in self.points], "seeds": self.seeds,
-                "fixed": [[k, v] for k, v in self.fixed], "duration_s": self.duration_s,
-                "window_s": self.window_s, "sample": self.sample}
-
-
-def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s: float = 30.0,
-              window_s: float | None = None, sample: str = "grid", n: int = 0, sample_seed: int = 0,
-              where: str = "sweep", points=None) -> SweepSpec:
-    """Validate everything a sweep needs, before any compile. `points` (n, len(axes)) replaces the
-    grid with explicit conditions (a study's variants)."""
-    if seeds < 1:
-        raise SweepError(f"{where}: --seeds {seeds}: must be a positive integer")
-    names = [a.name for a in axes]
-    if len(set(names)) != len(names):
-        raise SweepError(f"{where}: parameter {next(x for x in names if names.count(x) > 1)!r} given twice")
-    fixed = dict(fixed or {})
-    for a in axes:
-        for dotted in grid.leaf_values(a.name, a.values):
-            if dotted in fixed:
-                raise SweepError(f"{where}: {dotted} is both swept ({a.name}) and fixed")
-    fixed["scenario.duration_s"] = float(duration_s)
-    base = base_params(tuple(fixed.items()), where)
-    sc = base.scenario
-    if window_s is None:
-        window_s = min(20.0, float(sc.duration_s) - float(sc.control_on_s))
-    if not (0.0 < window_s <= float(sc.duration_s) - float(sc.control_on_s) + 1e-9):
-        raise SweepError(f"{where}: window {window_s:g} s must fit between control ON "
-                         f"({float(sc.control_on_s):g} s) and the end of the run ({float(sc.duration_s):g} s)")
-    if points is not None:
-        pts, sample = np.asarray(points, dtype=np.float64).reshape(-1, len(axes)), "points"
-    else:
-        pts = grid.full_grid(axes) if sample == "grid" else grid.sampled(axes, sample, n, sample_seed)
-    return SweepSpec(tuple(axes), tuple(tuple(float(v) for v in p) for p in pts), int(seeds),
-                     tuple(sorted(fixed.items())), float(duration_s), float(window_s), sample)
-
-
-@functools.lru_cache(maxsize=16)
-def base_params(fixed: tuple, where: str = "sweep") -> P.SimParams:
-    return P.with_values(P.SimParams(), dict(fixed), where=where)
 
 
 def rollout_index(spec: SweepSpec) -> tuple[np.ndarray, np.ndarray]:
@@ -249,16 +179,6 @@ def load_table(out_dir: Path) -> pd.DataFrame:
     return df.sort_values("rollout", kind="stable").reset_index(drop=True)
 
 
-def read_manifest(out_dir: Path) -> dict:
-    path = Path(out_dir) / MANIFEST
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"{out_dir}: no {MANIFEST}; not a sweep folder") from None
-    except json.JSONDecodeError as e:
-        raise SweepError(f"{path}: not valid JSON ({e.msg}, line {e.lineno})") from None
-
-
 def _rows_frame(spec: SweepSpec, rows: np.ndarray, figs: dict) -> pd.DataFrame:
     point, seed = rollout_index(spec)
     base = base_params(spec.fixed)   # unswept names: one value for every row
@@ -321,27 +241,48 @@ def _hms(s: float) -> str:
     return f"{s // 3600:d}:{s % 3600 // 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60:02d}:{s % 60:02d}"
 
 
+def settled(out_dir: Path, spec: SweepSpec, resume: bool, force: bool) -> bool:
+    """True when prepare() returns the manifest's chunk size or refuses without sizing a chunk
+    (so without a device): a sweep to resume, or one that is there without --force."""
+    out_dir = Path(out_dir)
+    manifest = (out_dir / MANIFEST).exists()
+    has_runs = bool(done_chunks(out_dir)) if out_dir.is_dir() else False
+    if not out_dir.is_dir():
+        return out_dir.exists()
+    if manifest and (resume or not has_runs):
+        old = read_manifest(out_dir)
+        same = all(old.get(k) == v for k, v in spec.to_json().items())
+        return (same and has_runs) or (not same and not force)
+    return (manifest or (out_dir / TABLE).exists()) and not force
+
+
 def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_size: int | None,
             devices) -> int:
     """Create or check DIR/sweep.json; return the chunk size the sweep uses."""
     out_dir = Path(out_dir)
     manifest = out_dir / MANIFEST
-    if manifest.exists() and resume:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SweepError(f"--out {out_dir}: is a file, not a folder")
+    has_runs = bool(done_chunks(out_dir))
+    if manifest.exists() and (resume or not has_runs):
         old = read_manifest(out_dir)
         mine = spec.to_json()
-        for key in mine:
-            if old.get(key) != mine[key]:
-                raise SweepError(f"--resume: {out_dir} holds a different sweep ({key} differs); "
-                                 f"use another --out or --force to start over")
-        return int(old["chunk_size"])
-    if manifest.exists() or (out_dir / TABLE).exists():
+        differs = next((key for key in mine if old.get(key) != mine[key]), None)
+        if differs is None and has_runs:
+            return int(old["chunk_size"])
+        if differs is not None and not force:
+            what = "a different sweep" if has_runs else "the manifest (no runs) of a different sweep"
+            raise SweepError(f"{'--resume: ' if resume else ''}--out {out_dir} holds {what} ({differs} "
+                             f"differs); use another --out or --force to start over")
+        # The same spec without runs (a committed study's sweep.json, or a run stopped before its
+        # first chunk): computed afresh, in chunks sized for this machine.
+    elif manifest.exists() or (out_dir / TABLE).exists():
         if not force:
             raise SweepError(f"--out {out_dir} already holds a sweep; pass --resume to finish it "
                              f"or --force to start over")
-        shutil.rmtree(out_dir / TABLE, ignore_errors=True)
-        manifest.unlink(missing_ok=True)
-    elif resume:
-        pass  # nothing to resume: a fresh start is what the user wants
+    shutil.rmtree(out_dir / TABLE, ignore_errors=True)
+    if manifest.exists() and force:
+        manifest.unlink()
     size = chunk_size or auto_chunk_size(spec.n_rollouts, devices,
                                          int(BYTES_PER_ROLLOUT_SECOND * spec.duration_s))
     if size % len(devices):
@@ -379,6 +320,16 @@ def write_chunk(out_dir: Path, c: int, frame: pd.DataFrame) -> None:
     write_atomic(part_path(out_dir, c), lambda tmp: frame.to_parquet(tmp, index=False))
 
 
+def _part_problem(path: Path, rows: int) -> str:
+    """Why a finished part cannot be used ('' when it can): unreadable, or not the chunk's rows."""
+    import pyarrow.parquet as pq
+    try:
+        got = pq.read_metadata(path).num_rows
+    except Exception as e:  # pyarrow raises ArrowInvalid / OSError for a cut or overwritten file
+        return f"is not a readable parquet file ({str(e).splitlines()[0][:80]})"
+    return "" if got == rows else f"holds {got} rows, not the chunk's {rows}"
+
+
 def pending_chunks(out_dir: Path, spec: SweepSpec, size: int, progress: Progress) -> list:
     """Clear half-written parts, count what is done, return the chunks still to run."""
     n = spec.n_rollouts
@@ -386,6 +337,12 @@ def pending_chunks(out_dir: Path, spec: SweepSpec, size: int, progress: Progress
     for stale in (out_dir / TABLE).glob(".*.tmp") if (out_dir / TABLE).is_dir() else ():
         stale.unlink(missing_ok=True)  # a write killed mid-way
     have = done_chunks(out_dir)
+    for c in sorted(have):
+        why = _part_problem(part_path(out_dir, c), min(size, n - c * size) if c < n_chunks else 0)
+        if why:  # parts are written atomically, so this is damage from outside: recompute the chunk
+            progress.say(f"{part_path(out_dir, c)} {why}; computing that chunk again")
+            part_path(out_dir, c).unlink()
+            have.discard(c)
     progress.total = n
     progress.done = min(n, sum(min(size, n - c * size) for c in have if c < n_chunks))
     if have:
@@ -416,73 +373,6 @@ def run(spec: SweepSpec, out_dir: Path, resume: bool = False, force: bool = Fals
         if on_chunk is not None:
             on_chunk(c)
     return load_table(out_dir)
-
-
-# ---------------------------------------------------------------- fixed settings and scenarios
-
-# Named modes -> the traced leaf and its value (a study file's and the command line's words).
-MODES = {
-    "freq_mode": ("observer.freq_online", {"online": 1.0, "frozen": 0.0}),
-    "inject": ("damper.inject_accel", {"attitude": 0.0, "accel": 1.0}),
-    "corr_mode": ("flight.corr_mode", {"fork": 0.0, "shaped": 1.0, "desired": 2.0}),
-}
-
-
-def mode_setting(mode: str, choice: str) -> tuple[str, float]:
-    dotted, choices = MODES[mode]
-    return dotted, choices[choice]
-
-
-SCENARIOS = {
-    # The paper's hover experiments: a kick on the payload at 1 s, control ON at 5 s.
-    "hover-kick": {"scenario.path": 0.0},
-    # III-F: the triangular-wave path from control ON on, no kick; the paper's 8 s window.
-    "zigzag": {"scenario.path": 1.0, "scenario.kick_force_n": 0.0},
-    # The MoCap flights' excitation: the vehicle pumps the swing up to release_amp_m, then holds.
-    "pump-release": {"scenario.path": 2.0, "scenario.kick_force_n": 0.0},
-}
-SCENARIO_WINDOW_S = {"zigzag": 8.0}
-
-
-def scenario_settings(name: str, control_on_s: float | None = None, where: str = "--scenario") -> dict:
-    if name not in SCENARIOS:
-        raise SweepError(f"{where} {name!r}: expected one of {', '.join(SCENARIOS)}")
-    out = dict(SCENARIOS[name])
-    if name == "zigzag":
-        on = float(P.Scenario().control_on_s if control_on_s is None else control_on_s)
-        out["scenario.zigzag_start_s"] = on
-    return out
-
-
-def parse_setting(text: str, where: str = "--set") -> tuple[str, float]:
-    """`NAME=VALUE` with NAME a sweepable short name or a dotted leaf ("damper.fade_th_n")."""
-    name, eq, value = text.partition("=")
-    name = name.strip()
-    if not eq:
-        raise SweepError(f"{where} {text}: expected NAME=VALUE")
-    try:
-        v = float(value)
-    except ValueError:
-        raise SweepError(f"{where} {text}: {value!r} is not a number") from None
-    if name in grid.SWEEPABLE:
-        return next(iter(grid.leaf_values(name, [v]).items()))[0], v * grid.SWEEPABLE[name].scale
-    group, _, leaf = name.partition(".")
-    if group not in P.GROUPS:
-        raise SweepError(f"{where} {text}: unknown name {name!r}; use a sweepable name "
-                         f"({grid.valid_names()}) or group.field with group in {', '.join(P.GROUPS)}")
-    return name, v
-
-
-def fixed_settings(settings: list, where: str = "--set") -> dict:
-    """Several NAME=VALUE settings -> {dotted: value}, tied leaves included (vehicle_mass)."""
-    out = {}
-    for text in settings:
-        dotted, v = parse_setting(text, where)
-        out[dotted] = v
-        for short, sw in grid.SWEEPABLE.items():
-            if sw.dotted == dotted:
-                out.update({d: v for d in sw.also})
-    return out
 
 
 def summary(df: pd.DataFrame, names: list) -> pd.DataFrame:

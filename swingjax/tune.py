@@ -48,8 +48,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+import swingjax
 from swingjax import regions as R
-from swingjax.simulation import write_atomic
+from swingjax import spec as SP
+from swingjax.files import OutputError, write_atomic
 
 
 class TuneError(ValueError):
@@ -187,6 +189,39 @@ def _not_swept(df: pd.DataFrame, column: str) -> dict:
             "held_value": held}
 
 
+# What usually moves a failed figure (README "Tune for your vehicle"; the studies behind it:
+# ekf_rmeas_under_damper, pred_time_under_damper, lean_feedback).
+_OBSERVER_HINT = ("let the observer follow a damped swing: R_MEAS 1-4.6 with Q_D 1e-3, Q_DD 1e-2 "
+                  "(swingjax track), PRED_TIME 0.3 s, FADE_TH 0.3 N, as studies/tune_payload_band.toml sets them; "
+                  "IMU vibration near the swing frequency (sweep vibration) stops any gain from damping")
+
+
+def _figure(row) -> str:
+    """' (tau_on 5.1 s against tau_off 4.0 s, ratio 1.27)': the figure that decided."""
+    if row["region"] == "diverged":
+        return f" ({row['diverged_frac']:.0%} of the seeds diverged)"
+    on, off = row["tau_on_s"], row["tau_off_s"]
+    if row["kc"] == 0.0:
+        return f" (passive tau {on:.3g} s)"
+    if row["region"] == "no decay":
+        return f" (tau {on:.3g} s, passive {off:.3g} s: neither decays in the window)"
+    return f" (tau {on:.3g} s against {off:.3g} s passive, ratio {row['ratio']:.3g})"
+
+
+def _what_to_try(row, passive: bool) -> str:
+    region, kc = row["region"], float(row["kc"])
+    if passive and region == "diverged":
+        return ("try: the vehicle flips without the damper, so check the airframe and the scenario first "
+                "(swingjax simulate --kc 0 --plot)")
+    if region == "no decay":
+        return ("try: tau has no fit in the evaluation window (no decay, or no swing): a longer --duration and "
+                "--window, or a larger kick (--set scenario.kick_force_n=2); look at one run with swingjax simulate --plot")
+    if region == "diverged":
+        return (f"try: smaller gains (--param kc=0:{kc / 2:.3g}:5); a diverged seed is a flipped vehicle; "
+                f"the lean feedback G = k_c m_L g / m_Q should stay below ~0.4")
+    return f"try: smaller gains (--param kc=0:{kc / 2:.3g}:5) and {_OBSERVER_HINT}"
+
+
 def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float) -> dict:
     if "kc" not in swept:
         return _not_swept(rows, "kc")
@@ -200,7 +235,8 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float) -> dict:
         where = f" at {R.describe(bad, others)}" if others else ""
         what = ("the passive runs (k_c = 0) already " + bad["region"] if not np.isfinite(largest_safe)
                 else f"{bad['region']} from k_c = {bad['kc']:g}")
-        raise TuneError(f"no safe k_c for {band_text}: {what}{where}")
+        raise TuneError(f"no safe k_c for {band_text}: {what}{where}{_figure(bad)}; "
+                        f"{_what_to_try(bad, not np.isfinite(largest_safe))}")
     limit = margin * largest_safe
     candidates = curve[(curve["kc"] > 0) & (curve["kc"] <= limit * (1 + 1e-9))]
     if candidates.empty:
@@ -211,7 +247,8 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float) -> dict:
     where = R.describe(best, others) if others else "every condition"
     if not best["ratio"] < 1.0:
         raise TuneError(f"no k_c shortens the decay across {band_text}: the best worst-case tau ratio within "
-                        f"the margin is {best['ratio']:.3g} (k_c = {best['kc']:g}, at {where})")
+                        f"the margin is {best['ratio']:.3g} (k_c = {best['kc']:g}, at {where}); "
+                        f"{_what_to_try(best, False)}")
     return {
         "tuned": True, "value": float(best["kc"]),
         "criterion": (f"smallest worst-case tau_on/tau_off over the band among swept k_c in "
@@ -341,11 +378,44 @@ def to_toml(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_tuned(run_dir, result: dict) -> Path:
-    """Write DIR/tuned.toml atomically (the sweep's folder is recorded as source.run_dir)."""
+def write_tuned(run_dir, result: dict, path=None, force: bool = False) -> Path:
+    """Write the tuned constants (default DIR/tuned.toml) atomically; the sweep's folder is recorded
+    as source.run_dir. An existing file is kept unless force."""
     run_dir = Path(run_dir)
     result = {**result, "source": {**result.get("source", {}), "run_dir": str(run_dir.resolve())}}
-    path = run_dir / "tuned.toml"
+    path = Path(path) if path is not None else run_dir / "tuned.toml"
+    if path.exists() and not force:
+        raise OutputError(f"{path} exists; pass --force to overwrite it")
     text = to_toml(result)
-    write_atomic(path, lambda tmp: Path(tmp).write_text(text))
+    write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     return path
+
+
+_SPEC_KEYS = {"schema", "names", "axes", "points", "seeds", "fixed", "duration_s", "window_s", "sample",
+              "chunk_size"}
+
+
+def configuration(run_dir) -> dict:
+    """Everything the sweep in DIR ran with, from DIR/sweep.json, for tuned.toml's [configuration]
+    table: what `export` writes (every fixed setting it has a parameter for) and checks (the
+    injection path), and what it names in the file's header (the rest, the spec's hash)."""
+    run_dir = Path(run_dir)
+    manifest = SP.read_manifest(run_dir)
+    spec = SP.spec_from_manifest(manifest, str(run_dir / SP.MANIFEST))
+    fixed = dict(spec.fixed)
+    paths = SP.spec_paths(spec)
+    out = {"swingjax_version": swingjax.__version__,
+           "spec_sha256": SP.spec_hash(manifest),
+           "injection_path": paths[0] if len(paths) == 1 else ", ".join(paths),
+           "paths": paths,
+           "scenario": SP.scenario_name(fixed),
+           "duration_s": spec.duration_s, "window_s": spec.window_s, "seeds": spec.seeds,
+           "sample": spec.sample, "n_rollouts": spec.n_rollouts,
+           "defaults": "every setting not in [configuration.fixed] or swept: params.py's default",
+           "fixed": {k: v for k, v in sorted(fixed.items())},
+           "swept": {a.name: list(a.values) for a in spec.axes}}
+    # Anything else the manifest records (an airframe profile, say) travels as it is.
+    for key, value in manifest.items():
+        if key not in _SPEC_KEYS and key not in out and isinstance(value, (str, int, float, list, dict)):
+            out[key] = value
+    return out

@@ -255,11 +255,16 @@ def test_export_from_tuned_toml(tmp_path):
     toml.write_text('[values]\nkc = 0.25\nqw = 0.002\nw_init = 0.5\n\n[band]\ndescription = "L 0.7-1.5 m"\n'
                     '\n[source]\nrun_dir = "/runs/a"\ntable_digest = "00ff"\n')
     out = tmp_path / "out.param"
-    written = E.export(toml, out, fmt="mavproxy")
+    # Without the [configuration] of a current `swingjax tune` the sweep's settings are unknown.
+    with pytest.raises(E.ExportError, match=r"no \[configuration\] table .*pass --force"):
+        E.export(toml, out, fmt="mavproxy")
+    assert not out.exists()
+    written = E.export(toml, out, fmt="mavproxy", force=True)
     assert written["SWNG_KC"] == 0.25 and written["SWNG_Q_W"] == 0.002
     assert written["SWNG_FRQ_INIT"] == 0.5  # w_init in Hz -> rad/s -> Hz
     text = out.read_text()
     assert "tuned.toml (sha256" in text and "L 0.7-1.5 m" in text and "table_digest = 00ff" in text
+    assert "# WARNING (written with --force):" in text
     bad = tmp_path / "bad.toml"
     bad.write_text("[values]\nlength = 1.0\n")
     with pytest.raises(E.ExportError, match="'length' is not an exported parameter"):

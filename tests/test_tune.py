@@ -62,7 +62,9 @@ def heavy_hurts_table():
 def test_tune_refuses_an_all_unsafe_band_naming_the_part():
     df = heavy_hurts_table()
     with pytest.raises(T.TuneError, match=r"^no safe k_c for m_L in \[0.45, 0.6\] kg: hurts from "
-                                          r"k_c = 0.1 at m_L = 0.6 kg$"):
+                                          r"k_c = 0.1 at m_L = 0.6 kg \(tau 4.64 s against 4 s passive, "
+                                          r"ratio 1.16\); try: smaller gains \(--param kc=0:0.05:5\) and "
+                                          r"let the observer follow.*R_MEAS 1-4.6"):
         T.tune(df, mass_band=(0.45, 0.6))
     light = T.tune(df, mass_band=(0.134, 0.378))     # the same sweep is fine for light payloads
     assert light["values"]["kc"] == 0.2 and light["kc"]["worst_at"] == {"mass": 0.378}

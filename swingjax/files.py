@@ -1,0 +1,88 @@
+"""Output files: atomic writes with the user's permissions, output paths checked before any
+compute, and JSON as the standard defines it (no NaN or Infinity). Imports no JAX."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+
+class OutputError(ValueError):
+    """An output path that cannot be written (names the path and why); the CLI exits with 2."""
+
+
+def _umask() -> int:
+    mask = os.umask(0)  # the only way to read it; set back at once
+    os.umask(mask)
+    return mask
+
+
+def write_atomic(path, write) -> None:
+    """Write through a temporary file in the same folder, then rename: never a half file.
+
+    The file gets the mode a plain open() would give it (0666 less the umask), not the 0600
+    of a temporary file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_writable(path, flag: str, force: bool = False, folder: bool = False, suffix: str | None = None) -> None:
+    """Refuse, before anything is computed, an output that could not be written or would be
+    overwritten without `force`. `folder`: the output is a directory (a sweep's --out)."""
+    path = Path(path)
+    if suffix is not None and path.suffix != suffix:
+        raise OutputError(f"{flag} {path}: expected a {suffix} file name")
+    if path.exists():
+        if folder and not path.is_dir():
+            raise OutputError(f"{flag} {path}: is a file, not a folder")
+        if not folder and path.is_dir():
+            raise OutputError(f"{flag} {path}: is a folder, not a file")
+        if not folder and not force:
+            raise OutputError(f"{flag} {path} exists; pass --force to overwrite it")
+    parent = _nearest_existing(path if folder else path.parent)
+    if not parent.is_dir():
+        raise OutputError(f"{flag} {path}: {parent} is a file, not a folder")
+    try:  # a probe, not os.access: root passes access() where the file system still refuses
+        with tempfile.TemporaryFile(dir=parent):
+            pass
+    except OSError as e:
+        raise OutputError(f"{flag} {path}: cannot write in {parent} ({e.strerror or e})") from None
+
+
+def finite(value):
+    """NaN and infinities as None (JSON null), recursively through dicts, lists and tuples."""
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:  # numpy scalars
+        return finite(value.item())
+    return value
+
+
+def dumps(value, **kwargs) -> str:
+    """Standard JSON: non-finite numbers become null (Python's json would write NaN/Infinity)."""
+    return json.dumps(finite(value), allow_nan=False, **kwargs)
