@@ -71,6 +71,9 @@ SWEEPABLE: dict[str, Sweepable] = {
     "freq_online": Sweepable("observer.freq_online", "flag", "0,1", doc="0 = omega frozen at W_INIT"),
     "measured_force": Sweepable("damper.measured_force", "flag", "0,1",
                                 doc="diagnostic: damper fed the measured F_dist, no EKF"),
+    # Gain schedule (issue 18): k_c held at G* m_Q / (m_L g) with m_L estimated from hover thrust.
+    "kc_mode": Sweepable("damper.kc_mode", "enum", "0,1", doc="0 fixed k_c, 1 scheduled from the mass estimate"),
+    "g_target": Sweepable("damper.g_target", "-", "0.2:0.5:4", doc="lean feedback G* the schedule holds"),
     # The other EKF noises: the fork's code defaults are ~1e-11, its authors flew ~1e-2.
     "q_d": Sweepable("observer.q_d", "N^2", "log:1e-11:1e-2:4", doc="EKF process noise of d"),
     "q_dd": Sweepable("observer.q_dd", "N^2/s^2", "log:1e-11:1e-2:4", doc="EKF process noise of d_dot"),
