@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from enum import Enum
 from pathlib import Path
@@ -11,10 +12,14 @@ from typing import Optional
 
 import typer
 
+# rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
 app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
+                  rich_markup_mode=None,
                   help="Parameter studies of an EKF payload-swing damper for ArduPilot multirotors.")
 
-EXIT_BAD_INPUT = 2
+EXIT_BAD_INPUT = 2   # bad input: a flag, a file's content, an output that would be overwritten
+EXIT_IO = 1          # the system refused: a file that cannot be read or written, a full disk
+EXIT_INTERRUPTED = 130
 
 
 class FreqMode(str, Enum):
@@ -38,9 +43,65 @@ def fail(message: str) -> None:
     raise typer.Exit(EXIT_BAD_INPUT)
 
 
-def _check_out(path: Optional[Path], force: bool, what: str) -> None:
-    if path is not None and path.exists() and not force:
-        fail(f"{what} {path} exists; pass --force to overwrite it")
+def _check_out(path: Optional[Path], force: bool, what: str, suffix: Optional[str] = None,
+               folder: bool = False) -> None:
+    """Refuse an output that cannot be written, or exists without --force, before any compute."""
+    from swingjax.files import OutputError, check_writable
+    if path is None:
+        return
+    try:
+        check_writable(path, what, force=force, folder=folder, suffix=suffix)
+    except OutputError as e:
+        fail(str(e))
+
+
+def _json(value) -> str:
+    """Standard JSON (NaN and infinities as null)."""
+    from swingjax.files import dumps
+    return dumps(value)
+
+
+INJECT_HELP = ("where the correction enters: accel = the Lua applet's acceleration offset (the default; "
+               "what --target applet flies), attitude = the attitude target (see --corr-mode)")
+CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multiplied into the target every "
+                  "400 Hz loop, the authors' fork (what --target obs-fork flies); shaped = after input shaping; "
+                  "desired = before input shaping")
+
+
+def _path_settings(inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
+    """The settings of the injection path the flags name ({} when neither is given)."""
+    from swingjax import spec as SP
+    if corr_mode is not None and inject == Inject.accel:
+        fail(f"--corr-mode {corr_mode.value} is where an attitude correction enters; it contradicts --inject accel")
+    if corr_mode is not None:
+        return dict(SP.PATH_SETTINGS[corr_mode.value])
+    if inject is None:
+        return {}
+    return dict(SP.PATH_SETTINGS["applet" if inject == Inject.accel else "fork"])
+
+
+def _check_duration(duration: float, flag: str = "--duration") -> None:
+    from swingjax.spec import DURATION_RANGE_S
+    lo, hi = DURATION_RANGE_S
+    if not (math.isfinite(duration) and lo <= duration <= hi):
+        fail(f"{flag} {duration:g} s must be between {lo:g} and {hi:g}")
+
+
+def _confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:
+    """Refuse a run estimated at over spec.CONFIRM_ABOVE_S unless --yes; say how long it would take."""
+    from swingjax import spec as SP
+    import jax  # the arguments are checked; the estimate needs the device kind
+    devices = jax.local_devices()
+    platform = devices[0].platform
+    seconds = SP.estimate_s(n_rollouts, duration_s, platform) / len(devices)
+    if seconds > SP.CONFIRM_ABOVE_S and not yes:
+        fail(f"{n_rollouts} rollouts of {duration_s:g} s take about {SP.duration_text(seconds)} on "
+             f"{len(devices)} {platform} device(s) (estimated at {SP.STEPS_PER_S['cpu' if platform == 'cpu' else 'gpu']:.2g} "
+             f"rollout-steps/s each, compile excluded), more than the {SP.duration_text(SP.CONFIRM_ABOVE_S)} "
+             f"a run may take without --yes; pass --yes to run it")
+    if seconds > 60:
+        typer.echo(f"estimated run time: about {SP.duration_text(seconds)} on {len(devices)} {platform} "
+                   f"device(s), compile excluded", err=True)
 
 
 @app.command()
@@ -49,12 +110,13 @@ def simulate(
     mass: float = typer.Option(0.378, help="payload mass m_L [kg]"),
     vehicle_mass: float = typer.Option(1.4, help="vehicle mass m_Q [kg]"),
     duration: float = typer.Option(30.0, help="simulated time [s]"),
-    kc: float = typer.Option(0.0, help="damper gain k_c [rad per m/s^2]; 0 = passive"),
-    qw: float = typer.Option(0.0005, help="observer process noise Q_W of omega"),
+    kc: float = typer.Option(0.0, help="damper gain k_c [rad/(m/s^2)]: correction angle per m/s^2 of "
+                             "estimated swing acceleration; 0 = passive"),
+    qw: float = typer.Option(0.0005, help="observer process noise Q_W of omega [(rad/s)^2 per step]"),
     w_init_hz: float = typer.Option(0.6, help="initial (or frozen) EKF frequency [Hz]"),
     freq_mode: FreqMode = typer.Option(FreqMode.online, help="EKF frequency estimated or frozen"),
-    inject: Inject = typer.Option(Inject.attitude, help="correction as attitude or as accel offset"),
-    corr_mode: CorrMode = typer.Option(CorrMode.fork, help="where an attitude correction enters"),
+    inject: Optional[Inject] = typer.Option(None, help=INJECT_HELP),
+    corr_mode: Optional[CorrMode] = typer.Option(None, help=CORR_MODE_HELP),
     control_on: float = typer.Option(5.0, help="time the correction is switched on [s]"),
     kick: float = typer.Option(1.2, help="excitation force pulse on the payload [N]"),
     vibration: float = typer.Option(None, help="vibration level [m/s^2 RMS]; default calibrated"),
@@ -64,23 +126,23 @@ def simulate(
     force: bool = typer.Option(False, help="overwrite existing output files"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
 ):
-    """Simulate one hover-and-kick rollout; print swing frequency, decay and EKF figures."""
-    from swingjax import params as P
-    from swingjax import simulation
+    """Simulate one hover-and-kick rollout; print swing frequency, decay and EKF figures.
 
-    _check_out(out, force, "--out")
-    _check_out(plot, force, "--plot")
-    if out is not None and out.suffix != ".parquet":
-        fail(f"--out {out}: expected a .parquet file name")
-    if plot is not None and plot.suffix != ".png":
-        fail(f"--plot {plot}: expected a .png file name")
-    if not (math.isfinite(duration) and 5.0 <= duration <= 3600.0):
-        fail(f"--duration {duration:g} s must be between 5 and 3600")
+    The correction enters as the Lua applet's acceleration offset unless --inject attitude or
+    --corr-mode choose the fork's (or another) attitude injection."""
+    from swingjax import params as P
+    from swingjax import spec as SP
+
+    _check_out(out, force, "--out", suffix=".parquet")
+    _check_out(plot, force, "--plot", suffix=".png")
+    _check_duration(duration)
     if not (0.0 <= control_on < duration):
         fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
     base = P.SimParams()
+    path_settings = _path_settings(inject, corr_mode) or dict(SP.DEFAULT_PATH_SETTINGS)
     flags = {"payload.cable_length_m": "--length", "payload.mass_kg": "--mass",
-             "airframe.mass_kg": "--vehicle-mass", "scenario.duration_s": "--duration",
+             "airframe.mass_kg": "--vehicle-mass", "observer.mass_kg": "--vehicle-mass",
+             "scenario.duration_s": "--duration",
              "scenario.control_on_s": "--control-on", "scenario.kick_force_n": "--kick",
              "damper.kc": "--kc", "observer.q_w": "--qw", "observer.w_init_rad_s": "--w-init-hz",
              "sensors.vibration_rms_m_s2": "--vibration"}
@@ -88,12 +150,15 @@ def simulate(
         params = P.with_values(base, {
             "payload.cable_length_m": length,
             "payload.mass_kg": mass,
+            # The observer believes the vehicle's mass, as the vehicle_mass sweep ties them.
             "airframe.mass_kg": vehicle_mass,
+            "observer.mass_kg": vehicle_mass,
             "scenario.duration_s": duration,
             "scenario.control_on_s": control_on,
             "scenario.kick_force_n": kick,
             "damper.kc": kc,
-            **_mode_settings(freq_mode, inject, corr_mode),
+            **_mode_settings(freq_mode, None, None),
+            **path_settings,
             "observer.q_w": qw,
             "observer.w_init_rad_s": 2.0 * math.pi * w_init_hz,
             **({} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}),
@@ -101,9 +166,12 @@ def simulate(
     except P.ParamError as e:
         fail(str(e))
 
+    path = SP.injection_path(path_settings)
     if not as_json:
         typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {mass:g} kg, k_c = {kc:g} "
-                   f"(first run compiles, ~20-60 s on CPU) ...", err=True)
+                   f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
+                   f"it from the compile cache) ...", err=True)
+    from swingjax import simulation
     trace, figures = simulation.run_one(params, seed)
     if out is not None:
         simulation.write_trace(trace, out)
@@ -111,8 +179,9 @@ def simulate(
         from swingjax import plots
         plots.rollout(trace, figures, params, plot)
     if as_json:
-        typer.echo(json.dumps(figures, sort_keys=True))
+        typer.echo(_json({**figures, "injection_path": path}))
     else:
+        typer.echo(f"injection path                     {SP.path_text(path)}")
         typer.echo(simulation.format_figures(figures))
         for path in (out, plot):
             if path is not None:
@@ -121,7 +190,8 @@ def simulate(
 
 @app.command()
 def track(
-    length: float = typer.Option(1.04, help="cable length L [m]; sets the swing frequency sqrt(g/L)/2pi"),
+    length: Optional[float] = typer.Option(None, help="cable length L [m] (default 1.04); sets the swing "
+                                           "frequency sqrt(g/L)/2pi"),
     freq_hz: Optional[float] = typer.Option(None, help="swing frequency [Hz] instead of the one of --length"),
     tau: str = typer.Option("inf,4,2,1.6,1", help="decay time constants of the swing to check [s], comma separated"),
     rmeas: float = typer.Option(46.0, help="observer measurement noise R_MEAS [N^2]"),
@@ -134,9 +204,12 @@ def track(
     """How closely the observer's estimate follows a swing that decays (no simulation: its
     steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
     and the fastest decay it can follow."""
-    from swingjax import evaluate, tracking
     from swingjax import params as P
 
+    if length is not None and freq_hz is not None:
+        fail(f"--length {length:g} and --freq-hz {freq_hz:g} both set the swing frequency; give one")
+    if length is None:
+        length = float(P.SimParams().payload.cable_length_m)
     flags = {"observer.r_meas": "--rmeas", "observer.q_d": "--q-d", "observer.q_dd": "--q-dd",
              "observer.q_c": "--q-c", "damper.pred_time_s": "--pred-time", "payload.cable_length_m": "--length"}
     try:
@@ -147,7 +220,6 @@ def track(
         fail(str(e))
     if freq_hz is not None and not (math.isfinite(freq_hz) and 0.05 <= freq_hz <= 5.0):
         fail(f"--freq-hz {freq_hz:g} must be between 0.05 and 5 Hz")
-    f = float(evaluate.pendulum_freq_hz(length)) if freq_hz is None else freq_hz
     taus = []
     for part in tau.split(","):
         try:
@@ -157,6 +229,8 @@ def track(
         if not t > 0.0:
             fail(f"--tau {tau!r}: {part.strip()} s must be > 0 (inf = an undamped swing)")
         taus.append(t)
+    from swingjax import evaluate, tracking
+    f = float(evaluate.pendulum_freq_hz(length)) if freq_hz is None else freq_hz
     rows = []
     for t in taus:
         r = tracking.response(params.observer, f, 0.0 if math.isinf(t) else 1.0 / t, pred_time)
@@ -164,7 +238,7 @@ def track(
     limit = rows[0]["follow_limit_1_s"]
     settle = tracking.settle_time_s(params.observer, 2.0 * math.pi * f)
     if as_json:
-        typer.echo(json.dumps({"freq_hz": f, "follow_limit_1_s": limit, "settle_s": settle, "rows": rows}))
+        typer.echo(_json({"freq_hz": f, "follow_limit_1_s": limit, "settle_s": settle, "rows": rows}))
         return
     typer.echo(f"swing {f:.3f} Hz; R_MEAS {rmeas:g}, Q_D {q_d:g}, Q_DD {q_dd:g}, Q_C {q_c:g}, PRED_TIME {pred_time:g} s")
     typer.echo(f"in steady state the estimate follows swings that decay slower than {limit:.3g} 1/s "
@@ -190,7 +264,7 @@ class Sample(str, Enum):
 
 
 def _mode_settings(freq_mode: Optional[FreqMode], inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
-    from swingjax import sweep as S
+    from swingjax import spec as S
     given = {"freq_mode": freq_mode, "inject": inject, "corr_mode": corr_mode}
     return dict(S.mode_setting(k, v.value) for k, v in given.items() if v is not None)
 
@@ -205,13 +279,13 @@ def sweep(
     resume: bool = typer.Option(False, help="finish an interrupted sweep in --out without recomputing"),
     force: bool = typer.Option(False, help="start over, discarding a sweep already in --out"),
     sample: Sample = typer.Option(Sample.grid, help="full grid, or draw --n points at random / by Sobol'"),
-    n: int = typer.Option(64, help="points to draw with --sample random|sobol"),
+    n: Optional[int] = typer.Option(None, help="points to draw with --sample random|sobol (default 64)"),
     duration: float = typer.Option(30.0, help="simulated time per rollout [s]"),
     window: Optional[float] = typer.Option(None, help="evaluation window after control ON [s]; "
                                            "default 20 (zigzag 8) or what the run leaves"),
     freq_mode: Optional[FreqMode] = typer.Option(None, help="EKF frequency estimated or frozen"),
-    inject: Optional[Inject] = typer.Option(None, help="correction as attitude or as accel offset"),
-    corr_mode: Optional[CorrMode] = typer.Option(None, help="where an attitude correction enters"),
+    inject: Optional[Inject] = typer.Option(None, help=INJECT_HELP),
+    corr_mode: Optional[CorrMode] = typer.Option(None, help=CORR_MODE_HELP),
     set_: list[str] = typer.Option([], "--set", help="fixed NAME=VALUE for every rollout (a sweepable "
                                    "name or group.field, e.g. damper.fade_th_n=0.3)"),
     chunk: Optional[int] = typer.Option(None, help="rollouts per chunk; default from the free device memory"),
@@ -223,29 +297,45 @@ def sweep(
     gpus_per_task: Optional[int] = typer.Option(None, help="1: one GPU per Ray worker (default where the "
                                                 "cluster has GPUs); 0: CPU workers"),
     as_json: bool = typer.Option(False, "--json", help="print the per-condition summary as JSON lines"),
+    yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
 ):
-    """Sweep parameters over a grid x seeds as one batched jit-once run; resumable."""
-    from swingjax import grid, sweep as S
+    """Sweep parameters over a grid x seeds as one batched jit-once run; resumable.
+
+    The correction enters as the Lua applet's acceleration offset unless --inject, --corr-mode,
+    --set or a swept inject_accel / corr_mode choose another path."""
+    from swingjax import grid
+    from swingjax import spec as SP
 
     if not param:
         fail(f"--param: give at least one parameter to sweep; valid names: {grid.valid_names()}")
-    if not (math.isfinite(duration) and 5.0 <= duration <= 3600.0):
-        fail(f"--duration {duration:g} s must be between 5 and 3600")
+    _check_duration(duration)
     if chunk is not None and chunk < 1:
         fail(f"--chunk {chunk}: must be a positive integer")
-    try:
-        axes = [grid.parse_axis(t) for t in param]
-        fixed = S.fixed_settings(set_)
-        fixed.update(S.scenario_settings(scenario.value, fixed.get("scenario.control_on_s")))
-        fixed.update(_mode_settings(freq_mode, inject, corr_mode))
-        if window is None and scenario.value in S.SCENARIO_WINDOW_S:
-            window = S.SCENARIO_WINDOW_S[scenario.value]
-        spec = S.make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
-                           sample=sample.value, n=n, where="sweep")
-    except ValueError as e:
-        fail(str(e))
+    if force and resume:
+        fail("--force starts over and --resume finishes what is in --out; give one of them")
+    if n is not None and sample == Sample.grid:
+        fail(f"--n {n} draws points for --sample random|sobol; a grid runs every point (--sample grid)")
     if cluster is None and (workers is not None or cpus_per_task is not None or gpus_per_task is not None):
         fail("--workers, --cpus-per-task and --gpus-per-task need --cluster ray[://ADDRESS]")
+    _check_out(out, True, "--out", folder=True)
+    try:
+        axes = [grid.parse_axis(t) for t in param]
+        fixed = SP.fixed_settings(set_)
+        fixed.update(SP.scenario_settings(scenario.value, fixed.get("scenario.control_on_s")))
+        fixed.update(_mode_settings(freq_mode, None, None))
+        fixed.update(_path_settings(inject, corr_mode))
+        fixed = SP.with_default_path(fixed, tuple(a.name for a in axes))
+        if window is None and scenario.value in SP.SCENARIO_WINDOW_S:
+            window = SP.SCENARIO_WINDOW_S[scenario.value]
+        spec = SP.make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
+                            sample=sample.value, n=64 if n is None else n, where="sweep")
+    except ValueError as e:
+        fail(str(e))
+    paths = SP.spec_paths(spec)
+    if cluster is None and not resume:
+        _confirm_size(spec.n_rollouts, spec.duration_s, yes)
+    from swingjax import sweep as S
+    typer.echo(f"injection path: {'; '.join(SP.path_text(p) for p in paths)}", err=True)
     try:
         if cluster is None:
             df = S.run(spec, out, resume=resume, force=force, chunk_size=chunk)
@@ -264,13 +354,14 @@ def sweep(
     table = S.summary(df, list(spec.names))
     if as_json:
         for row in table.to_dict(orient="records"):
-            typer.echo(json.dumps({k: (v if not isinstance(v, float) or math.isfinite(v) else None)
-                                   for k, v in row.items()}))
+            typer.echo(_json({**row, **({"injection_path": paths[0]} if len(paths) == 1 else {})}))
     else:
         import pandas as pd
+        typer.echo(f"injection path: {', '.join(paths)}")
         with pd.option_context("display.max_rows", 60, "display.width", 160):
             typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-        typer.echo(f"wrote {out / S.TABLE} ({len(df)} rollouts); maps: swingjax regions {out}")
+        typer.echo(f"wrote {out / S.TABLE} ({len(df)} rollouts); maps: swingjax regions {out}; "
+                   f"constants: swingjax tune {out}")
 
 
 @app.command("run")
@@ -283,18 +374,36 @@ def run_study(
     no_traces: bool = typer.Option(False, "--no-traces", help="skip the representative-trace plots"),
     report_only: bool = typer.Option(False, "--report-only", help="rewrite summary and report.md from "
                                      "the runs already in --out (same study spec), computing nothing"),
+    yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
 ):
-    """Run a study file as one batched sweep; write runs.parquet, summary.csv, plots and report.md."""
-    from swingjax import runner, study as S, sweep as SW
+    """Run a study file as one batched sweep; write runs.parquet, summary.csv, plots and report.md.
+
+    A committed study's folder (results/<study>: sweep.json and the report, no runs) is computed
+    again from scratch and its report rewritten."""
+    from swingjax import spec as SP
+    from swingjax import study as S
 
     if seeds is not None and seeds < 1:
         fail(f"--seeds {seeds}: must be a positive integer")
+    if force and resume:
+        fail("--force starts over and --resume finishes what is in --out; give one of them")
+    if report_only and (force or resume):
+        fail("--report-only computes nothing; it excludes --force and --resume")
     try:
         st = S.load(study_file, seeds=seeds)
     except S.StudyError as e:
         fail(str(e))
     dest = out if out is not None else Path("results") / st.name
-    typer.echo(f"study {st.name}: {st.title}", err=True)
+    _check_out(dest, True, "--out", folder=True)
+    if report_only:
+        from swingjax import sweep as SW
+        if not SW.done_chunks(dest):
+            fail(f"--report-only: {dest} holds no runs ({SW.TABLE} is not committed with a study's results); "
+                 f"run 'swingjax run {study_file}' to compute them ({st.spec.n_rollouts} rollouts)")
+    elif not resume:
+        _confirm_size(st.spec.n_rollouts, st.spec.duration_s, yes)
+    typer.echo(f"study {st.name}: {st.title}; injection path: {', '.join(SP.spec_paths(st.spec))}", err=True)
+    from swingjax import runner, sweep as SW
     try:
         if report_only:
             manifest = SW.read_manifest(dest)
@@ -321,12 +430,18 @@ def run_study(
 @app.command()
 def regions(
     sweep_dir: Path = typer.Argument(..., help="a sweep folder (holds runs.parquet)"),
+    force: bool = typer.Option(False, help="overwrite the maps already in DIR/regions"),
 ):
     """Turn a sweep into region maps: helps / hurts / diverged over k_c, convergence over Q_W x L."""
     from swingjax import regions as R
 
+    if not sweep_dir.is_dir():
+        fail(f"{sweep_dir}: no such sweep folder")
+    existing = R.existing_outputs(sweep_dir)
+    if existing and not force:
+        fail(f"{existing[0]} exists; pass --force to overwrite the maps in {sweep_dir / 'regions'}")
     try:
-        written = R.write(sweep_dir)
+        written = R.write(sweep_dir, force=force)
     except (R.RegionError, FileNotFoundError) as e:
         fail(str(e))
     for p in written:
@@ -335,26 +450,42 @@ def regions(
 
 @app.command()
 def tune(
-    sweep_dir: Path = typer.Argument(..., help="a sweep folder (holds runs.parquet)"),
+    sweep_dir: Path = typer.Argument(..., help="a sweep folder (holds runs.parquet and sweep.json)"),
     mass: Optional[str] = typer.Option(None, help="payload-mass band LO:HI [kg]"),
     length: Optional[str] = typer.Option(None, help="cable-length band LO:HI [m]"),
-    margin: float = typer.Option(0.7, help="k_c at most this fraction of the smallest largest-safe k_c"),
+    margin: float = typer.Option(0.7, help="k_c at most this fraction of the largest k_c safe everywhere "
+                                 "in the band [-]"),
+    out: Optional[Path] = typer.Option(None, help="the file to write (default DIR/tuned.toml)"),
+    force: bool = typer.Option(False, help="overwrite an existing --out"),
 ):
-    """Pick k_c and Q_W for a payload-mass and cable-length band; write DIR/tuned.toml."""
+    """Pick k_c and Q_W for a payload-mass and cable-length band; write DIR/tuned.toml with the
+    sweep's whole configuration (what swingjax export writes)."""
     from swingjax import regions as R, tune as T
 
     if not (0.0 < margin <= 1.0):
         fail(f"--margin {margin:g}: must be in (0, 1]")
+    if not sweep_dir.is_dir():
+        fail(f"{sweep_dir}: no such sweep folder")
+    dest = out if out is not None else sweep_dir / "tuned.toml"
+    _check_out(dest, force, "--out" if out is not None else "tuned file")
+    from swingjax.spec import SweepError
     try:
         mb = T.parse_band(mass, "--mass") if mass else None
         lb = T.parse_band(length, "--length") if length else None
+        configuration = T.configuration(sweep_dir)
         result = T.tune(R.read_table(sweep_dir), mb, lb, margin)
-        path = T.write_tuned(sweep_dir, result)
-    except (T.TuneError, R.RegionError, FileNotFoundError) as e:
+        result["configuration"] = configuration
+        path = T.write_tuned(sweep_dir, result, dest, force=force)
+    except (T.TuneError, R.RegionError, SweepError) as e:
         fail(str(e))
     for k, v in result["values"].items():
         typer.echo(f"{k} = {v:g}")
-    typer.echo(f"wrote {path}")
+    kc = result["kc"]
+    if kc.get("tuned"):
+        typer.echo(f"k_c is safe up to {kc['largest_safe_kc']:g} everywhere in {result['band']['description']} "
+                   f"(worst tau ratio at the pick {kc['worst_ratio']:.3g})")
+    typer.echo(f"injection path: {configuration['injection_path']}")
+    typer.echo(f"wrote {path}; next: swingjax export --from {path} --out swing_damper.param")
 
 
 class ParamFormat(str, Enum):
@@ -367,39 +498,82 @@ class Target(str, Enum):
     obs_fork = "obs-fork"
 
 
+def _export_settings(items: list[str]) -> dict:
+    """--set NAME=VALUE for export: a sweepable name, group.field, or applet.NAME (vehicle-only rows)."""
+    from swingjax import export as E
+    from swingjax import spec as SP
+    out, rest = {}, []
+    for text in items:
+        name, eq, value = text.partition("=")
+        if name.strip().startswith("applet."):
+            key = name.strip()
+            if key not in E.BY_KEY:
+                fail(f"--set {text}: {key!r} is not an exported setting; applet ones: "
+                     + ", ".join(k for k in E.BY_KEY if k.startswith("applet.")))
+            try:
+                out[key] = float(value)
+            except ValueError:
+                fail(f"--set {text}: {value!r} is not a number")
+        else:
+            rest.append(text)
+    try:
+        out.update(SP.fixed_settings(rest))
+    except SP.SweepError as e:
+        fail(str(e))
+    return out
+
+
 @app.command()
 def export(
     out: Path = typer.Option(..., help="the .param file to write"),
     from_: Optional[Path] = typer.Option(None, "--from", help="a tuned.toml written by swingjax tune"),
-    kc: Optional[float] = typer.Option(None, help="damper gain k_c (instead of --from)"),
-    qw: Optional[float] = typer.Option(None, help="EKF Q_W (instead of --from)"),
-    set_: list[str] = typer.Option([], "--set", help="further NAME=VALUE (a sweepable name or group.field)"),
+    kc: Optional[float] = typer.Option(None, help="damper gain k_c [rad/(m/s^2)] without a sweep (instead of --from)"),
+    qw: Optional[float] = typer.Option(None, help="EKF Q_W [(rad/s)^2 per step] (instead of --from)"),
+    set_: list[str] = typer.Option([], "--set", help="NAME=VALUE on top (a sweepable name, group.field, or "
+                                   "applet.rc_enable_fn and the other vehicle-only settings); with --from, a "
+                                   "value other than the simulated one needs --force"),
+    payload_mass: Optional[float] = typer.Option(None, help="payload mass [kg] the lean-feedback check of "
+                                                 "--kc uses (default 0.378)"),
     fmt: ParamFormat = typer.Option(ParamFormat.missionplanner, "--format", help="NAME,VALUE or NAME VALUE"),
-    target: Target = typer.Option(Target.applet, help="the Lua applet's SWNG_ names or the fork's OBS_ names"),
-    force: bool = typer.Option(False, help="overwrite an existing file"),
+    target: Target = typer.Option(Target.applet, help="applet: the Lua applet's SWNG_ names (acceleration-offset "
+                                  "path); obs-fork: the fork's OBS_ names (per-loop attitude path)"),
+    force: bool = typer.Option(False, help="overwrite an existing file, and write despite a refused check "
+                               "(the warning goes into the header)"),
 ):
-    """Write an ArduPilot .param file for the onboard applet (or the authors' OBS_ fork)."""
-    from swingjax import export as E, sweep as SW
+    """Write an ArduPilot .param file for the onboard applet (or the authors' OBS_ fork).
+
+    From a tuned.toml: every setting the sweep ran with that the vehicle has a parameter for, the
+    tuned constants on top; refused (unless --force) when the target flies another injection path
+    than the one simulated, or when a --set moves k_c out of the safe region or changes a simulated
+    setting. From --kc: refused (unless --force) past the model's lean-feedback boundary."""
+    from swingjax import export as E
 
     if from_ is not None and (kc is not None or qw is not None):
-        fail("--from and --kc/--qw exclude each other")
+        fail("--from and --kc/--qw exclude each other (change a tuned value with --set NAME=VALUE)")
+    if from_ is not None and payload_mass is not None:
+        fail("--payload-mass goes with --kc; a tuned.toml has its own payload band")
+    if payload_mass is not None and not (math.isfinite(payload_mass) and payload_mass > 0):
+        fail(f"--payload-mass {payload_mass:g} kg must be > 0")
+    overrides = _export_settings(set_)
+    if from_ is None and kc is None and "damper.kc" not in overrides:
+        fail("give --from DIR/tuned.toml (written by swingjax tune) or --kc K; without either the file "
+             "would switch the damper off (KC 0; --kc 0 says so)")
+    if from_ is not None and not from_.is_file():
+        fail(f"--from {from_}: no such file" if not from_.exists() else f"--from {from_}: not a file")
+    _check_out(out, force, "--out")
     try:
         if from_ is not None:
-            if not from_.is_file():
-                fail(f"--from {from_}: no such file")
             source = from_
-            extra = SW.fixed_settings(set_)
-            if extra:
-                fail("--set goes with --kc/--qw, not with --from")
         else:
-            source = SW.fixed_settings(set_)
+            source = {}
             if kc is not None:
-                source.update(SW.fixed_settings([f"kc={kc!r}"]))
+                source["damper.kc"] = kc
             if qw is not None:
-                source.update(SW.fixed_settings([f"qw={qw!r}"]))
-        written = E.export(source, out, fmt=fmt.value, target=target.value, force=force,
+                source["observer.q_w"] = qw
+        written = E.export(source, out, fmt=fmt.value, target=target.value, force=force, overrides=overrides,
+                           payload_mass_kg=payload_mass,
                            provenance=[f"swingjax export ({'from ' + str(from_) if from_ else 'values'})"])
-    except (E.ExportError, SW.SweepError, ValueError) as e:
+    except (E.ExportError, ValueError) as e:
         fail(str(e))
     typer.echo(f"wrote {out} ({len(written)} parameters, {target.value} names)")
 
@@ -615,30 +789,65 @@ def validate(
         typer.echo(f"wrote {p}")
 
 
+def _version(value: bool) -> None:
+    if value:
+        import swingjax
+        typer.echo(f"swingjax {swingjax.__version__}")
+        raise typer.Exit(0)
+
+
 @app.callback()
-def _root() -> None:
-    """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""
+def _root(version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
+                                       help="print the version and exit")) -> None:
+    """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper.
+
+    Compiled simulations are kept in JAX's persistent cache (~/.cache/swingjax/jax, or
+    $SWINGJAX_COMPILE_CACHE; SWINGJAX_COMPILE_CACHE=off switches it off).
+    """
+
+
+def _exit(code: int, hard: bool) -> None:
+    if code == EXIT_INTERRUPTED and hard:
+        # After Ctrl-C, XLA's threads may still run a dispatched chunk; an interpreter teardown
+        # under them can crash (BLAS "Bad memory unallocation"). Every finished chunk is on disk
+        # (written atomically), so leave without the teardown.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 def main(argv: Optional[list] = None) -> None:
-    """Entry point: usage errors become one line on stderr with exit code 2, no traceback."""
+    """Entry point: bad input is one line on stderr and exit code 2, an I/O failure one line and
+    exit code 1, Ctrl-C exit code 130; never a traceback for any of them."""
     try:  # typer >= 0.2x vendors click as typer._click; older ones use click itself
         from typer._click import exceptions as click_exc
     except ImportError:
         from click import exceptions as click_exc
+    from swingjax import compile_cache
+    from swingjax.files import OutputError
 
+    compile_cache.configure()
+    hard = argv is None   # the real command (not a test calling main in-process)
     try:
         code = app(args=argv, standalone_mode=False)
     except click_exc.UsageError as e:
         hint = f" (see 'swingjax {e.ctx.info_name} --help')" if e.ctx is not None and e.ctx.parent else ""
         typer.echo(f"swingjax: error: {e.format_message()}{hint}", err=True)
-        sys.exit(EXIT_BAD_INPUT)
+        _exit(EXIT_BAD_INPUT, hard)
     except typer.Exit as e:
-        sys.exit(e.exit_code)
+        _exit(e.exit_code, hard)
+    except OutputError as e:
+        typer.echo(f"swingjax: error: {e}", err=True)
+        _exit(EXIT_BAD_INPUT, hard)
+    except OSError as e:
+        where = f"{e.filename}: " if getattr(e, "filename", None) else ""
+        typer.echo(f"swingjax: error: {where}{e.strerror or e}", err=True)
+        _exit(EXIT_IO, hard)
     except (KeyboardInterrupt, getattr(click_exc, "Abort", KeyboardInterrupt)):
         typer.echo("swingjax: interrupted", err=True)
-        sys.exit(130)
-    sys.exit(code if isinstance(code, int) else 0)
+        _exit(EXIT_INTERRUPTED, hard)
+    _exit(code if isinstance(code, int) else 0, hard)
 
 
 if __name__ == "__main__":

@@ -683,16 +683,18 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
     if isinstance(src, dict):
         prov += [f"source.{k} = {v}" for k, v in src.items() if not isinstance(v, dict)]
     kc_part = doc.get("kc", {}) if isinstance(doc.get("kc"), dict) else {}
+    g = lambda table, key: (f"{table[key]:.4g}" if isinstance(table.get(key), (int, float))  # noqa: E731
+                            else str(table.get(key, "?")))
     if kc_part.get("tuned"):
-        prov.append(f"k_c {kc_part.get('value', '?')}: safe (helps or neutral, no diverged seed) up to "
-                    f"k_c {kc_part.get('largest_safe_kc', '?')} everywhere in the band; picked within "
-                    f"{kc_part.get('margin', '?')} x that = {kc_part.get('kc_limit', '?')}; worst tau ratio "
-                    f"{kc_part.get('worst_ratio', '?')}")
+        prov.append(f"k_c {g(kc_part, 'value')}: safe (helps or neutral, no diverged seed) up to "
+                    f"k_c {g(kc_part, 'largest_safe_kc')} everywhere in the band; picked within "
+                    f"{g(kc_part, 'margin')} x that = {g(kc_part, 'kc_limit')}; worst tau ratio "
+                    f"{g(kc_part, 'worst_ratio')}")
     qw_part = doc.get("qw", {}) if isinstance(doc.get("qw"), dict) else {}
     if qw_part.get("tuned"):
-        prov.append(f"Q_W {qw_part.get('value', '?')}: worst convergence rate "
-                    f"{qw_part.get('worst_convergence_rate', '?')}, worst median time "
-                    f"{qw_part.get('worst_median_convergence_time_s', '?')} s (judged on {qw_part.get('judged_on', '?')})")
+        prov.append(f"Q_W {g(qw_part, 'value')}: worst convergence rate "
+                    f"{g(qw_part, 'worst_convergence_rate')}, worst median time "
+                    f"{g(qw_part, 'worst_median_convergence_time_s')} s (judged on {qw_part.get('judged_on', '?')})")
     # What the sweep simulated, by dotted key: fixed settings, and each swept name's values.
     swept_dotted: dict[str, tuple[str, list]] = {}
     for name, vals in swept.items():
@@ -723,7 +725,7 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
                                 f"{band.get('description', 'the band')}: 0 <= k_c <= {safe:g}")
             elif v > float(kc_part.get("kc_limit", safe)) * (1 + 1e-9):
                 prov.append(f"set on export: k_c = {v:g}, inside the safe region but beyond the "
-                            f"{kc_part.get('margin', '?')} margin (k_c <= {kc_part.get('kc_limit', '?')})")
+                            f"{g(kc_part, 'margin')} margin (k_c <= {g(kc_part, 'kc_limit')})")
         elif dotted in swept_dotted:
             name, options = swept_dotted[dotted]
             if not any(_close(v, o) for o in options):

@@ -554,10 +554,21 @@ def _short_length_finding(bound: pd.DataFrame, lengths) -> str:
     return f"{word}: " + "; ".join(lines) + "."
 
 
-def write(run_dir, df: pd.DataFrame | None = None) -> list[Path]:
+def existing_outputs(run_dir) -> list[Path]:
+    """The files of an earlier `write` in DIR/regions (what --force would replace)."""
+    out = Path(run_dir) / "regions"
+    names = set(OPTIONAL_OUTPUTS) | {"boundaries.csv", "summary.md"}
+    return sorted(p for p in out.iterdir() if p.name in names) if out.is_dir() else []
+
+
+def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[Path]:
     """Draw the region maps of a sweep and write DIR/regions/{*.png, boundaries.csv, summary.md,
-    tau_ratio.csv, convergence.csv}. Returns the paths written (files are replaced atomically)."""
+    tau_ratio.csv, convergence.csv}. Returns the paths written (files are replaced atomically).
+    Maps already there are kept unless force."""
     run_dir = Path(run_dir)
+    existing = existing_outputs(run_dir)
+    if existing and not force:
+        raise RegionError(f"{existing[0]} exists; pass --force to overwrite the maps in {run_dir / 'regions'}")
     if df is None:
         df = read_table(run_dir)
     out = run_dir / "regions"
@@ -573,7 +584,8 @@ def write(run_dir, df: pd.DataFrame | None = None) -> list[Path]:
                f"{len(df)} rollouts. Swept: " + "; ".join(
                    f"{label(c)} ({df[c].nunique()} values: {_values_text(df[c])})" for c in swept) + ".",
                "Held fixed: " + (", ".join(label(c, float(df[c].iloc[0])) for c in sweep_names()
-                                          if c in df.columns and c not in swept) or "nothing") + ".", "",
+                                          if c in df.columns and c not in swept) or "nothing") + ".",
+               _path_line(run_dir), "",
                "Figures are medians over the seeds of each condition; on a map, every other swept column "
                "is aggregated by its worst case. Regions: helps (tau ratio < "
                f"{1 - NEUTRAL_BAND:g}), neutral, hurts (> {1 + NEUTRAL_BAND:g}), diverged (any seed "
@@ -646,6 +658,16 @@ def write(run_dir, df: pd.DataFrame | None = None) -> list[Path]:
         if out / name not in paths:
             (out / name).unlink(missing_ok=True)
     return paths + [summary_path]
+
+
+def _path_line(run_dir: Path) -> str:
+    """Where the correction entered (from DIR/sweep.json): a k_c means something else on another path."""
+    from swingjax import spec as SP
+    try:
+        paths = SP.spec_paths(SP.spec_from_manifest(SP.read_manifest(run_dir)))
+    except SP.SweepError:
+        return "Injection path: unknown (no readable sweep.json beside the runs)."
+    return "Injection path: " + "; ".join(SP.path_text(p) for p in paths) + "."
 
 
 # Files `write` produces only for some sweeps.

@@ -68,6 +68,7 @@ def write_trace(trace: dict, path: Path) -> None:
 
 
 def format_figures(f: dict) -> str:
+    from swingjax.export import LEAN_FEEDBACK_DAMPS_UP_TO
     def num(key, fmt="{:.4f}", unit=""):
         v = f.get(key)
         return "n/a" if v is None else (fmt.format(v) + unit)
@@ -85,7 +86,8 @@ def format_figures(f: dict) -> str:
         f"|d_rel| RMS / max in window        {num('drel_rms_m', unit=' m')} / {num('drel_max_m', unit=' m')}",
         f"max tilt / cable angle / corr.     {num('max_tilt_deg', '{:.1f}', ' deg')} / "
         f"{num('max_cable_angle_deg', '{:.1f}', ' deg')} / {num('max_corr_deg', '{:.1f}', ' deg')}",
-        f"lean feedback gain k_c m_L g / m_Q {num('lean_feedback_gain', '{:.2f}')}  (feedback through the own lean; see README)",
+        f"lean feedback gain k_c m_L g / m_Q {num('lean_feedback_gain', '{:.2f}')}  (feedback through the own lean; "
+        f"this model damps up to ~{LEAN_FEEDBACK_DAMPS_UP_TO:g}, studies/lean_feedback)",
         f"diverged                           {'YES' if f['diverged'] else 'no'}",
     ]
     return "\n".join(lines)

@@ -320,7 +320,12 @@ def test_write_convergence_map_reads_the_table_from_disk(tmp_path, conv_df):
 def test_write_one_dimensional_sweeps_draw_lines(tmp_path):
     R.write(tmp_path, damping_table())                 # an earlier 2-D sweep into the same folder
     df = damping_table(masses=(0.471,), lengths=(1.04,))
-    names = {p.name for p in R.write(tmp_path, df)}
+    summary_md = tmp_path / "regions" / "summary.md"
+    summary_md.write_text("edited by hand")
+    with pytest.raises(R.RegionError, match="exists; pass --force"):   # the rule of every output
+        R.write(tmp_path, df)
+    assert summary_md.read_text() == "edited by hand"
+    names = {p.name for p in R.write(tmp_path, df, force=True)}
     assert "tau_ratio_kc.png" in names and not any("kc_mass" in n for n in names)
     assert sorted(p.name for p in (tmp_path / "regions").iterdir()) == sorted(names)   # stale maps removed
     _assert_png(tmp_path / "regions" / "tau_ratio_kc.png")
