@@ -1,0 +1,68 @@
+"""swingjax/files.py and compile_cache.py: file modes, output checks, standard JSON, the cache's folder."""
+
+import json
+import os
+import stat
+from pathlib import Path
+
+import pytest
+
+from swingjax import compile_cache, files
+
+
+@pytest.mark.parametrize("mask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_files_get_the_umask_not_the_temp_file_mode(tmp_path, mask, mode):
+    old = os.umask(mask)
+    try:
+        files.write_atomic(tmp_path / "a.txt", lambda tmp: Path(tmp).write_text("x"))
+        plain = tmp_path / "b.txt"
+        plain.write_text("x")   # what open() gives, the reference
+    finally:
+        os.umask(old)
+    got = stat.S_IMODE((tmp_path / "a.txt").stat().st_mode)
+    assert got == mode == stat.S_IMODE(plain.stat().st_mode)
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_failed_write_leaves_nothing(tmp_path):
+    def broken(tmp):
+        Path(tmp).write_text("half")
+        raise OSError(28, "No space left on device")
+    with pytest.raises(OSError):
+        files.write_atomic(tmp_path / "a.txt", broken)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_check_writable(tmp_path):
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("keep")
+    files.check_writable(tmp_path / "new" / "deeper" / "x.png", "--plot")       # folders get made
+    files.check_writable(a_file, "--out", force=True)
+    files.check_writable(tmp_path, "--out", folder=True)
+    cases = [((a_file, "--out"), {}, "exists; pass --force"),
+             ((a_file / "x.png", "--plot"), {}, "is a file, not a folder"),
+             ((tmp_path, "--out"), {}, "is a folder, not a file"),
+             ((a_file, "--out"), {"folder": True}, "is a file, not a folder"),
+             ((tmp_path / "x.jpg", "--plot"), {"suffix": ".png"}, "expected a .png file name")]
+    for args, kw, needle in cases:
+        with pytest.raises(files.OutputError, match=needle) as e:
+            files.check_writable(*args, **kw)
+        assert str(e.value).startswith(args[1]) and "\n" not in str(e.value)
+    assert a_file.read_text() == "keep"
+
+
+def test_json_is_standard():
+    text = files.dumps({"tau_s": float("inf"), "err": [float("nan"), 1.5], "n": 3})
+    assert json.loads(text, parse_constant=lambda c: pytest.fail(f"non-standard {c}")) == \
+        {"tau_s": None, "err": [None, 1.5], "n": 3}
+
+
+def test_compile_cache_folder_and_switch():
+    assert compile_cache.cache_dir({"HOME": "/h", "XDG_CACHE_HOME": "/c"}) == Path("/c/swingjax/jax")
+    assert compile_cache.cache_dir({"SWINGJAX_COMPILE_CACHE": "/x/y"}) == Path("/x/y")
+    env = {"SWINGJAX_COMPILE_CACHE": "off"}
+    assert compile_cache.configure(env) is None and env["JAX_ENABLE_COMPILATION_CACHE"] == "false"
+    env = {"SWINGJAX_COMPILE_CACHE": "/x/y"}
+    assert compile_cache.configure(env) == Path("/x/y") and env["JAX_COMPILATION_CACHE_DIR"] == "/x/y"
+    env = {"JAX_COMPILATION_CACHE_DIR": "/mine", "SWINGJAX_COMPILE_CACHE": "/x/y"}
+    assert compile_cache.configure(env) == Path("/mine")      # the user's own setting wins
