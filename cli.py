@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -611,7 +610,7 @@ def bench(
     except B.BenchError as e:
         fail(str(e))
     if as_json:
-        typer.echo(json.dumps(result))
+        typer.echo(_json(result))
     else:
         typer.echo(B.format_report(result))
 
@@ -631,9 +630,7 @@ def replay(
     from swingjax import params as P
     from swingjax.flightdata import FlightDataError
 
-    _check_out(plot, force, "--plot")
-    if plot is not None and plot.suffix != ".png":
-        fail(f"--plot {plot}: expected a .png file name")
+    _check_out(plot, force, "--plot", suffix=".png")
     if not (math.isfinite(every) and every > 0.0):
         fail(f"--every {every:g} s must be > 0")
     try:
@@ -647,24 +644,13 @@ def replay(
         from swingjax import plots
         plots.replay(out["traces"], figs, plot)
     if as_json:
-        typer.echo(json.dumps(_finite(figs)))
+        typer.echo(_json(figs))
     else:
         for note in figs.get("notes", []):
             typer.echo(f"note: {note}", err=True)
         typer.echo(R.format_replay(figs))
         if plot is not None:
             typer.echo(f"wrote {plot}")
-
-
-def _finite(v):
-    """JSON has no NaN: None instead, recursively."""
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 @app.command()
@@ -682,8 +668,7 @@ def episodes(
 
     if not (math.isfinite(window) and 5.0 <= window <= 120.0):
         fail(f"--window {window:g} s must be between 5 and 120")
-    if plot is not None and plot.exists() and not plot.is_dir():
-        fail(f"--plot {plot}: not a folder")
+    _check_out(plot, True, "--plot", folder=True)
     from swingjax.flightdata import episodes as EP
     from swingjax.flightdata.mocap import read_mocap
 
@@ -713,7 +698,7 @@ def episodes(
                                 valid=rec.valid[s:e], pump_start_s=r["pump_start_s"], title=r["file"])
             written.append(p)
     if as_json:
-        typer.echo(json.dumps(EP.to_jsonable({"files": results, "summary": summary})))
+        typer.echo(_json(EP.to_jsonable({"files": results, "summary": summary})))
     else:
         for res in results:
             typer.echo(EP.format_file(res))
@@ -757,8 +742,7 @@ def validate(
         fail(f"--params-from {params_from}: no such file")
     if not (math.isfinite(mass) and 0.0 < mass <= 20.0):
         fail(f"--mass {mass:g} kg must be in (0, 20]")
-    if out.exists() and not out.is_dir():
-        fail(f"--out {out}: exists and is not a folder")
+    _check_out(out, True, "--out", folder=True)
     from swingjax.flightdata import validation_report as VR
 
     existing = [out / f for f in VR.FILES if (out / f).exists()]
@@ -777,7 +761,7 @@ def validate(
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
     written = VR.write(result, out, command, time.perf_counter() - t0)
     if as_json:
-        typer.echo(json.dumps([{k: _finite(v) for k, v in r.items()} for r in result["summary"].to_dict("records")]))
+        typer.echo(_json(result["summary"].to_dict("records")))
         return
     for name in result["gain_sets"]:
         gaps = VR.gaps(result["summary"], name)
