@@ -603,6 +603,7 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
         values, prov, warnings, where = from_tuned(source, target, overrides)
     else:
         values = {**dict(source), **overrides}
+        target_values(values, target, "values")  # ranges first: the lean-feedback check loads JAX
         prov, warnings = given_values(values, target, payload_mass_kg)
         where = "values"
     if warnings and not force:

@@ -69,3 +69,243 @@ def test_track_tells_whether_the_estimate_follows_a_damped_swing():
     undamped, damped, fast = out["rows"]
     assert abs(undamped["gain"] - 1.0) < 1e-3 and damped["follows"] and not fast["follows"]
     assert 0.5 < out["follow_limit_1_s"] < 2.0 and 0 < out["settle_s"] < 60
+
+
+# --- the journey's failures, one line each (in-process where no subprocess is needed) -----------
+
+import math  # noqa: E402
+import os  # noqa: E402
+import signal  # noqa: E402
+import time  # noqa: E402
+
+import cli  # noqa: E402
+from swingjax import grid, spec as SP, tune as T  # noqa: E402
+
+
+def main(capsys, *args):
+    """The command in this process: (exit code, stdout, stderr)."""
+    with pytest.raises(SystemExit) as e:
+        cli.main([str(a) for a in args])
+    got = capsys.readouterr()
+    return e.value.code, got.out, got.err
+
+
+def synthetic_sweep(folder: Path, fixed: dict) -> Path:
+    """A sweep folder as `swingjax sweep` leaves it (sweep.json, runs.parquet), with the known
+    damping table of test_regions instead of simulated runs."""
+    from test_regions import KC, LENGTHS, MASSES, damping_table
+    axes = [grid.parse_axis("kc=" + ",".join(repr(float(v)) for v in KC)),
+            grid.parse_axis("mass=" + ",".join(map(repr, MASSES))),
+            grid.parse_axis("length=" + ",".join(map(repr, LENGTHS)))]
+    spec = SP.make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
+    (folder / SP.TABLE).mkdir(parents=True)
+    damping_table().to_parquet(folder / SP.TABLE / "part-00000.parquet", index=False)
+    (folder / SP.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(damping_table()))))
+    return folder
+
+
+@pytest.fixture
+def place(tmp_path):
+    """Files the bad inputs point at."""
+    (tmp_path / "a_file").write_text("keep")
+    (tmp_path / "latin1.toml").write_bytes("[study]\nname = 'caf\xe9'\n".encode("latin-1"))
+    (tmp_path / "a_folder").mkdir()
+    (tmp_path / "empty_results").mkdir()
+    (tmp_path / "empty_results" / "sweep.json").write_text("{}")
+    sw = tmp_path / "sw"
+    sw.mkdir()
+    (sw / "tuned.toml").write_text("# edited by hand\n")
+    (sw / "regions").mkdir()
+    (sw / "regions" / "summary.md").write_text("edited by hand")
+    return tmp_path
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["simulate", "--plot", "{t}/a_file/x.png"], "--plot {t}/a_file/x.png: {t}/a_file is a file"),
+    (["simulate", "--out", "{t}/a_folder"], "expected a .parquet file name"),
+    (["simulate", "--out", "{t}/a_file.parquet/x.parquet", "--plot", "{t}/a_file/x.png"], "--plot"),
+    (["simulate", "--qw", "1e30"], "observer.q_w = 1e+30"),     # the range export refuses too
+    (["export", "--kc", "0.05", "--qw", "1e30", "--out", "{t}/x.param"], "SWNG_Q_W = 1e+30 is outside"),
+    (["simulate", "--inject", "accel", "--corr-mode", "fork"], "contradicts --inject accel"),
+    (["sweep", "--param", "kc", "--out", "{t}/a_file"], "--out {t}/a_file: is a file, not a folder"),
+    (["sweep", "--param", "kc", "--force", "--resume"], "give one of them"),
+    (["sweep", "--param", "kc", "--n", "5"], "--n 5 draws points"),
+    (["sweep", "--param", "kc", "--seeds", "100000000"], "pass --yes"),
+    (["sweep", "--param", "kc=0:0.6:1000", "--param", "mass=0.1:0.6:1000"], "pass --yes"),
+    (["run", "{t}/latin1.toml"], "not UTF-8"),
+    (["run", "{t}/a_folder"], "is a folder, not a study file"),
+    (["run", "studies/gain_damping.toml", "--out", "{t}/empty_results", "--report-only"], "not committed"),
+    (["tune", "{t}/sw"], "tuned.toml exists; pass --force"),
+    (["regions", "{t}/sw"], "summary.md exists; pass --force"),
+    (["export", "--out", "{t}/x.param"], "give --from DIR/tuned.toml"),
+    (["export", "--kc", "5", "--out", "{t}/x.param"], "lean feedback G = 13.2"),
+    (["export", "--from", "{t}/a_folder", "--out", "{t}/x.param"], "not a file"),
+    (["track", "--length", "1", "--freq-hz", "0.5"], "both set the swing frequency"),
+])
+def test_bad_input_battery(capsys, place, args, needle):
+    t = str(place)
+    code, out, err = main(capsys, *[a.format(t=t) for a in args])
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1 and out == "", err
+    assert lines[0].startswith("swingjax: error: ") and needle.format(t=t) in lines[0]
+    assert (place / "a_file").read_text() == "keep" and not (place / "x.param").exists()
+
+
+def test_arguments_are_checked_before_jax_loads():
+    bad = [["simulate", "--length", "-1"], ["simulate", "--qw", "1e30"], ["sweep", "--param", "kc=0:1:x"],
+           ["sweep", "--param", "kc", "--set", "damper.fade_th_n=-1"], ["run", "studies/nope.toml"],
+           ["export", "--kc", "0.05", "--qw", "2", "--out", "/tmp/x.param"], ["tune", "/nonexistent"]]
+    code = ("import sys, cli\n"
+            f"for argv in {bad!r}:\n"
+            "    try:\n        cli.main(argv)\n    except SystemExit as e:\n        assert e.code == 2, (argv, e.code)\n"
+            "assert 'jax' not in sys.modules, 'JAX was imported'\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert len([ln for ln in r.stderr.splitlines() if ln.startswith("swingjax: error:")]) == len(bad)
+
+
+def test_an_io_failure_is_one_line_and_exit_1(capsys, tmp_path, monkeypatch):
+    from swingjax import export as E
+
+    def full_disk(path, write):
+        raise OSError(28, "No space left on device", str(path))
+    monkeypatch.setattr(E, "write_atomic", full_disk)
+    code, out, err = main(capsys, "export", "--kc", "0.05", "--out", tmp_path / "x.param")
+    assert code == 1 and err.strip() == f"swingjax: error: {tmp_path / 'x.param'}: No space left on device"
+
+
+def test_help_keeps_the_units_and_version(capsys):
+    code, out, _ = main(capsys, "simulate", "--help")
+    assert code == 0
+    for unit in ("[m]", "[kg]", "[s]", "[N]", "[rad/(m/s^2)]", "[Hz]"):
+        assert unit in out, unit
+    code, out, _ = main(capsys, "--version")
+    import swingjax
+    assert code == 0 and out.strip() == f"swingjax {swingjax.__version__}"
+
+
+def test_track_json_is_standard(capsys):
+    code, out, _ = main(capsys, "track", "--json")     # tau = inf and a settle time never reached
+    assert code == 0
+    doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
+    assert doc["rows"][0]["tau_s"] is None and doc["settle_s"] is None
+
+
+def test_a_big_grid_writes_a_small_manifest():
+    axes = [grid.parse_axis("kc=0:0.6:1000"), grid.parse_axis("mass=0.1:0.6:1000")]
+    spec = SP.make_spec(axes, seeds=1)
+    assert spec.n_points == 10 ** 6 and len(json.dumps(spec.to_json())) < 100_000
+    assert SP.spec_from_manifest(spec.to_json()).points[-1] == spec.points[-1]
+
+
+# --- tuned.toml -> .param on a synthetic sweep (the refusals; the real chain is below) ----------
+
+TUNED_FIXED = {"observer.r_meas": 1.0, "observer.q_d": 1e-3, "observer.q_dd": 1e-2, "damper.fade_th_n": 0.3,
+               "sensors.vibration_rms_m_s2": 1.0, **SP.PATH_SETTINGS["applet"]}
+
+
+def test_export_refuses_what_the_sweep_did_not_simulate(capsys, tmp_path):
+    sw = synthetic_sweep(tmp_path / "sw", TUNED_FIXED)
+    code, out, err = main(capsys, "tune", sw, "--mass", "0.134:0.378")
+    assert code == 0, err
+    tuned = sw / "tuned.toml"
+    doc = tomllib_load(tuned)
+    assert doc["configuration"]["paths"] == ["applet"] and doc["configuration"]["fixed"]["observer.r_meas"] == 1.0
+    safe = doc["kc"]["largest_safe_kc"]
+    param = tmp_path / "x.param"
+    for args, needle in [(["--target", "obs-fork"], "target obs-fork flies the fork path, but the sweep simulated applet"),
+                         (["--set", f"kc={safe * 1.5!r}"], "outside the region the sweep found safe"),
+                         (["--set", "rmeas=46"], "differs from the 1 the sweep simulated"),
+                         (["--set", "vibration=2"], "not an exported parameter")]:
+        code, out, err = main(capsys, "export", "--from", tuned, "--out", param, *args)
+        assert code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+        assert not param.exists()
+    code, out, err = main(capsys, "export", "--from", tuned, "--out", param, "--target", "obs-fork", "--force")
+    assert code == 0, err
+    text = param.read_text()
+    assert "# WARNING (written with --force): target obs-fork flies the fork path" in text
+    assert "OBS_EKF_R_MEAS,1\n" in text and "OBS_FADE_TH,0.3\n" in text
+
+
+def tomllib_load(path):
+    import tomllib
+    return tomllib.loads(Path(path).read_text())
+
+
+# --- the real chain: sweep -> tune -> export; Ctrl-C and resume ------------------------------------
+
+# One compiled function for both tests (swept leaves, duration, window and chunk size alike), shared
+# through the session's compile cache (conftest).
+CHAIN_SET = ["--set", "rmeas=1", "--set", "q_d=1e-3", "--set", "q_dd=1e-2", "--set", "fade_th=0.3",
+             "--set", "mass=0.3", "--set", "vibration=1", "--set", "pred_time=0.1"]
+CHAIN = ["--duration", "15", "--window", "10", "--chunk", "1", *CHAIN_SET]
+
+
+def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
+    from pymavlink import mavparm
+    from swingjax import export as E
+    sw = tmp_path / "sw"
+    r = swingjax("sweep", "--param", "kc=0,0.02,0.04", "--seeds", "2", "--out", str(sw), *CHAIN, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "injection path: applet" in r.stdout
+    r = swingjax("tune", str(sw), "--margin", "1")
+    assert r.returncode == 0, r.stderr
+    param = tmp_path / "swing.param"
+    r = swingjax("export", "--from", str(sw / "tuned.toml"), "--out", str(param))
+    assert r.returncode == 0, r.stderr
+    manifest = json.loads((sw / "sweep.json").read_text())
+    fixed = dict(manifest["fixed"])
+    loaded = mavparm.MAVParmDict()
+    assert loaded.load(str(param), use_excludes=False)
+    by_key = {row.key: row for row in E.PARAMETERS}
+    exported = [k for k in fixed if k in by_key]
+    assert {"observer.r_meas", "observer.q_d", "observer.q_dd", "damper.fade_th_n", "damper.pred_time_s"} <= set(exported)
+    for key in exported:        # every fixed setting the vehicle has a parameter for, as simulated
+        row = by_key[key]
+        assert math.isclose(loaded[row.full_name("applet")], row.to_target(fixed[key], "applet"), rel_tol=1e-6), key
+    tuned = tomllib_load(sw / "tuned.toml")
+    assert math.isclose(loaded["SWNG_KC"], tuned["values"]["kc"], rel_tol=1e-6)
+    text = param.read_text()
+    assert SP.spec_hash(manifest) in text and "injection path simulated: applet" in text
+    assert "sensors.vibration_rms_m_s2 = 1" in text          # simulated, not a vehicle parameter
+    r = swingjax("export", "--from", str(sw / "tuned.toml"), "--out", str(tmp_path / "fork.param"),
+                 "--target", "obs-fork")
+    assert r.returncode == 2 and "flies the fork path" in r.stderr
+
+
+def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
+    sw = tmp_path / "sw"
+    argv = [sys.executable, str(ROOT / "cli.py"), "sweep", "--param", "kc=0:0.04:12", "--seeds", "1",
+            "--out", str(sw), *CHAIN]
+    p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 500
+    while not list((sw / SP.TABLE).glob("part-*.parquet")) and p.poll() is None and time.time() < deadline:
+        time.sleep(0.1)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "interrupted" in err and "--resume" in err
+    for crash in ("Traceback", "Segmentation", "BLAS", "core dumped"):
+        assert crash not in err
+    parts = sorted((sw / SP.TABLE).glob("part-*.parquet"))
+    assert 1 <= len(parts) < 12
+    parts[0].write_bytes(parts[0].read_bytes()[:100])       # a damaged part is computed again
+    r = swingjax("sweep", "--param", "kc=0:0.04:12", "--seeds", "1", "--out", str(sw), "--resume", *CHAIN,
+                 timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "computing that chunk again" in r.stderr
+    import pandas as pd
+    df = pd.read_parquet(sw / SP.TABLE)
+    assert sorted(df["rollout"]) == list(range(12))
+    assert stat_mode(parts[0]) == 0o666 & ~current_umask()
+
+
+def stat_mode(path):
+    import stat
+    return stat.S_IMODE(Path(path).stat().st_mode)
+
+
+def current_umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
