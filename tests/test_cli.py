@@ -1,11 +1,20 @@
-"""The command line: bad input is one line and exit code 2; a real run prints the figures."""
+"""The command line: bad input is one line and exit code 2 (an I/O failure exit 1); a real run prints
+the figures; sweep -> tune -> export carries the whole configuration; Ctrl-C leaves a resumable sweep."""
 
 import json
+import math
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+
+import cli
+from swingjax import grid
+from swingjax import spec as SP
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,14 +81,6 @@ def test_track_tells_whether_the_estimate_follows_a_damped_swing():
 
 
 # --- the journey's failures, one line each (in-process where no subprocess is needed) -----------
-
-import math  # noqa: E402
-import os  # noqa: E402
-import signal  # noqa: E402
-import time  # noqa: E402
-
-import cli  # noqa: E402
-from swingjax import grid, spec as SP, tune as T  # noqa: E402
 
 
 def main(capsys, *args):
