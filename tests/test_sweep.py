@@ -130,3 +130,26 @@ def test_auto_chunk_size_is_a_multiple_of_the_devices_and_fits_memory():
     assert size % 2 == 0
     assert size // 2 * 1_000_000 <= 0.5 * (8 << 30)
     assert sweep.auto_chunk_size(5, [Dev(), Dev()]) == 6   # never bigger than the sweep needs
+
+
+def test_a_manifest_without_runs_is_computed_again_and_only_for_its_own_spec(tmp_path):
+    """A committed study folder holds sweep.json (and the report) but no runs: a fresh clone must
+    recompute it, not refuse it; a manifest of another spec still needs --force."""
+    mine = spec()
+    (tmp_path / sweep.MANIFEST).write_text(json.dumps(dict(mine.to_json(), chunk_size=256)))
+    assert not sweep.settled(tmp_path, mine, resume=False, force=False)      # needs a device to size chunks
+    assert sweep.prepare(tmp_path, mine, resume=False, force=False, chunk_size=CHUNK, devices=[None]) == CHUNK
+    assert json.loads((tmp_path / sweep.MANIFEST).read_text())["chunk_size"] == CHUNK
+    other = spec(seeds=3)
+    assert sweep.settled(tmp_path, other, resume=False, force=False)
+    with pytest.raises(sweep.SweepError, match=r"manifest \(no runs\) of a different sweep \(seeds differs\)"):
+        sweep.prepare(tmp_path, other, resume=False, force=False, chunk_size=CHUNK, devices=[None])
+    assert sweep.prepare(tmp_path, other, resume=False, force=True, chunk_size=CHUNK, devices=[None]) == CHUNK
+    # A grid's points are not written, and older manifests that wrote them still match.
+    assert "points" not in mine.to_json()
+    (tmp_path / sweep.MANIFEST).write_text(json.dumps(dict(mine.to_json(), chunk_size=7,
+                                                           points=[list(p) for p in mine.points])))
+    (tmp_path / sweep.TABLE).mkdir(exist_ok=True)
+    sweep.part_path(tmp_path, 0).write_bytes(b"")             # a finished chunk, by its name
+    assert sweep.settled(tmp_path, mine, resume=True, force=False)
+    assert sweep.prepare(tmp_path, mine, resume=True, force=False, chunk_size=None, devices=[None]) == 7
