@@ -14,7 +14,11 @@ import typer
 # rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
 app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
                   rich_markup_mode=None,
-                  help="Parameter studies of an EKF payload-swing damper for ArduPilot multirotors.")
+                  help="Parameter studies of an EKF payload-swing damper for ArduPilot multirotors. "
+                       "Compiled simulations are kept in ~/.cache/swingjax/jax (JAX's persistent "
+                       "compilation cache): SWINGJAX_COMPILE_CACHE=DIR moves it, SWINGJAX_COMPILE_CACHE=off "
+                       "switches it off. Exit codes: 0 done, 1 a file could not be read or written, 2 bad "
+                       "input, 130 interrupted.")
 
 EXIT_BAD_INPUT = 2   # bad input: a flag, a file's content, an output that would be overwritten
 EXIT_IO = 1          # the system refused: a file that cannot be read or written, a full disk
@@ -783,11 +787,7 @@ def _version(value: bool) -> None:
 @app.callback()
 def _root(version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
                                        help="print the version and exit")) -> None:
-    """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper.
-
-    Compiled simulations are kept in JAX's persistent cache (~/.cache/swingjax/jax, or
-    $SWINGJAX_COMPILE_CACHE; SWINGJAX_COMPILE_CACHE=off switches it off).
-    """
+    """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""
 
 
 def _exit(code: int, hard: bool) -> None:
