@@ -107,11 +107,16 @@ def _confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:
                    f"device(s), compile excluded", err=True)
 
 
+AIRFRAME_HELP = ("airframe profile: a .toml file or a shipped name (airframes/: ardupilot-default, "
+                 "umemoto-pixhawk6c); default today's model")
+
+
 @app.command()
 def simulate(
     length: float = typer.Option(1.04, help="cable length L [m]"),
-    mass: float = typer.Option(0.378, help="payload mass m_L [kg]"),
-    vehicle_mass: float = typer.Option(1.4, help="vehicle mass m_Q [kg]"),
+    mass: Optional[float] = typer.Option(None, help="payload mass m_L [kg] (default: the airframe's, 0.378)"),
+    vehicle_mass: Optional[float] = typer.Option(None, help="vehicle mass m_Q [kg] (default: the airframe's, 1.4)"),
+    airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP),
     duration: float = typer.Option(30.0, help="simulated time [s]"),
     kc: float = typer.Option(0.0, help="damper gain k_c [rad/(m/s^2)]: correction angle per m/s^2 of "
                              "estimated swing acceleration; 0 = passive"),
@@ -141,7 +146,7 @@ def simulate(
     _check_duration(duration)
     if not (0.0 <= control_on < duration):
         fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
-    base = P.SimParams()
+    base = _airframe_params(airframe)
     path_settings = _path_settings(inject, corr_mode) or dict(SP.DEFAULT_PATH_SETTINGS)
     flags = {"payload.cable_length_m": "--length", "payload.mass_kg": "--mass",
              "airframe.mass_kg": "--vehicle-mass", "observer.mass_kg": "--vehicle-mass",
@@ -152,10 +157,9 @@ def simulate(
     try:
         params = P.with_values(base, {
             "payload.cable_length_m": length,
-            "payload.mass_kg": mass,
+            **({} if mass is None else {"payload.mass_kg": mass}),
             # The observer believes the vehicle's mass, as the vehicle_mass sweep ties them.
-            "airframe.mass_kg": vehicle_mass,
-            "observer.mass_kg": vehicle_mass,
+            **({} if vehicle_mass is None else {"airframe.mass_kg": vehicle_mass, "observer.mass_kg": vehicle_mass}),
             "scenario.duration_s": duration,
             "scenario.control_on_s": control_on,
             "scenario.kick_force_n": kick,
@@ -171,7 +175,7 @@ def simulate(
 
     path = SP.injection_path(path_settings)
     if not as_json:
-        typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {mass:g} kg, k_c = {kc:g} "
+        typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {float(params.payload.mass_kg):g} kg, k_c = {kc:g} "
                    f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
                    f"it from the compile cache) ...", err=True)
     from swingjax import simulation
@@ -301,6 +305,7 @@ def sweep(
                                                 "cluster has GPUs); 0: CPU workers"),
     as_json: bool = typer.Option(False, "--json", help="print the per-condition summary as JSON lines"),
     yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
+    airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; --set and the swept names win"),
 ):
     """Sweep parameters over a grid x seeds as one batched jit-once run; resumable.
 
@@ -328,6 +333,9 @@ def sweep(
         fixed.update(_mode_settings(freq_mode, None, None))
         fixed.update(_path_settings(inject, corr_mode))
         fixed = SP.with_default_path(fixed, tuple(a.name for a in axes))
+        if airframe is not None:
+            from swingjax import airframe as A
+            fixed = A.beneath(_airframe_settings(airframe), fixed, [a.name for a in axes])
         if window is None and scenario.value in SP.SCENARIO_WINDOW_S:
             window = SP.SCENARIO_WINDOW_S[scenario.value]
         spec = SP.make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
@@ -378,6 +386,7 @@ def run_study(
     report_only: bool = typer.Option(False, "--report-only", help="rewrite summary and report.md from "
                                      "the runs already in --out (same study spec), computing nothing"),
     yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
+    airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; replaces the study's [study] airframe"),
 ):
     """Run a study file as one batched sweep; write runs.parquet, summary.csv, plots and report.md.
 
@@ -393,7 +402,7 @@ def run_study(
     if report_only and (force or resume):
         fail("--report-only computes nothing; it excludes --force and --resume")
     try:
-        st = S.load(study_file, seeds=seeds)
+        st = S.load(study_file, seeds=seeds, airframe=airframe)
     except S.StudyError as e:
         fail(str(e))
     dest = out if out is not None else Path("results") / st.name
@@ -721,6 +730,7 @@ def validate(
     out: Path = typer.Option(Path("validation"), help="folder for report.md, CSV tables and plots"),
     force: bool = typer.Option(False, help="overwrite an existing report in --out"),
     as_json: bool = typer.Option(False, "--json", help="print the summary table as JSON records"),
+    airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; the base of every simulated flight"),
 ):
     """Model vs flight: simulate each real swing episode and hover as it was flown and compare the
     same figures side by side (swing frequency, tau, pivot ratio and phase, hover throttle,
@@ -759,7 +769,8 @@ def validate(
     say = (lambda s: None) if as_json else (lambda s: typer.echo(s, err=True))
     t0 = time.perf_counter()
     try:
-        result = V.run(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say)
+        result = V.run(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say,
+                       airframe=None if airframe is None else _airframe_settings(airframe))
     except (FlightDataError, P.ParamError) as e:
         fail(str(e))
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
@@ -782,6 +793,86 @@ def _version(value: bool) -> None:
         import swingjax
         typer.echo(f"swingjax {swingjax.__version__}")
         raise typer.Exit(0)
+
+
+def _airframe_settings(airframe: str) -> dict:
+    from swingjax import airframe as A
+    try:
+        return A.settings(airframe)
+    except A.AirframeError as e:
+        fail(f"--airframe {e}")
+
+
+def _airframe_params(airframe: Optional[str]):
+    from swingjax import params as P
+    return P.SimParams() if airframe is None else P.with_values(P.SimParams(), _airframe_settings(airframe),
+                                                                 where=f"--airframe {airframe}")
+
+
+@app.command()
+def identify(
+    logs: list[Path] = typer.Argument(..., help="DataFlash .BIN logs with hovers, payload on and off (or folders of them)"),
+    out: Path = typer.Option(..., help="write the identified airframe profile to this .toml"),
+    base: str = typer.Option("ardupilot-default", help="profile the fit starts from and keeps where the logs say nothing"),
+    params_from: Optional[Path] = typer.Option(None, help="log whose PARM the profile takes as flown (default the "
+                                               "first log)"),
+    payload_kg: Optional[float] = typer.Option(None, help="mass of the payload in the payload-on logs [kg] "
+                                               "(default: the base profile's)"),
+    fit: str = typer.Option("thrust,shaping,rate,noise", help="what to fit, comma separated: thrust, shaping, rate, noise"),
+    mocap: list[Path] = typer.Option([], "--mocap", help="MoCap records (drag outside the pivot: not fitted yet, refused)"),
+    name: Optional[str] = typer.Option(None, help="profile name (default the --out file's stem)"),
+    force: bool = typer.Option(False, help="overwrite --out"),
+):
+    """Identify an airframe from flight logs: thrust curve from hovers with and without payload,
+    input shaping and rate-loop bounds from the flown gains, accelerometer noise from hovers
+    without a swing; print the fit quality per figure and write an airframe profile."""
+    _check_out(out, force, "--out", suffix=".toml")
+    if mocap:
+        fail(f"--mocap {mocap[0]}: fitting drag and damping outside the pivot from MoCap episodes is not "
+             f"implemented; identify the rest from the logs alone")
+    if payload_kg is not None and not (math.isfinite(payload_kg) and 0.0 < payload_kg <= 20.0):
+        fail(f"--payload-kg {payload_kg:g} must be in (0, 20]")
+    paths = []
+    for p in logs:
+        if p.is_dir():
+            paths += sorted(q for q in p.iterdir() if q.suffix.lower() == ".bin")
+        elif not p.is_file():
+            fail(f"{p}: no such file or folder")
+        elif p.suffix.lower() != ".bin":
+            fail(f"{p}: expected a DataFlash .BIN log")
+        else:
+            paths.append(p)
+    if not paths:
+        fail(f"{logs[0]}: no .BIN log in it")
+    if params_from is not None and not params_from.is_file():
+        fail(f"--params-from {params_from}: no such file")
+    parts = [s.strip() for s in fit.split(",") if s.strip()]
+    from swingjax import airframe as A
+    from swingjax import params as P
+    from swingjax.flightdata import FlightDataError
+    from swingjax.flightdata import identify as ID
+    bad = [s for s in parts if s not in ID.PARTS]
+    if bad or not parts:
+        fail(f"--fit {fit!r}: expected some of {', '.join(ID.PARTS)}")
+    try:
+        base_profile = A.load(base)
+    except A.AirframeError as e:
+        fail(f"--base {e}")
+    say = lambda s: typer.echo(s, err=True)  # noqa: E731
+    try:
+        result = ID.identify(paths, base_profile, params_from=params_from, payload_kg=payload_kg,
+                             parts=parts, progress=say)
+    except (FlightDataError, P.ParamError) as e:
+        fail(str(e))
+    title = f"identified by swingjax identify from {len(paths)} logs ({', '.join(parts)})"
+    text = ID.profile_text(result, name or out.stem, title, base_profile,
+                           notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}")
+    from swingjax.files import write_atomic
+    write_atomic(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    A.load(out)  # what was written loads back
+    for line in result.lines:
+        typer.echo(line)
+    typer.echo(f"wrote {out}")
 
 
 @app.callback()

@@ -15,6 +15,8 @@
     [[check]]    the paper's trends, evaluated on the summary (report.py says the kinds)
     [[variant]]  named settings of swept names (name = "energy gate", gate_energy = 1); every grid
                  point runs under every variant; tables group by a `variant` column
+    study.airframe  an airframe profile (airframes/<name>.toml by name, or a path relative to the
+                 study file): the base of every rollout; [fixed], [grid] and variants win over it
 
 Errors name the file, the key and the reason, in one line.
 """
@@ -31,7 +33,8 @@ from swingjax import spec as SP
 from swingjax import params as P
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
-STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings"}
+STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings",
+              "airframe"}
 REFERENCE_KEYS = {"source", "columns", "rows", "n", "notes"}
 REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
 # Figures that are fixed by a condition's parameters, so a plot can use them as its axis
@@ -70,6 +73,7 @@ class Study:
     notes: str = ""
     variants: tuple = ()          # ((name, {swept name: value}), ...)
     findings: str = ""            # what a person concluded from the committed run
+    airframe: str = ""            # the airframe profile the rollouts start from ("" = today's model)
 
     @property
     def group_names(self) -> list:
@@ -111,7 +115,8 @@ def _unknown(path, table, got, allowed):
                    f"unknown key (allowed: {', '.join(sorted(allowed))})")
 
 
-def load(path: Path | str, seeds: int | None = None) -> Study:
+def load(path: Path | str, seeds: int | None = None, airframe: str | None = None) -> Study:
+    """`airframe` (a profile name or path) replaces the study's own study.airframe."""
     path = Path(path)
     try:
         raw = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -149,6 +154,10 @@ def load(path: Path | str, seeds: int | None = None) -> Study:
     fixed = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
     fixed.update(SP.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
     variants = _variants(path, raw.get("variant", []), axes, fixed)
+    af = airframe if airframe is not None else st.get("airframe")
+    if af is not None:
+        fixed = _with_airframe(path, af, fixed, [a.name for a in axes] + [k for _, v in variants for k in v],
+                               given=airframe is not None)
     points = None
     if variants:
         axes, points = _variant_points(axes, variants, fixed, duration)
@@ -163,7 +172,24 @@ def load(path: Path | str, seeds: int | None = None) -> Study:
     report = _report(path, raw.get("report", {}), names)
     checks = _checks(path, raw.get("check", []), names)
     return Study(path, name, st.get("title", name), st.get("paper", ""), scenario, spec,
-                 reference, report, checks, st.get("notes", ""), variants, st.get("findings", ""))
+                 reference, report, checks, st.get("notes", ""), variants, st.get("findings", ""),
+                 "" if af is None else str(af))
+
+
+def _with_airframe(path, name, fixed, swept, given) -> dict:
+    """The profile's settings beneath the study's own (airframe.beneath)."""
+    from swingjax import airframe as A
+    key = "--airframe" if given else "study.airframe"
+    if not isinstance(name, str) or not name:
+        raise _err(path, key, f"expected a profile name or path, got {name!r}")
+    ref = Path(name)
+    if not given and (ref.suffix or len(ref.parts) > 1) and not ref.is_absolute():
+        ref = path.parent / ref
+    try:
+        profile = A.load(ref)
+    except A.AirframeError as e:
+        raise _err(path, key, str(e)) from None
+    return A.beneath(profile.settings, fixed, swept)
 
 
 def _variants(path, items, axes, fixed) -> tuple:

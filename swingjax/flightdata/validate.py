@@ -55,15 +55,19 @@ LOG_FIGURES = (("hover_throttle", "ratio"), ("band_rms_x", "ratio"), ("band_rms_
                ("pitch_coherence", "ratio"))
 
 
-def gain_sets(params_log: Path | None) -> tuple[dict, list[str]]:
-    """{name: settings} for the gain sets to simulate, and the notes of the PARM mapping."""
-    sets, notes = {"default": {}}, []
+def gain_sets(params_log: Path | None, airframe: dict | None = None) -> tuple[dict, list[str]]:
+    """{name: settings} for the gain sets to simulate, and the notes of the PARM mapping.
+
+    `airframe` (an airframe profile's settings) is the base of both: `default` is the profile as
+    it is (its own flown gains, if it has them), `flown` the profile under the log's PARM."""
+    airframe = dict(airframe or {})
+    sets, notes = {"default": airframe}, []
     if params_log is not None:
         log = dataflash.read_dataflash(params_log, types=("PARM",))
         if not log.params:
             raise FlightDataError(f"{params_log}: no PARM messages (the flown gains are read from them)")
         settings, notes = dataflash.sim_settings(log.params, where=str(params_log))
-        sets["flown"] = settings
+        sets["flown"] = {**airframe, **settings}
     return sets, notes
 
 
@@ -209,12 +213,13 @@ def simulated_tracking(trace: dict, release_s: float, window_s: float) -> dict:
 # Both
 
 def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None = None,
-        mass_kg: float = NOMINAL_PAYLOAD_KG, progress=None) -> dict:
-    """Everything `swingjax validate` reports, as tables (pandas) and notes."""
+        mass_kg: float = NOMINAL_PAYLOAD_KG, progress=None, airframe: dict | None = None) -> dict:
+    """Everything `swingjax validate` reports, as tables (pandas) and notes; `airframe`: the
+    settings of an airframe profile, the base of every simulated flight."""
     from swingjax.flightdata import simulate
 
     say = progress or (lambda s: None)
-    sets, param_notes = gain_sets(params_log)
+    sets, param_notes = gain_sets(params_log, airframe)
     ep_rows, files = real_episodes(mocap_paths, say)
     log_rows = real_logs(log_paths, say)
     jobs = []   # (kind, gain set, real row, config)
