@@ -196,7 +196,8 @@ def test_a_big_grid_writes_a_small_manifest():
     axes = [grid.parse_axis("kc=0:0.6:1000"), grid.parse_axis("mass=0.1:0.6:1000")]
     spec = SP.make_spec(axes, seeds=1)
     assert spec.n_points == 10 ** 6 and len(json.dumps(spec.to_json())) < 100_000
-    assert SP.spec_from_manifest(spec.to_json()).points[-1] == spec.points[-1]
+    small = SP.make_spec([grid.parse_axis("kc=0:0.6:7"), grid.parse_axis("mass=0.1,0.3")], seeds=2)
+    assert SP.spec_from_manifest(small.to_json()) == small     # the points follow from the axes
 
 
 # --- tuned.toml -> .param on a synthetic sweep (the refusals; the real chain is below) ----------
