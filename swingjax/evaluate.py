@@ -33,6 +33,22 @@ def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
     return pendulum_freq_hz(length_m + hook_m) * jnp.sqrt(1.0 + m_payload / m_vehicle)
 
 
+def fork_amplification(flight_params: P.FlightStack):
+    """Settled vehicle attitude per unit of the fork's per-loop correction, rate feed-forward on.
+
+    The fork multiplies the correction c into the attitude target every 400 Hz loop (dt). The
+    input shaping pulls the target back at rate error / ATC_INPUT_TC, so the *target* settles
+    ATC_INPUT_TC / dt times c ahead of the demand, and the shaper's rate feed-forward settles
+    at -c / dt. With the vehicle at rest, the angle P (ATC_ANG_PIT_P) must cancel that
+    feed-forward: the vehicle sits 1 / (ATC_ANG_PIT_P dt) times c behind the target, i.e. at
+    (ATC_INPUT_TC - 1 / ATC_ANG_PIT_P) / dt times c (tests/test_flight.py): negative (a lean
+    against the correction) whenever ATC_INPUT_TC < 1 / ATC_ANG_PIT_P, as at the defaults.
+    A static factor: at the swing frequency the same path has another gain and phase.
+    """
+    tc = jnp.maximum(flight_params.input_tc_s, flight.INPUT_TC_MIN_S)
+    return (tc - 1.0 / flight_params.ang_p) * rollout.PHYSICS_HZ
+
+
 def lean_feedback_gain(params: P.SimParams):
     """Gain of the positive feedback the damper closes through the vehicle's own lean.
 
@@ -44,15 +60,13 @@ def lean_feedback_gain(params: P.SimParams):
     reading returns to zero, so the loop acts above the swing frequency, not statically.) The
     lag it adds to the correction at the swing frequency grows with G and with the attitude
     loop's own lag; tests/test_rollout.py checks the body-frame reading, studies/lean_feedback
-    finds the boundary. The fork's per-loop injection steps the attitude target by the
-    correction every 400 Hz loop, which ArduPilot's input shaping holds at ATC_INPUT_TC x 400 Hz
-    times the correction (60 at the default 0.15 s; tests/test_flight.py), so G carries that
-    factor there. A parameter figure, not a measurement: it says where a rollout sits.
+    finds the boundary. Through the fork's per-loop injection (corr_mode fork, attitude
+    injection) G carries `fork_amplification`, signed: the lean the vehicle settles at per unit
+    of correction. A parameter figure, not a measurement: it says where a rollout sits.
     """
     fork = jnp.asarray((jnp.asarray(params.flight.corr_mode) == flight.CORR_FORK)
                        & (jnp.asarray(params.damper.inject_accel) < 0.5), jnp.float32)
-    held = jnp.maximum(params.flight.input_tc_s, flight.INPUT_TC_MIN_S) * rollout.PHYSICS_HZ
-    amplification = 1.0 + fork * (held - 1.0)
+    amplification = 1.0 + fork * (fork_amplification(params.flight) - 1.0)
     return (params.damper.kc * params.payload.mass_kg * GRAVITY / params.observer.mass_kg) * amplification
 
 
@@ -93,6 +107,7 @@ def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float
                                                 params.airframe.mass_kg, params.payload.mass_kg),
         "tau_s": decay["tau_s"],
         "tau_r2": decay["r2"],
+        "tau_end_to_start": decay["end_to_start"],
         "residual_c_m": decay["residual_c"],
         "ekf_freq_hz": final["mean_hz"],
         "ekf_fft_diff_hz": final["err_hz"],

@@ -493,15 +493,17 @@ def _lean_feedback_note(merged: dict, target: str) -> list[str]:
     kc, m_q = merged["damper.kc"], merged["observer.mass_kg"]
     if kc <= 0.0:
         return []
-    # G per kg of payload; the fork's injection carries its ATC_INPUT_TC x 400 Hz (default TC).
+    # G per kg of payload; the fork's injection carries its settled factor (default attitude loop).
     mode = flight.CORR_FORK if target == "obs-fork" else flight.CORR_DESIRED
     one_kg = P.with_values(P.SimParams(), {"damper.kc": kc, "observer.mass_kg": m_q, "payload.mass_kg": 1.0,
                                            "flight.corr_mode": mode}, where="export")
     per_kg = float(evaluate.lean_feedback_gain(one_kg))
-    via = " through the fork's per-loop injection (x60 at ATC_INPUT_TC 0.15 s)" if target == "obs-fork" else ""
+    amp = float(evaluate.fork_amplification(one_kg.flight))
+    via = (f" through the fork's per-loop injection (x{amp:.3g}, (ATC_INPUT_TC - 1/ATC_ANG_PIT_P) x 400 Hz at "
+           "the defaults: the vehicle settles against the correction)") if target == "obs-fork" else ""
     return [f"lean feedback G = k_c m_L g / m_Q = {per_kg:.3g} per kg of payload{via}; swingjax's model "
-            f"damps up to G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
-            f"from ~0.5 (studies/lean_feedback), i.e. payloads up to {LEAN_FEEDBACK_DAMPS_UP_TO / per_kg:.3g} kg "
+            f"damps up to |G| ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
+            f"from ~0.5 (studies/lean_feedback), i.e. payloads up to {LEAN_FEEDBACK_DAMPS_UP_TO / abs(per_kg):.3g} kg "
             "at this gain; check yours before flying"]
 
 

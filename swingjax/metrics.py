@@ -39,6 +39,11 @@ __all__ = [
 _F32 = jnp.float32
 # Fraction of the window whose envelope median is the paper's residual offset C.
 TAIL_FRACTION = 0.2
+# decay_fit's "no decay": the residual C is at least this share of the starting envelope. The
+# paper's C is a small remainder; a C of the order of the swing means the envelope did not fall
+# (steady, growing, noise) or settled into a sustained oscillation, around which a fit of a few
+# samples would report a short, meaningless tau (0.82 s for a diverged +-1 m rollout at 0.9).
+STEADY_RATIO = 0.5
 
 
 def _tail_count(length: int) -> int:
@@ -126,7 +131,7 @@ def _log_linear_fit(t, y_pos, mask, min_samples):
 
 @partial(jax.jit, static_argnames=("length", "offset", "edge_samples", "min_samples",
                                    "c_iters"))
-def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ratio=0.9,
+def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ratio=STEADY_RATIO,
               offset: str = "tail", edge_samples: int = 20, min_samples: int = 20,
               c_iters: int = 0):
     """Decay time constant of the swing in x[start:start+length] by the paper's method.
@@ -159,11 +164,16 @@ def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ra
          floor the noise-level tail, where ln(env_clean) -> -inf, dominates the fit; without
          the end, isolated noise peaks late in the window pass the floor and, with their
          leverage in t, multiplied tau by 5-10 on some synthetic decays.
-      tau = -1/slope. No decay gives tau = +inf: slope >= 0, or an envelope that ends at
-      >= `steady_ratio` of its starting level (`end_to_start`; a steady or growing swing,
-      or noise, where a fit over a few samples of Hilbert edge artefact would otherwise
-      return a small, meaningless tau). Fewer than `min_samples` samples in the fit (of a
-      swing that did decay) gives NaN for tau_s, r2 and amplitude0.
+      tau = -1/slope. No decay gives tau = +inf: slope >= 0, or a residual C of at least
+      `steady_ratio` (default STEADY_RATIO, 0.5) of the starting envelope (`end_to_start`).
+      That one model-free ratio covers an envelope that does not fall (steady, growing,
+      noise: ratio ~1 or more) and one that settles at a sustained oscillation of the order
+      of its start (a limit cycle, a diverged rollout), where a fit over the few samples
+      above the residual would otherwise return a short, meaningless tau. It also marks a
+      decay too slow for the window (a clean exponential keeps half its start from the
+      head to the tail median for tau > ~1.1 T), which the paper's estimator cannot
+      measure anyway (below). Fewer than `min_samples` samples
+      in the fit (of a swing that did decay) gives NaN for tau_s, r2 and amplitude0.
     `c_iters` > 0 (not in the paper) re-estimates C a few times as the median of
     env - A exp(-t/tau) over the final 20 % and refits, which removes most of the paper
     estimator's bias for long tau (below). Default 0 = the paper's estimator, so simulated

@@ -127,8 +127,10 @@ def envelopes(runs: list, path: Path) -> None:
             env = np.abs(hilbert(dx[w] - np.mean(dx[w])))
             ax.plot(t[w], env, color="C1", lw=1)
         tau = figs.get("tau_s")
-        ax.set_title(f"{label}: tau = {tau:.2f} s" if tau is not None and np.isfinite(tau) else f"{label}: no decay",
-                     fontsize=9)
+        # A diverged rollout has no decay time, whatever the fit of its window says.
+        what = ("diverged" if figs.get("diverged") else
+                f"tau = {tau:.2f} s" if tau is not None and np.isfinite(tau) else "no decay")
+        ax.set_title(f"{label}: {what}", fontsize=9)
         ax.axvline(on, color="gray", ls=":", lw=1)
         ax.set_ylabel("d_rel,x [m]")
     axes[-1, 0].set_xlabel("time [s]")

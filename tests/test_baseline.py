@@ -43,7 +43,8 @@ CASES = {
     "passive": case(),
     "shaped": case(**{"damper.kc": 0.3, "flight.corr_mode": 1.0}),
     "desired": case(**{"damper.kc": 0.3, "flight.corr_mode": 2.0}),
-    # The fork's per-loop injection amplifies ~60x (README): k_c >= 0.02 flips the vehicle in
+    # The fork's per-loop injection amplifies ~29x, against the correction (README,
+    # evaluate.fork_amplification): k_c >= 0.02 flips the vehicle in
     # both implementations alike, so compare it at a gain where the loop still holds.
     "fork": case(**{"damper.kc": 0.005, "flight.corr_mode": 0.0}),
     # W_MAX just above W_INIT: the EKF (which reaches ~0.61 Hz here since the offsets are

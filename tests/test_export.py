@@ -338,9 +338,10 @@ def test_generated_docs_have_every_parameter(tmp_path):
 
 def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated_boundary():
     # G = k_c m_L g / m_Q: k_c 0.1 on a 1.4 kg vehicle is 0.70 per kg, so G 0.4 at 0.571 kg;
-    # the fork's per-loop injection multiplies it by 60.
+    # the fork's per-loop injection settles the vehicle at (0.15 - 1/4.5) x 400 = -28.9 times it:
+    # -20.2 per kg, |G| 0.4 at 0.0198 kg.
     text = E.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4})
     assert "0.7 per kg" in text and "up to 0.571 kg" in text
     fork = E.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork")
-    assert "42 per kg" in fork and "up to 0.00952 kg" in fork
+    assert "-20.2 per kg" in fork and "x-28.9" in fork and "up to 0.0198 kg" in fork
     assert "lean feedback" not in E.render_param_file({"damper.kc": 0.0})

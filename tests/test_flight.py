@@ -1,11 +1,12 @@
-"""The attitude target's response to the damper's correction where the authors' fork applies it."""
+"""The attitude target's and the vehicle's response to the damper's correction where the authors' fork
+applies it, and where the other modes do."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import flight, frames
+from swingjax import evaluate, flight, frames, plant, rollout, sensors
 from swingjax import params as P
 
 DT = 1.0 / 400.0
@@ -40,3 +41,53 @@ def test_the_forks_per_loop_correction_is_held_at_input_tc_times_the_loop_rate(t
     # Added before the shaping ("desired"), the same correction is held at its own size.
     got = np.asarray(target_pitch(jnp.full(1, d), jnp.full(1, flight.CORR_DESIRED), jnp.asarray(tcs[:1])))
     np.testing.assert_allclose(got, d, rtol=0.02)
+
+
+@pytest.fixture(scope="module")
+def settled_lean():
+    """Pitch of the MJX vehicle under a constant correction, averaged over the last second of 4 s,
+    its position loop open (gains 0: the demand stays level while the vehicle drifts a few cm),
+    payload nearly massless, clean IMU, no kick."""
+    n = 4 * rollout.PHYSICS_HZ
+
+    def one(dtheta, mode, input_tc, ang_p):
+        p = P.with_values(P.SimParams(), {"payload.mass_kg": 0.002, "sensors.vibration_rms_m_s2": 0.0,
+                                           "scenario.kick_force_n": 0.0})
+        p = P.replace(p, flight=P.replace(p.flight, input_tc_s=input_tc, ang_p=ang_p,
+                                          pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0))
+        model = plant.apply(plant.base_model(), p.airframe, p.payload)
+        hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
+        d0 = rollout._initial_data(model, p, hover)
+        key = jax.random.PRNGKey(0)
+        imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
+                                p.sensors, rollout.PHYSICS_HZ)
+        target = frames.nwu_to_ned(d0.qpos[0:3])
+        c = flight.Command(pos_target_ned=target, yaw_target_rad=jnp.zeros(()), corr_euler=jnp.stack([0.0, dtheta]),
+                           corr_mode=mode, accel_offset_ne=jnp.zeros(2))
+
+        def body(carry, k):
+            carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
+            pitch = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
+            return carry, pitch
+        carry0 = (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key)
+        return jnp.mean(jax.lax.scan(body, carry0, jnp.arange(n))[1][-rollout.PHYSICS_HZ:])
+    return jax.jit(jax.vmap(one))
+
+
+def test_the_vehicle_settles_at_input_tc_minus_one_over_angle_p_times_the_loop_rate(settled_lean):
+    # The target is held TC/dt times the correction ahead, but the shaper's rate feed-forward
+    # (-correction/dt) must be cancelled by the angle P at rest: the vehicle sits 1/(P dt) behind
+    # the target, at (TC - 1/P)/dt times the correction: -29 at the defaults (a lean against the
+    # correction), +20 at ATC_ANG_P 10, +31 at ATC_INPUT_TC 0.3 (evaluate.fork_amplification).
+    d = 5e-4
+    fork, desired, shaped = flight.CORR_FORK, flight.CORR_DESIRED, flight.CORR_SHAPED
+    cases = [(fork, 0.15, 4.5), (fork, 0.15, 10.0), (fork, 0.3, 4.5), (desired, 0.15, 4.5), (shaped, 0.15, 4.5)]
+    mode, tc, ang_p = (jnp.asarray(v, jnp.float32) for v in zip(*cases))
+    got = np.asarray(settled_lean(jnp.full(len(cases), d), mode, tc, ang_p)) / d
+    want = [(t - 1.0 / a) * 400.0 for _, t, a in cases[:3]]
+    np.testing.assert_allclose(got[:3], want, rtol=0.05)
+    np.testing.assert_allclose(got[:3], [float(evaluate.fork_amplification(P.replace(
+        P.SimParams().flight, input_tc_s=t, ang_p=a))) for _, t, a in cases[:3]], rtol=0.05)
+    # Held once (before the shaping, or after it like the fork header's non-accumulating
+    # set_correction_euler), the correction moves the vehicle by its own size.
+    np.testing.assert_allclose(got[3:], 1.0, rtol=0.05)

@@ -176,6 +176,44 @@ def test_decay_fit_flags_growth_steady_and_noise():
     assert np.all(np.isnan(r2) | (r2 < 0.3)), r2
 
 
+def test_decay_fit_refuses_a_sustained_oscillation_around_a_transient():
+    # A +-1 m swing whose envelope wanders (the 2 s means of a diverged fork rollout of
+    # gain_damping, 0.5-1.2 m) or that settles from 2 m onto a 1 m limit cycle: its residual C
+    # is of the order of where it started, and a fit of the few samples above C returned 0.8 s
+    # at the old threshold (0.9).
+    rng = np.random.default_rng(11)
+    t = np.arange(2000) * DT
+    wander = np.repeat([1.22, 0.99, 1.02, 1.12, 0.62, 0.96, 0.53, 0.76, 0.67, 0.90], 200)
+    wander = np.convolve(np.pad(wander, 50, mode="edge"), np.ones(50) / 50, mode="same")[50:-50]
+    settle = 1.0 + np.exp(-t / 2.0)
+    sig = [wander * np.sin(2 * np.pi * 0.5 * t),
+           settle * np.sin(2 * np.pi * 0.5 * t),
+           settle * np.sin(2 * np.pi * 0.5 * t) + 0.02 * rng.standard_normal(2000)]
+    x = jnp.asarray(np.stack(sig), jnp.float32)
+    r = jax.tree.map(np.asarray, jax.vmap(lambda v: M.decay_fit(v, DT, 0, 2000))(x))
+    assert np.all(np.isposinf(r["tau_s"])), r["tau_s"]
+    assert np.all((r["end_to_start"] > M.STEADY_RATIO) & (r["end_to_start"] < 0.9)), r["end_to_start"]
+    # the residual is the sustained swing, not a remainder of the decay
+    np.testing.assert_allclose(r["residual_c"][1:], 1.0, rtol=0.1)
+
+
+def test_decay_fit_keeps_every_decay_that_halves_in_the_window():
+    # Genuine decays, tau 1-15 s in the paper's 20 s window, clean and noisy: the no-decay rule
+    # leaves them exactly as the estimator has them (the same tau as with no rule at all).
+    rng = np.random.default_rng(12)
+    t = np.arange(2000) * DT
+    taus = np.array([1.0, 2.5, 4.0, 6.4, 10.0, 15.0] * 2)
+    noise = np.repeat([0.0, 0.02], 6)
+    x = np.exp(-t / taus[:, None]) * np.sin(2 * np.pi * 0.5 * t + 0.7) + 0.2
+    x = jnp.asarray(x + noise[:, None] * rng.standard_normal(x.shape), jnp.float32)
+    fit = lambda ratio: jax.tree.map(np.asarray, jax.vmap(lambda v: M.decay_fit(v, DT, 0, 2000,
+                                                                              steady_ratio=ratio))(x))
+    r, unruled = fit(M.STEADY_RATIO), fit(np.inf)
+    assert np.all(np.isfinite(r["tau_s"])), r["tau_s"]
+    np.testing.assert_array_equal(r["tau_s"], unruled["tau_s"])
+    assert np.all(r["end_to_start"] < M.STEADY_RATIO), r["end_to_start"]
+
+
 def test_decay_fit_too_few_samples_is_nan():
     t = np.arange(WIN) * DT
     x = jnp.asarray(np.exp(-t / 2.5) * np.sin(2 * np.pi * 0.6 * t), jnp.float32)
