@@ -65,18 +65,32 @@ def _save(fig, path: Path) -> None:
 
 
 def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
-                ylabel: str = "") -> None:
+                ylabel: str = "", excluded_share=None, excluded_max: float = 1.0) -> dict:
     """Median over seeds with its interquartile range against x (one line per value of the
-    `group` columns), the paper's mean +- std beside. Medians, because a rollout whose swing
-    never decays has tau = inf and a few such seeds make a mean meaningless."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.4))
-    group = [group] if isinstance(group, str) else group
-    groups = [(None, summary)] if not group else list(summary.groupby(group))
+    `group` columns), the paper's mean +- std beside, per group where its rows carry one.
+
+    Medians, because a rollout whose swing never decays makes a mean meaningless; they are over
+    the rollouts the statistic can speak for (report.py), and a point with more than
+    `excluded_max` of its rollouts left out (`excluded_share`, per summary row: diverged, or no
+    decay) is drawn hollow: not comparable. Values with no finite median (no decay, never
+    converged) are marked at the top edge and named under the axis, never dropped. Returns what
+    the figure says besides its lines: off_axis (names), notes, paper_series (count)."""
+    import textwrap
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    group = [group] if isinstance(group, str) else (list(group) if group else None)
+    share = (np.zeros(len(summary)) if excluded_share is None
+             else np.asarray(excluded_share, dtype=float))
+    summary = summary.assign(_share=share)
+    groups = [(None, summary)] if not group else list(summary.groupby(group, sort=False))
     styles = ["-", "--", ":", "-."]
     markers = ["o", "s", "D", "v"]
     firsts = [] if not group else list(dict.fromkeys(summary[group[0]]))
     seconds = [] if not group or len(group) < 2 else list(dict.fromkeys(summary[group[1]]))
-    tops = []
+    tops, off, hollow_any, colors = [], [], False, {}
+
+    def name(g):
+        return ", ".join(f"{k}: {v}" if isinstance(v, str) else f"{k} = {v:g}" for k, v in zip(group, g))
+
     for i, (g, s) in enumerate(groups):
         s = s.sort_values(x)
         g = g if isinstance(g, tuple) or g is None else (g,)
@@ -86,33 +100,82 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
             ci, si = firsts.index(g[0]), seconds.index(g[1])
         else:
             ci, si = i, 0
-        label = ("swingjax (median, IQR over seeds)" if g is None else ", ".join(
-            f"{k}: {v}" if isinstance(v, str) else f"{k} = {v:g}" for k, v in zip(group, g)))
+        color = f"C{ci % 10}"
+        colors[g] = color
+        label = "swingjax (median, IQR over seeds)" if g is None else name(g)
+        xs = s[x].to_numpy(float)
         med = s[f"{metric}.median"].to_numpy(float)
-        lo = med - s[f"{metric}.q25"].to_numpy(float)
-        hi = s[f"{metric}.q75"].to_numpy(float) - med
+        with np.errstate(invalid="ignore"):  # inf - inf: no error bar
+            lo = med - s[f"{metric}.q25"].to_numpy(float)
+            hi = s[f"{metric}.q75"].to_numpy(float) - med
         fin = np.isfinite(med)
-        err = np.where(np.isfinite([lo, hi]), [lo, hi], np.nan)
-        ax.errorbar(s[x].to_numpy()[fin], med[fin], yerr=np.nan_to_num(err[:, fin], nan=0.0),
-                    marker=markers[si], ls=styles[si], capsize=3, color=f"C{ci % 10}", label=label)
-        if (~fin).any():  # no decay / never converged: marked at the top of the plot
-            ax.plot(s[x].to_numpy()[~fin], np.full((~fin).sum(), np.nan), "^", color=f"C{ci % 10}")
+        err = np.where(np.isfinite([lo, hi]), [lo, hi], 0.0)
+        hollow = fin & (s["_share"].to_numpy(float) > excluded_max)
+        ax.errorbar(xs[fin], med[fin], yerr=err[:, fin], fmt="none", ecolor=color, capsize=3)
+        solid = [k for k, j in enumerate(np.flatnonzero(fin)) if not hollow[j]]
+        ax.plot(xs[fin], med[fin], ls=styles[si], color=color, marker=markers[si], markevery=solid, label=label)
+        if hollow.any():
+            hollow_any = True
+            ax.plot(xs[hollow], med[hollow], ls="none", marker=markers[si], ms=8, mfc="white", mec=color, mew=1.5)
+        shares = s["_share"].to_numpy(float)
+        off += [(xv, color, markers[si], f"{x} = {xv:g}" + (f" ({name(g)})" if g is not None else ""),
+                 "every rollout left out" if sh >= 1.0 else v)
+                for xv, v, sh in zip(xs[~fin], med[~fin], shares[~fin])]
         tops += list(med[fin])
     if reference is not None and len(reference):
-        yerr = reference["std"].to_numpy(float) if "std" in reference else None
-        yerr = None if yerr is None or np.isnan(yerr).all() else np.nan_to_num(yerr)
-        ax.errorbar(reference["x"], reference["mean"], yerr=yerr, marker="s",
-                    color="k", ls="--", capsize=3, label="paper (mean +- std, n <= 3)")
-        tops += list(reference["mean"].to_numpy(float))
+        rgroup = [c for c in (group or []) if c in reference]
+        rgroups = [(None, reference)] if not rgroup else list(reference.groupby(rgroup, sort=False))
+        for g, r in rgroups:
+            g = g if isinstance(g, tuple) or g is None else (g,)
+            # the colour of the swingjax line of the same condition, where there is one
+            match = [c for k, c in colors.items() if g is None or (k is not None and all(
+                _same(k[group.index(col)], v) for col, v in zip(rgroup, g)))]
+            color = match[0] if len(match) == 1 else "k"
+            mean = r["mean"].to_numpy(float)
+            std = r["std"].to_numpy(float) if "std" in r else np.full(len(r), np.nan)
+            fin = np.isfinite(mean)
+            lab = "paper (mean +- std, n <= 3)" + ("" if g is None else ": " + ", ".join(
+                f"{c}: {v}" if isinstance(v, str) else f"{c} = {v:g}" for c, v in zip(rgroup, g)))
+            ax.errorbar(r["x"].to_numpy(float)[fin], mean[fin], yerr=np.nan_to_num(std[fin]), marker="s", ms=7,
+                        mfc=color, mec="k", ecolor="k", color="k", ls="--", lw=0.8, capsize=3, label=lab)
+            off += [(xv, "k", "s", f"paper {x} = {xv:g}", v) for xv, v in zip(r["x"].to_numpy(float)[~fin],
+                                                                             mean[~fin]) if not np.isnan(v)]
+            tops += list(mean[fin] + np.nan_to_num(std[fin]))
     tops = [t for t in tops if np.isfinite(t)]
     if tops:
         lo_, hi_ = min(0.0, min(tops)), max(tops)
         ax.set_ylim(lo_ - 0.05 * (hi_ - lo_ + 1e-9), hi_ * 1.6 if hi_ > 0 else hi_ + 1)
-    ax.set_xlabel(x)
-    ax.set_ylabel((ylabel or metric) + "  (missing points: no finite median)")
+    xs_all = summary[x].to_numpy(float)
+    if np.all(xs_all > 0) and xs_all.max() / xs_all.min() > 50:
+        ax.set_xscale("log")
+    top = ax.get_ylim()[1]
+    for xv, color, marker, _, _ in off:  # at the top edge, so nothing is silently missing
+        ax.plot([xv], [top], marker="^" if marker != "s" else "s", color=color, ms=8, clip_on=False, ls="none")
+    notes = []
+    if off:
+        names = [f"{what}: {v if isinstance(v, str) else _num(v)}" for _, _, _, what, v in off]
+        notes.append("off the axis (triangles at the top; no finite median): " + "; ".join(names[:14])
+                     + (f"; and {len(names) - 14} more" if len(names) > 14 else ""))
+    if hollow_any:
+        notes.append(f"hollow: more than {excluded_max:.0%} of the rollouts diverged or did not decay "
+                     "(median of the rest; not comparable)")
+    ax.set_xlabel("\n".join([x] + [textwrap.fill(n, 110) for n in notes]), fontsize=9 if notes else None)
+    ax.set_ylabel(ylabel or metric)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     _save(fig, path)
+    return {"off_axis": [what for _, _, _, what, _ in off], "notes": notes,
+            "paper_series": 0 if reference is None or not len(reference) else len(rgroups)}
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, str) or isinstance(b, str):
+        return str(a) == str(b)
+    return bool(np.isclose(float(a), float(b), rtol=1e-6, atol=0.0))
+
+
+def _num(v):
+    return "n/a" if np.isnan(v) else ("inf" if np.isposinf(v) else "-inf" if np.isneginf(v) else f"{v:.3g}")
 
 
 def envelopes(runs: list, path: Path) -> None:

@@ -1,7 +1,8 @@
 """`swingjax run STUDY.toml`: the study's grid through the sweep engine, then its report.
 
 results/<study>/runs.parquet   one row per rollout (the sweep engine's dataset; not committed)
-                 summary.csv    mean, std, min, max, median per condition (the paper's tables)
+                 summary.csv    mean, std, min, max, median, quartiles per condition, and how many
+                                rollouts each is over (report.py: diverged / no decay left out)
                  report.md      this project's table beside the paper's, the trends as checks
                  *.png          metric vs x, decay envelopes, EKF convergence, zigzag paths
 The representative traces are re-simulated one by one (trace outputs) with the same seed and
@@ -49,9 +50,10 @@ def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None =
     names = st.group_names
     if st.variants:
         df = df.assign(variant=st.variant_of(df))
+    df = report.with_derived(df)
     summary = report.summarize(df, names)
     write_atomic(out / "summary.csv", lambda tmp: summary.to_csv(tmp, index=False, float_format="%.6g"))
-    checks = [(c, report.evaluate_check(c, summary)) for c in st.checks]
+    checks = [(c, report.evaluate_check(c, df, names)) for c in st.checks]
     ref = report.reference_table(st, summary)
     made = []
     x = st.report["x"]
@@ -59,21 +61,17 @@ def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None =
     for m in st.report["metrics"]:
         if f"{m}.mean" not in summary:
             continue
-        refpts = None
-        if ref is not None and len(ref) and x in ref:
-            r = ref[ref["quantity"] == f"{m}.mean"]
-            if len(r) and (group is None or all(len(r[g].unique()) == 1 for g in group if g in r)):
-                sd = ref[ref["quantity"] == f"{m}.std"]
-                refpts = pd.DataFrame({"x": r[x].to_numpy(), "mean": r["paper"].to_numpy(),
-                                       "std": sd["paper"].to_numpy() if len(sd) == len(r) else np.nan})
         x_plot = st.report.get("x_plot", x)
+        share = 1.0 - summary[f"{m}.n"] / summary["n"]   # diverged, or for tau also no decay
         if x_plot != x:  # a figure fixed by each condition; the lines still follow x
             name = f"{m}_vs_{x_plot}.png"
             plots.metric_vs_x(summary.assign(**{x_plot: summary[f"{x_plot}.median"]}), x_plot, m,
-                              group, out / name, None)
+                              group, out / name, None, excluded_share=share,
+                              excluded_max=report.EXCLUDED_MAX)
         else:
             name = f"{m}_vs_{x}.png"
-            plots.metric_vs_x(summary, x, m, group, out / name, refpts)
+            plots.metric_vs_x(summary, x, m, group, out / name, report.paper_points(ref, m, x, group),
+                              excluded_share=share, excluded_max=report.EXCLUDED_MAX)
         made.append(name)
     if traces and st.report["representative"]:
         made += _trace_plots(st, out)

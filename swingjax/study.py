@@ -8,11 +8,13 @@
                  or freq_mode = "online"|"frozen", inject = "attitude"|"accel",
                  corr_mode = "fork"|"shaped"|"desired"
     [reference]  the paper's published numbers: source, columns (condition names, then
-                 "metric.stat" with stat in mean/std/min/max/median/rate), rows, n (trials)
+                 "metric.stat" with stat in mean/std/min/max/median/rate), rows, n (trials),
+                 rel_tol (optional: the tolerance of a value given without a std, report.py)
     [report]     x (the axis of the main plot), x_plot (optional: plot against a figure fixed by
                  each condition instead, e.g. lean_feedback_gain), metrics (what the summary and plots show),
                  representative (list of inline tables: conditions whose traces are plotted)
-    [[check]]    the paper's trends, evaluated on the summary (report.py says the kinds)
+    [[check]]    the paper's trends, evaluated on the runs (report.py says the kinds; `given`: a
+                 premise, another check that must appear for this one to mean anything)
     [[variant]]  named settings of swept names (name = "energy gate", gate_energy = 1); every grid
                  point runs under every variant; tables group by a `variant` column
 
@@ -31,7 +33,7 @@ from swingjax import params as P
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
 STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings"}
-REFERENCE_KEYS = {"source", "columns", "rows", "n", "notes"}
+REFERENCE_KEYS = {"source", "columns", "rows", "n", "notes", "rel_tol"}
 REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
 # Figures that are fixed by a condition's parameters, so a plot can use them as its axis
 # (report.x_plot) while the lines still follow report.x.
@@ -265,6 +267,10 @@ def _reference(path, table, names) -> dict:
         _expect(path, f"reference.rows[{i}]", row, list, "a list")
         if len(row) != len(cols):
             raise _err(path, f"reference.rows[{i}]", f"{len(row)} values for {len(cols)} columns")
+    if "rel_tol" in table:
+        tol = _expect(path, "reference.rel_tol", table["rel_tol"], (int, float), "a number")
+        if not 0.0 < tol < 1.0:
+            raise _err(path, "reference.rel_tol", f"{tol!r} must lie between 0 and 1")
     for c in cols:
         if c in names:
             continue
@@ -310,5 +316,13 @@ def _checks(path, items, names) -> tuple:
             for name in c.get(k, {}):
                 if name not in names:
                     raise _err(path, f"{key}.{k}.{name}", "not a swept name")
+        if "given" in c:  # a premise: another check that must appear for this one to mean anything
+            g = _expect(path, f"{key}.given", c["given"], dict, "an inline table (a check)")
+            if g.get("kind") not in CHECK_KINDS:
+                raise _err(path, f"{key}.given.kind", f"{g.get('kind')!r}: expected one of {', '.join(sorted(CHECK_KINDS))}")
+            for k in ("where", "base"):
+                for name in g.get(k, {}):
+                    if name not in names:
+                        raise _err(path, f"{key}.given.{k}.{name}", "not a swept name")
         out.append(dict(c))
     return tuple(out)

@@ -91,3 +91,41 @@ def test_the_vehicle_settles_at_input_tc_minus_one_over_angle_p_times_the_loop_r
     # Held once (before the shaping, or after it like the fork header's non-accumulating
     # set_correction_euler), the correction moves the vehicle by its own size.
     np.testing.assert_allclose(got[3:], 1.0, rtol=0.05)
+
+
+def test_at_the_swing_frequency_the_forks_path_leads_unlike_its_settled_factor():
+    # The settled factor is a static figure: a 0.5 Hz sine correction reaches the MJX vehicle's
+    # pitch through the fork's path with another gain and a lead (38x, +70 deg at the defaults,
+    # position loop open), where the correction held before the shaping lags (1.15x, -31 deg).
+    f_hz, n = 0.5, 12 * rollout.PHYSICS_HZ
+
+    def one(mode):
+        p = P.with_values(P.SimParams(), {"payload.mass_kg": 0.002, "sensors.vibration_rms_m_s2": 0.0,
+                                           "scenario.kick_force_n": 0.0})
+        p = P.replace(p, flight=P.replace(p.flight, pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0))
+        model = plant.apply(plant.base_model(), p.airframe, p.payload)
+        hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
+        d0 = rollout._initial_data(model, p, hover)
+        key = jax.random.PRNGKey(0)
+        imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
+                                p.sensors, rollout.PHYSICS_HZ)
+        target = frames.nwu_to_ned(d0.qpos[0:3])
+
+        def body(carry, k):
+            corr = 2e-4 * jnp.sin(2.0 * jnp.pi * f_hz * k * rollout.DT)
+            c = flight.Command(pos_target_ned=target, yaw_target_rad=jnp.zeros(()), corr_euler=jnp.stack([0.0, corr]),
+                               corr_mode=mode, accel_offset_ne=jnp.zeros(2))
+            carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
+            return carry, frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
+        carry0 = (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key)
+        return jax.lax.scan(body, carry0, jnp.arange(n))[1]
+    pitch = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray([flight.CORR_FORK, flight.CORR_DESIRED])))
+    t = np.arange(n) * rollout.DT
+    m = t > 4.0
+    z = lambda x: np.mean(x[..., m] * np.exp(-2j * np.pi * f_hz * t[m]), axis=-1)
+    h = z(pitch) / z(2e-4 * np.sin(2.0 * np.pi * f_hz * t))
+    fork, desired = h
+    static = float(evaluate.fork_amplification(P.SimParams().flight))
+    assert 25.0 < abs(fork) < 50.0 and 45.0 < np.degrees(np.angle(fork)) < 100.0, (abs(fork), np.angle(fork, deg=True))
+    assert abs(abs(fork) / abs(static) - 1.0) > 0.15          # not the settled -28.9
+    assert 0.9 < abs(desired) < 1.4 and -50.0 < np.degrees(np.angle(desired)) < -15.0

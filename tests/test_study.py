@@ -46,6 +46,12 @@ freq_mode = "frozen"
     (GOOD + "[[check]]\nkind = \"argmin_in\"\n", "check[0].claim", "missing"),
     ("[study\n", "", "not valid TOML"),
     (GOOD + '[report]\nx = "kc"\nx_plot = "tau_s"\n', "report.x_plot", "expected 'kc' or one of lean_feedback_gain"),
+    (GOOD + '[[check]]\nclaim = "c"\nkind = "ratio_above"\ngiven = {kind = "bigger"}\n', "check[0].given.kind",
+     "expected one of"),
+    (GOOD + '[[check]]\nclaim = "c"\nkind = "ratio_above"\ngiven = {kind = "ratio_below", where = {mass = 1}}\n',
+     "check[0].given.where.mass", "not a swept name"),
+    (GOOD + '[reference]\ncolumns = ["kc", "tau_s.mean"]\nrows = [[0.0, 1.0]]\nrel_tol = 2\n', "reference.rel_tol",
+     "between 0 and 1"),
 ])
 def test_malformed_study_files_are_refused_naming_file_key_and_reason(tmp_path, text, key, reason):
     path = tmp_path / "t.toml"
@@ -94,16 +100,20 @@ def test_report_numbers_are_the_ones_in_the_parquet_file(smoke):
 
 
 def test_checks_evaluate_known_tables():
-    summary = pd.DataFrame({"kc": [0.0, 0.1, 0.2, 0.3, 0.5], "tau_s.median": [6.0, 5.0, 2.0, 2.5, 7.0]})
-    ok, _ = report.evaluate_check({"kind": "argmin_in", "metric": "tau_s", "x": "kc", "lo": 0.2, "hi": 0.4}, summary)
+    # 32 seeds per condition, a small spread around the medians of a U-shaped table
+    med = {0.0: 6.0, 0.1: 5.0, 0.2: 2.0, 0.3: 2.5, 0.5: 7.0}
+    spread = np.linspace(-0.1, 0.1, 32)
+    runs = pd.DataFrame([{"kc": k, "tau_s": m + d, "diverged": False} for k, m in med.items() for d in spread])
+    names = ["kc"]
+    ok, _ = report.evaluate_check({"kind": "argmin_in", "metric": "tau_s", "x": "kc", "lo": 0.2, "hi": 0.4}, runs, names)
     assert ok is True
     ok, detail = report.evaluate_check({"kind": "ratio_below", "metric": "tau_s", "where": {"kc": 0.3},
-                                        "base": {"kc": 0.0}, "value": 0.5}, summary)
+                                        "base": {"kc": 0.0}, "value": 0.5}, runs, names)
     assert ok is True and "ratio 0.42" in detail
     ok, _ = report.evaluate_check({"kind": "not_below", "metric": "tau_s", "x": "kc", "x_min": 0.5,
-                                   "base": {"kc": 0.0}, "value": 0.8}, summary)
+                                   "base": {"kc": 0.0}, "value": 0.8}, runs, names)
     assert ok is True
-    ok, _ = report.evaluate_check({"kind": "decreases", "metric": "tau_s", "x": "kc"}, summary.iloc[:3])
+    ok, _ = report.evaluate_check({"kind": "decreases", "metric": "tau_s", "x": "kc"}, runs[runs.kc <= 0.2], names)
     assert ok is True
-    ok, _ = report.evaluate_check({"kind": "argmin_in", "metric": "tau_s", "x": "kc", "lo": 0.4, "hi": 0.6}, summary)
+    ok, _ = report.evaluate_check({"kind": "argmin_in", "metric": "tau_s", "x": "kc", "lo": 0.4, "hi": 0.6}, runs, names)
     assert ok is False
