@@ -86,7 +86,7 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
     markers = ["o", "s", "D", "v"]
     firsts = [] if not group else list(dict.fromkeys(summary[group[0]]))
     seconds = [] if not group or len(group) < 2 else list(dict.fromkeys(summary[group[1]]))
-    tops, off, hollow_any, colors = [], [], False, {}
+    tops, off, hollow_any, colors, open_top = [], [], False, {}, []
 
     def name(g):
         return ", ".join(f"{k}: {v}" if isinstance(v, str) else f"{k} = {v:g}" for k, v in zip(group, g))
@@ -110,6 +110,7 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
             hi = s[f"{metric}.q75"].to_numpy(float) - med
         fin = np.isfinite(med)
         err = np.where(np.isfinite([lo, hi]), [lo, hi], 0.0)
+        open_top += [(xv, m, color) for xv, m, h in zip(xs, med, hi) if np.isfinite(m) and np.isposinf(h)]
         hollow = fin & (s["_share"].to_numpy(float) > excluded_max)
         ax.errorbar(xs[fin], med[fin], yerr=err[:, fin], fmt="none", ecolor=color, capsize=3)
         solid = [k for k, j in enumerate(np.flatnonzero(fin)) if not hollow[j]]
@@ -149,12 +150,16 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
     if np.all(xs_all > 0) and xs_all.max() / xs_all.min() > 50:
         ax.set_xscale("log")
     top = ax.get_ylim()[1]
-    for xv, color, marker, _, _ in off:  # at the top edge, so nothing is silently missing
-        ax.plot([xv], [top], marker="^" if marker != "s" else "s", color=color, ms=8, clip_on=False, ls="none")
+    for xv, color, marker, _, _ in sorted(off, key=lambda o: o[2] != "s"):  # at the top edge, paper's first
+        paper = marker == "s"
+        ax.plot([xv], [top], marker="s" if paper else "^", color=color, ms=11 if paper else 7, clip_on=False,
+                ls="none", mfc="white" if paper else color)
+    for xv, m, color in open_top:  # an interquartile range that reaches never (inf)
+        ax.plot([xv, xv], [m, top], color=color, ls=":", lw=1.2)
     notes = []
     if off:
         names = [f"{what}: {v if isinstance(v, str) else _num(v)}" for _, _, _, what, v in off]
-        notes.append("off the axis (triangles at the top; no finite median): " + "; ".join(names[:14])
+        notes.append("off the axis (marked at the top; no finite median): " + "; ".join(names[:14])
                      + (f"; and {len(names) - 14} more" if len(names) > 14 else ""))
     if hollow_any:
         notes.append(f"hollow: more than {excluded_max:.0%} of the rollouts diverged or did not decay "
