@@ -119,8 +119,8 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
             hollow_any = True
             ax.plot(xs[hollow], med[hollow], ls="none", marker=markers[si], ms=8, mfc="white", mec=color, mew=1.5)
         shares = s["_share"].to_numpy(float)
-        off += [(xv, color, markers[si], f"{x} = {xv:g}" + (f" ({name(g)})" if g is not None else ""),
-                 "every rollout left out" if sh >= 1.0 else v)
+        off += [(xv, color, False, f"{x} = {xv:g}" + (f" ({name(g)})" if g is not None else ""),
+                 "every rollout diverged (or, for tau, did not decay)" if sh >= 1.0 else v)
                 for xv, v, sh in zip(xs[~fin], med[~fin], shares[~fin])]
         tops += list(med[fin])
     if reference is not None and len(reference):
@@ -139,7 +139,7 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
                 f"{c}: {v}" if isinstance(v, str) else f"{c} = {v:g}" for c, v in zip(rgroup, g)))
             ax.errorbar(r["x"].to_numpy(float)[fin], mean[fin], yerr=np.nan_to_num(std[fin]), marker="s", ms=7,
                         mfc=color, mec="k", ecolor="k", color="k", ls="--", lw=0.8, capsize=3, label=lab)
-            off += [(xv, "k", "s", f"paper {x} = {xv:g}", v) for xv, v in zip(r["x"].to_numpy(float)[~fin],
+            off += [(xv, "k", True, f"paper {x} = {xv:g}", v) for xv, v in zip(r["x"].to_numpy(float)[~fin],
                                                                              mean[~fin]) if not np.isnan(v)]
             tops += list(mean[fin] + np.nan_to_num(std[fin]))
     tops = [t for t in tops if np.isfinite(t)]
@@ -150,8 +150,7 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
     if np.all(xs_all > 0) and xs_all.max() / xs_all.min() > 50:
         ax.set_xscale("log")
     top = ax.get_ylim()[1]
-    for xv, color, marker, _, _ in sorted(off, key=lambda o: o[2] != "s"):  # at the top edge, paper's first
-        paper = marker == "s"
+    for xv, color, paper, _, _ in sorted(off, key=lambda o: not o[2]):  # at the top edge, paper's first
         ax.plot([xv], [top], marker="s" if paper else "^", color=color, ms=11 if paper else 7, clip_on=False,
                 ls="none", mfc="white" if paper else color)
     for xv, m, color in open_top:  # an interquartile range that reaches never (inf)
@@ -161,6 +160,9 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
         names = [f"{what}: {v if isinstance(v, str) else _num(v)}" for _, _, _, what, v in off]
         notes.append("off the axis (marked at the top; no finite median): " + "; ".join(names[:14])
                      + (f"; and {len(names) - 14} more" if len(names) > 14 else ""))
+    if open_top:
+        notes.append("dotted: an interquartile range that reaches inf (a quarter or more of the rollouts at inf, "
+                     "e.g. never converged)")
     if hollow_any:
         notes.append(f"hollow: more than {excluded_max:.0%} of the rollouts diverged or did not decay "
                      "(median of the rest; not comparable)")

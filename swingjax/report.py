@@ -121,6 +121,8 @@ def summarize(df: pd.DataFrame, names: list) -> pd.DataFrame:
 
 def excluded(row, metric: str) -> tuple:
     """(count, words) of a summary row's rollouts left out of `metric`'s statistics."""
+    if metric in PARAMETER_FIGURES:
+        return 0, ""
     div = int(row.get("diverged.n", 0))
     nod = int(row.get("tau_s.no_decay", 0)) if metric in DECAY_METRICS else 0
     words = [w for c, w in ((div, f"{div} diverged"), (nod, f"{nod} no decay")) if c]
@@ -486,7 +488,8 @@ def markdown(st: S.Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame
                   "when only the estimate does. Effect sizes are in seed spreads (interquartile range / 1.349).",
                   ""]
         for c, (ok, detail) in checks:
-            lines.append(f"- {c['claim']}: {mark(ok, detail)} — {detail}.")
+            said = detail[len(NOT_SIGNIFICANT) + 2:] if ok is False and detail.startswith(NOT_SIGNIFICANT) else detail
+            lines.append(f"- {c['claim']}: {mark(ok, detail)} — {said}.")
         lines.append("")
     if plots:
         lines += ["## Plots", ""] + [f"![{p}]({p})" for p in plots] + [""]

@@ -86,8 +86,11 @@ def test_report_numbers_are_the_ones_in_the_parquet_file(smoke):
     text = (out / "report.md").read_text()
     summary = pd.read_csv(out / "summary.csv")
     for (kc, inj), g in df.groupby(["kc", "inject_accel"]):
-        rms = g["drel_rms_m"].to_numpy()
+        rms = g["drel_rms_m"].to_numpy()[~g["diverged"].to_numpy(bool)]   # statistics leave out the diverged
         row = summary[(np.isclose(summary.kc, kc)) & np.isclose(summary.inject_accel, inj)]
+        assert row["diverged.n"].iloc[0] == int(g["diverged"].sum())
+        if not rms.size:
+            continue
         assert row["drel_rms_m.mean"].iloc[0] == pytest.approx(rms.mean(), rel=1e-5)
         # the markdown row of this condition carries the same mean, as printed
         line = next(l for l in text.splitlines()
