@@ -156,10 +156,14 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
     for xv, m, color in open_top:  # an interquartile range that reaches never (inf)
         ax.plot([xv, xv], [m, top], color=color, ls=":", lw=1.2)
     notes = []
-    if off:
-        names = [f"{what}: {v if isinstance(v, str) else _num(v)}" for _, _, _, what, v in off]
-        notes.append("off the axis (marked at the top; no finite median): " + "; ".join(names[:14])
-                     + (f"; and {len(names) - 14} more" if len(names) > 14 else ""))
+    if off:  # one clause per reason, so a crowded plot keeps its axes
+        reasons = {}
+        for _, _, _, what, v in off:
+            reasons.setdefault(v if isinstance(v, str) else _num(v), []).append(what)
+        shown = [f"{why}: " + ", ".join(whats[:OFF_AXIS_SHOWN]) + (
+            f" and {len(whats) - OFF_AXIS_SHOWN} more (the report's table)" if len(whats) > OFF_AXIS_SHOWN else "")
+            for why, whats in reasons.items()]
+        notes.append("off the axis (marked at the top; no finite median): " + "; ".join(shown))
     if open_top:
         notes.append("dotted: an interquartile range that reaches inf (a quarter or more of the rollouts at inf, "
                      "e.g. never converged)")
@@ -169,10 +173,17 @@ def metric_vs_x(summary, x: str, metric: str, group, path: Path, reference=None,
     ax.set_xlabel("\n".join([x] + [textwrap.fill(n, 110) for n in notes]), fontsize=9 if notes else None)
     ax.set_ylabel(ylabel or metric)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    if len(groups) + (0 if reference is None else 1) > 8:   # many lines: the legend beside the axes
+        fig.set_size_inches(12.0, 5.2)
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    else:
+        ax.legend(fontsize=7)
     _save(fig, path)
     return {"off_axis": [what for _, _, _, what, _ in off], "notes": notes,
             "paper_series": 0 if reference is None or not len(reference) else len(rgroups)}
+
+
+OFF_AXIS_SHOWN = 4   # names per reason under a plot; the rest are counted
 
 
 def _same(a, b) -> bool:
