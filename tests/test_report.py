@@ -216,8 +216,9 @@ def test_the_plot_names_what_is_off_its_axis_and_draws_every_paper_group(tmp_pat
     assert said["paper_series"] == 2                                    # both k_c, not none
     assert said["off_axis"] == ["mass = 0.471 (kc = 0.3)"]               # named, not dropped
     assert any("hollow" in n for n in said["notes"])
-    assert any("0.471 (kc = 0.3): every rollout diverged (or, for tau, did not decay)" in n for n in said["notes"])
+    assert any("every rollout diverged (or, for tau, did not decay): mass = 0.471 (kc = 0.3)" in n
+               for n in said["notes"])
     # a median that is inf (never converged) is named with its value
     said = plots.metric_vs_x(report.summarize(runs({0.0: {"conv": [np.nan]}, 0.1: {"conv": [3.0]}}), ["kc"]), "kc",
                              "convergence_time_s", None, tmp_path / "q.png")
-    assert said["off_axis"] == ["kc = 0"] and "kc = 0: inf" in said["notes"][0]
+    assert said["off_axis"] == ["kc = 0"] and "inf: kc = 0" in said["notes"][0]
