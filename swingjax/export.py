@@ -489,7 +489,7 @@ LEAN_FEEDBACK_DAMPS_UP_TO = 0.4
 
 def lean_feedback_per_kg(merged: dict, target: str) -> float:
     """G = k_c m_L g / m_Q per kg of payload on the path `target` flies (evaluate.lean_feedback_gain;
-    the fork's injection carries its ATC_INPUT_TC x 400 Hz at the default TC)."""
+    the fork's injection carries its settled factor at the default attitude loop)."""
     from swingjax import evaluate  # JAX: only once the values have been checked
     path = SP.PATH_SETTINGS[SP.TARGET_PATH[target]]
     one_kg = P.with_values(P.SimParams(), {"damper.kc": merged["damper.kc"], "observer.mass_kg": merged["observer.mass_kg"],
@@ -502,10 +502,15 @@ def _lean_feedback_note(merged: dict, target: str) -> list[str]:
     if merged["damper.kc"] <= 0.0:
         return []
     per_kg = lean_feedback_per_kg(merged, target)
-    via = " through the fork's per-loop injection (x60 at ATC_INPUT_TC 0.15 s)" if target == "obs-fork" else ""
+    via = ""
+    if target == "obs-fork":
+        from swingjax import evaluate
+        amp = float(evaluate.fork_amplification(P.SimParams().flight))
+        via = (f" through the fork's per-loop injection (x{amp:.3g}, (ATC_INPUT_TC - 1/ATC_ANG_PIT_P) x 400 Hz at "
+               "the defaults: the vehicle settles against the correction)")
     return [f"lean feedback G = k_c m_L g / m_Q = {per_kg:.3g} per kg of payload{via}; swingjax's model "
-            f"damps up to G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
-            f"from ~0.5 (studies/lean_feedback), i.e. payloads up to {LEAN_FEEDBACK_DAMPS_UP_TO / per_kg:.3g} kg "
+            f"damps up to |G| ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
+            f"from ~0.5 (studies/lean_feedback), i.e. payloads up to {LEAN_FEEDBACK_DAMPS_UP_TO / abs(per_kg):.3g} kg "
             "at this gain; check yours before flying"]
 
 
