@@ -679,7 +679,7 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
             other = next((t for t, p in SP.TARGET_PATH.items() if p in paths), None)
             warnings.append(f"target {target} flies the {flown} path, but the sweep simulated "
                             f"{', '.join(paths)}; a k_c means something else on another path (the fork's "
-                            f"injection is held ~60 times larger)"
+                            f"per-loop injection acts about 29 times as strongly, against the correction at rest)"
                             + (f": export with --target {other}" if other else
                                f": sweep with the {flown} path ({'--inject accel' if flown == 'applet' else '--inject attitude --corr-mode fork'})"))
     band = doc.get("band", {}) if isinstance(doc.get("band"), dict) else {}
@@ -762,10 +762,10 @@ def given_values(values: dict, target: str, payload_mass_kg: float | None) -> tu
     if kc > 0.0 and math.isfinite(kc):
         m = float(P.SimParams().payload.mass_kg if payload_mass_kg is None else payload_mass_kg)
         g = lean_feedback_per_kg(merged, target) * m
-        if g > LEAN_FEEDBACK_DAMPS_UP_TO:
+        if abs(g) > LEAN_FEEDBACK_DAMPS_UP_TO:
             warnings.append(f"k_c = {kc:g} with a {m:g} kg payload{' (the default; give yours with --payload-mass)' if payload_mass_kg is None else ''} "
                             f"is a lean feedback G = {g:.3g} on the {SP.TARGET_PATH[target]} path, past the "
-                            f"G ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps (far past it the "
+                            f"|G| ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps (far past it the "
                             f"simulated vehicle flips); tune k_c with swingjax sweep and swingjax tune")
     return prov, warnings
 

@@ -4,7 +4,8 @@ sweep.py runs it.
 
 The injection path (where the damper's correction enters the flight stack) is named in every
 report, table and parameter file, because a k_c tuned on one path means something else on another
-(the fork's per-loop attitude injection is held ~60 times larger by ArduPilot's input shaping):
+(the fork's per-loop attitude injection settles the vehicle at about -29 times the correction at
+ArduPilot's default attitude loop, evaluate.fork_amplification):
 
     applet    acceleration offset through ArduPilot's position controller (the Lua applet,
               swingjax/onboard/swing_damper.lua; the `applet` export target). The command line's default.
