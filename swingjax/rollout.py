@@ -142,9 +142,9 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
-        out["kc"] = damper.gain(dmp, params.damper)
-        out["mass_est_kg"] = mest.m_est_kg
         if outputs == "trace":
+            out["kc"] = damper.gain(dmp, params.damper)
+            out["mass_est_kg"] = mest.m_est_kg
             out["target_ned"] = target
             out["release_s"] = path.release_s
         return (d, fs, imu, obs, dmp, mest, path, step, key, acc, thr), out
