@@ -819,7 +819,8 @@ def identify(
     payload_kg: Optional[float] = typer.Option(None, help="mass of the payload in the payload-on logs [kg] "
                                                "(default: the base profile's)"),
     fit: str = typer.Option("thrust,shaping,rate,noise", help="what to fit, comma separated: thrust, shaping, rate, noise"),
-    mocap: list[Path] = typer.Option([], "--mocap", help="MoCap records (drag outside the pivot: not fitted yet, refused)"),
+    mocap: list[Path] = typer.Option([], "--mocap", help="MoCap records (or folders of them): fit roll/pitch "
+                                     "inertia [kg m^2] and motor lag [s] to their 1.0 m swing episodes"),
     name: Optional[str] = typer.Option(None, help="profile name (default the --out file's stem)"),
     force: bool = typer.Option(False, help="overwrite --out"),
 ):
@@ -827,9 +828,16 @@ def identify(
     input shaping and rate-loop bounds from the flown gains, accelerometer noise from hovers
     without a swing; print the fit quality per figure and write an airframe profile."""
     _check_out(out, force, "--out", suffix=".toml")
-    if mocap:
-        fail(f"--mocap {mocap[0]}: fitting drag and damping outside the pivot from MoCap episodes is not "
-             f"implemented; identify the rest from the logs alone")
+    mocap_paths = []
+    for p in mocap:
+        if p.is_dir():
+            mocap_paths += sorted(q for q in p.glob("*.csv") if q.name != "MANIFEST.csv")
+        elif not p.is_file():
+            fail(f"--mocap {p}: no such file or folder")
+        else:
+            mocap_paths.append(p)
+    if mocap and not mocap_paths:
+        fail(f"--mocap {mocap[0]}: no MoCap .csv record in it")
     if payload_kg is not None and not (math.isfinite(payload_kg) and 0.0 < payload_kg <= 20.0):
         fail(f"--payload-kg {payload_kg:g} must be in (0, 20]")
     paths = []
@@ -861,12 +869,13 @@ def identify(
     say = lambda s: typer.echo(s, err=True)  # noqa: E731
     try:
         result = ID.identify(paths, base_profile, params_from=params_from, payload_kg=payload_kg,
-                             parts=parts, progress=say)
+                             parts=parts, progress=say, mocap_paths=mocap_paths)
     except (FlightDataError, P.ParamError) as e:
         fail(str(e))
     title = f"identified by swingjax identify from {len(paths)} logs ({', '.join(parts)})"
     text = ID.profile_text(result, name or out.stem, title, base_profile,
-                           notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}")
+                           notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}"
+                           + "".join(f" --mocap {p}" for p in mocap))
     from swingjax.files import write_atomic
     write_atomic(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     A.load(out)  # what was written loads back

@@ -172,7 +172,8 @@ def test_cli_refuses_in_one_line(tmp_path, capsys):
                           "every log hovers without a payload"),
                          (["identify", str(log), "--out", str(tmp_path / "x.toml"), "--fit", "wings"], "--fit"),
                          (["identify", str(log), "--out", str(tmp_path / "x.txt")], "--out"),
-                         (["identify", str(log), "--out", str(tmp_path / "x.toml"), "--mocap", str(log)], "--mocap"),
+                         (["identify", str(log), "--out", str(tmp_path / "x.toml"), "--mocap",
+                           str(tmp_path / "none.csv")], "--mocap"),
                          (["identify", str(tmp_path / "none.BIN"), "--out", str(tmp_path / "x.toml")], "no such file"),
                          (["identify", str(log), "--out", str(tmp_path / "x.toml"), "--base", "nope"], "--base")):
         with pytest.raises(SystemExit) as e:
@@ -183,3 +184,47 @@ def test_cli_refuses_in_one_line(tmp_path, capsys):
         assert "Traceback" not in got.err and got.out == ""
     assert not (tmp_path / "x.toml").exists()
     sys.modules.pop("cli", None)
+
+
+def test_mocap_distance_in_units_of_the_targets():
+    # Exactly at a target is distance 1 for every figure; no decay against a decaying flight is
+    # the fixed penalty; a ratio of a non-positive value cannot be scored.
+    real = {"tau_s": 6.0, "pivot_ratio_x": 0.1, "pivot_phase_x_deg": -25.0, "freq_x_hz": 0.5}
+    at = {"tau_s": 6.0 * 1.2, "pivot_ratio_x": 0.1 / 1.5, "pivot_phase_x_deg": -25.0 + 30.0, "freq_x_hz": 0.5 * 1.03}
+    np.testing.assert_allclose(ID.score_candidates(real, [at]), [[1.0, 1.0, 1.0, 1.0]], rtol=1e-12)
+    # Angles wrap: 170 against -170 deg is 20 deg apart.
+    assert ID.figure_distance(-170.0, 170.0, "diff", 30.0) == pytest.approx(20.0 / 30.0)
+    assert ID.figure_distance(6.0, math.inf, "ratio", 0.2) == ID.NO_DECAY_DISTANCE
+    assert ID.figure_distance(0.1, -0.1, "ratio", 0.5) == math.inf
+    assert ID.figure_distance(0.1, math.nan, "ratio", 0.5) == math.inf
+
+
+def test_mocap_pick_on_a_synthetic_table():
+    # Figures made from a known "true" candidate plus offsets that grow with the distance from it
+    # on the grid: the pick is the true one, whatever the order of the table.
+    real = {"tau_s": 6.0, "pivot_ratio_x": 0.1, "pivot_phase_x_deg": -25.0, "freq_x_hz": 0.5}
+    cands = ID.mocap_candidates()
+    true = 4
+    sims = []
+    for k in range(len(cands)):
+        off = abs(k - true)
+        sims.append({"tau_s": 6.0 * (1.0 + 0.1 * off), "pivot_ratio_x": 0.1 * (1.0 + 0.2 * off),
+                     "pivot_phase_x_deg": -25.0 + 15.0 * off, "freq_x_hz": 0.5})
+    assert ID.pick_candidate(ID.score_candidates(real, sims)) == true
+    perm = np.random.default_rng(0).permutation(len(sims))
+    assert perm[ID.pick_candidate(ID.score_candidates(real, [sims[i] for i in perm]))] == true
+    # A candidate that lost a figure (inf) is never picked over a finite one, however close the rest.
+    sims[true] = {**sims[true], "pivot_ratio_x": math.nan}
+    assert ID.pick_candidate(ID.score_candidates(real, sims)) != true
+    with pytest.raises(FlightDataError, match="every candidate"):
+        ID.pick_candidate(np.full((3, 4), np.inf))
+
+
+def test_mocap_refuses_a_record_without_episodes(tmp_path):
+    import mocap_writer as MW
+    flight = MW.Flight(duration_s=30.0, releases_s=(), takeoff_s=1.0, landing_s=29.0)
+    t, veh, pay = MW.sample(flight, noise_m=2e-4)
+    path = tmp_path / "hover.csv"
+    MW.write(path, MW.rows(t, veh, pay))
+    with pytest.raises(FlightDataError, match=r"hover\.csv: no measurable swing episode"):
+        ID.mocap_fit_rows([path])

@@ -427,8 +427,9 @@ class Result:
 
 
 def identify(log_paths, base_profile=None, params_from=None, payload_kg: float | None = None,
-             parts=PARTS, progress=None) -> Result:
-    """Fit `parts` from the logs on top of `base_profile` (an airframe.Profile or None = today's model)."""
+             parts=PARTS, progress=None, mocap_paths=()) -> Result:
+    """Fit `parts` from the logs on top of `base_profile` (an airframe.Profile or None = today's model);
+    with `mocap_paths`, then the roll/pitch inertia and motor lag from their swing episodes (`fit_mocap`)."""
     from swingjax import airframe as A
 
     say = progress or (lambda s: None)
@@ -546,6 +547,32 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
                      f"{' '.join(f'{v:.2f}' for v in vibe)}: where they differ, the logged broadband comes from "
                      f"below the rotor frequency, which the tones stand in for")
 
+    if mocap_paths:
+        mc = fit_mocap([Path(p) for p in mocap_paths], settings, payload_kg, say)
+        results["mocap"] = mc
+        c = mc["candidates"][mc["choice"]]
+        d = mc["distances"][mc["choice"]]
+        figs = ", ".join(f"{f} {d[i]:.2f}" for i, (f, _, _) in enumerate(MOCAP_TARGETS))
+        note = (f"fit: MoCap {MOCAP_FIT_CABLE_M:g} m episodes ({len(mc['rows'])} in {len(mc['files'])} records; best "
+                f"of {len(mc['candidates'])} candidates, distance in units of issue 15's targets: {figs})")
+        for k, v in c.items():
+            leaves[k] = (v, "fit", note)
+        settings.update(c)
+        lines.append(f"mocap: {len(mc['candidates'])} candidates x {len(mc['rows'])} episodes of the "
+                     f"{MOCAP_FIT_CABLE_M:g} m cable ({', '.join(mc['files'])}); real medians "
+                     + ", ".join(f"{f} {mc['real'][f]:.3g}" for f, _, _ in MOCAP_TARGETS))
+        order = np.argsort(np.sqrt(np.mean(np.square(mc["distances"]), axis=1)))
+        for i in order:
+            cc, s = mc["candidates"][i], mc["sims"][i]
+            mark = "*" if i == mc["choice"] else " "
+            lines.append(f" {mark} Ixx {cc['airframe.ixx_kgm2']:.4f} kg m^2, motor lag {cc['airframe.motor_tau_s']:g} s: "
+                         + ", ".join(f"{f} {s[f]:.3g} ({mc['distances'][i][k]:.2f})"
+                                     for k, (f, _, _) in enumerate(MOCAP_TARGETS))
+                         + (f"; {mc['failed'][i]} failed" if mc["failed"][i] else ""))
+        met = bool(np.all(d <= 1.0))
+        lines.append(f"  the best {'meets' if met else 'misses'} the targets at {MOCAP_FIT_CABLE_M:g} m"
+                     + ("" if met else f" (figures past 1: {', '.join(f for k, (f, _, _) in enumerate(MOCAP_TARGETS) if d[k] > 1.0)})"))
+
     leaves.setdefault("airframe.mass_kg", (vehicle_kg, *base_profile.sources.get("airframe.mass_kg", ("estimate", "")))
                       if base_profile is not None else (vehicle_kg, "paper", "Table 2: approximately 1.4 kg"))
     leaves.setdefault("payload.mass_kg", (payload_kg, "paper", "the payload of the payload-on logs (nominal)"))
@@ -565,3 +592,97 @@ def profile_text(result: Result, name: str, title: str, base_profile=None, notes
                 leaves[dotted] = (value, *base_profile.sources[dotted])
     leaves.update(result.leaves)
     return A.dumps(name, title, leaves, result.ardupilot, ("log", result.ardupilot_note), notes)
+
+
+# ---------------------------------------------------------------------------------------------
+# MoCap: the plant parameters the logs leave open, from the swing episodes as flown
+
+MOCAP_FIT_CABLE_M = 1.0      # fit on the episodes of this cable (the others are left for validation)
+MOCAP_INERTIA_KGM2 = (0.0045, 0.0063, 0.0089, 0.0126, 0.0178)   # the rate part's stable range (0.0045-0.0126)
+MOCAP_MOTOR_TAU_S = (0.02, 0.04, 0.06)                           # and one step past it
+# Figures and how far the model may be from the flights' median: issue 15's targets at 1.0 m
+# (tau 20 %, pivot ratio 50 %, phase 30 deg, frequency 3 %). A figure's distance is its error in
+# units of its target, so a candidate within every target has every distance <= 1.
+MOCAP_TARGETS = (("tau_s", "ratio", 0.2), ("pivot_ratio_x", "ratio", 0.5),
+                 ("pivot_phase_x_deg", "diff", 30.0), ("freq_x_hz", "ratio", 0.03))
+NO_DECAY_DISTANCE = 10.0     # a simulated swing that does not decay (tau inf) while the real one does
+
+
+def figure_distance(real: float, sim: float, how: str, target: float) -> float:
+    """Error of one simulated median against the real one in units of its target (1 = at the target)."""
+    if not np.isfinite(sim) and not np.isnan(sim) and np.isfinite(real):
+        return NO_DECAY_DISTANCE
+    if not (np.isfinite(real) and np.isfinite(sim)) or (how == "ratio" and (real <= 0.0 or sim <= 0.0)):
+        return float("inf")
+    if how == "diff":
+        return abs((sim - real + 180.0) % 360.0 - 180.0) / target
+    return abs(math.log(sim / real)) / math.log(1.0 + target)
+
+
+def score_candidates(real: dict, sims: list[dict], targets=MOCAP_TARGETS) -> np.ndarray:
+    """(candidates, figures) distances of each candidate's medians to the real medians."""
+    return np.array([[figure_distance(real[f], s.get(f, float("nan")), how, tol) for f, how, tol in targets]
+                     for s in sims])
+
+
+def pick_candidate(distances: np.ndarray) -> int:
+    """The candidate with the smallest RMS distance over the figures (inf where any is not finite)."""
+    rms = np.sqrt(np.mean(np.square(distances), axis=1))
+    if not np.isfinite(rms).any():
+        raise FlightDataError("mocap: every candidate diverged or lost a figure; nothing to pick")
+    return int(np.argmin(np.where(np.isfinite(rms), rms, np.inf)))
+
+
+def _median(values) -> float:
+    x = np.asarray(values, float)
+    x = x[~np.isnan(x)]              # inf (no decay) counts, NaN (no figure) does not
+    return float(np.median(x)) if x.size else float("nan")
+
+
+def mocap_fit_rows(paths, progress=None) -> list[dict]:
+    """The measured episodes of the fit cable; a record without a measurable episode is refused."""
+    from swingjax.flightdata import episodes, validate
+    rows = []
+    for path in paths:
+        r, files = validate.real_episodes([Path(path)], progress)
+        if not r:
+            raise FlightDataError(f"{path}: no measurable swing episode ({files[0]['note'] or 'none found'}); "
+                                  f"the MoCap fit needs released swings")
+        rows += r
+    labels = episodes.length_groups(np.array([r["marker_distance_m"] for r in rows]))
+    groups = {g: float(np.median([r["marker_distance_m"] for r, l in zip(rows, labels) if l == g])) for g in set(labels)}
+    fit = min(groups, key=lambda g: abs(groups[g] - MOCAP_FIT_CABLE_M))
+    if abs(groups[fit] - MOCAP_FIT_CABLE_M) > 0.1 * MOCAP_FIT_CABLE_M:
+        raise FlightDataError(f"{paths[0]}: mocap: no episode of the {MOCAP_FIT_CABLE_M:g} m cable (the nearest: "
+                              f"{groups[fit]:.2f} m marker distance)")
+    return [r for r, l in zip(rows, labels) if l == fit]
+
+
+def mocap_candidates() -> list[dict]:
+    return [{"airframe.ixx_kgm2": i, "airframe.iyy_kgm2": i, "airframe.motor_tau_s": tau}
+            for i in MOCAP_INERTIA_KGM2 for tau in MOCAP_MOTOR_TAU_S]
+
+
+def fit_mocap(paths, settings: dict, mass_kg: float, progress=None) -> dict:
+    """Every candidate x every fit episode, simulated as flown in one batch; the candidate nearest
+    the flights' medians of MOCAP_TARGETS."""
+    from swingjax.flightdata import simulate, validate
+    say = progress or (lambda s: None)
+    rows = mocap_fit_rows(paths, say)
+    cands = mocap_candidates()
+    configs = [validate.episode_config(r, {**settings, **c}, mass_kg) for c in cands for r in rows]
+    say(f"mocap: {len(cands)} candidates x {len(rows)} episodes = {len(configs)} rollouts of "
+        f"{validate.DURATION_S:g} s in one batch ...")
+    traces = simulate.run(configs, validate.DURATION_S)
+    real = {f: _median([r[f] for r in rows]) for f, _, _ in MOCAP_TARGETS}
+    sims, failed = [], []
+    for c in range(len(cands)):
+        outs = [validate.simulated_episode(tr, r) for tr, r in zip(traces[c * len(rows):(c + 1) * len(rows)], rows)]
+        ok = [o for o in outs if not o.get("sim_note")]
+        failed.append(len(outs) - len(ok))
+        sims.append({f: (_median([o[f"sim_{f}"] for o in ok]) if ok else float("nan")) for f, _, _ in MOCAP_TARGETS})
+    dist = score_candidates(real, sims)
+    dist[np.array(failed) > len(rows) // 2] = np.inf   # most episodes diverged: not a model of these flights
+    choice = pick_candidate(dist)
+    return dict(candidates=cands, rows=rows, real=real, sims=sims, failed=failed, distances=dist, choice=choice,
+                files=sorted({r["file"] for r in rows}))
