@@ -72,7 +72,7 @@ def _external_forces(d, step, params: P.SimParams, pump_nwu):
     return xfrc
 
 
-def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr, pump_nwu):
+def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr, pump_nwu=0.0):
     d, fs, imu, step, key = carry
     # The applet sets its offset once per 100 Hz tick, i.e. before the first of the four loops.
     command = P.replace(command, offset_set=(substep == 0).astype(jnp.float32))
