@@ -770,7 +770,7 @@ def validate(
     t0 = time.perf_counter()
     try:
         result = V.run(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say,
-                       airframe=None if airframe is None else _airframe_settings(airframe))
+                       airframe=None if airframe is None else _airframe_settings(airframe), airframe_name=airframe)
     except (FlightDataError, P.ParamError) as e:
         fail(str(e))
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"

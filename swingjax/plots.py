@@ -352,7 +352,7 @@ def flight_overlay(episodes, path: Path) -> None:
     """
     groups = sorted({r["group"] for r in episodes})
     fig, ax = plt.subplots(2, len(groups), figsize=(4.2 * len(groups), 6.5), squeeze=False, sharex=True)
-    style = {"default": ("C1", "-"), "flown": ("C3", "--")}
+    style = {"default": ("C1", "-"), "profile": ("C2", "-"), "flown": ("C3", "--")}
     for j, g in enumerate(groups):
         rows = [r for r in episodes if r["group"] == g]
         real = rows[0]["trace"]

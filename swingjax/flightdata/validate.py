@@ -58,10 +58,11 @@ LOG_FIGURES = (("hover_throttle", "ratio"), ("band_rms_x", "ratio"), ("band_rms_
 def gain_sets(params_log: Path | None, airframe: dict | None = None) -> tuple[dict, list[str]]:
     """{name: settings} for the gain sets to simulate, and the notes of the PARM mapping.
 
-    `airframe` (an airframe profile's settings) is the base of both: `default` is the profile as
-    it is (its own flown gains, if it has them), `flown` the profile under the log's PARM."""
+    Without an airframe profile the first set is `default` (today's model, ArduPilot's default
+    gains); with one (its settings) it is `profile`, the profile as it is (its own flown gains, if
+    it has them). `flown` is that base under the log's PARM."""
+    sets, notes = ({"profile": dict(airframe)} if airframe else {"default": {}}), []
     airframe = dict(airframe or {})
-    sets, notes = {"default": airframe}, []
     if params_log is not None:
         log = dataflash.read_dataflash(params_log, types=("PARM",))
         if not log.params:
@@ -213,7 +214,8 @@ def simulated_tracking(trace: dict, release_s: float, window_s: float) -> dict:
 # Both
 
 def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None = None,
-        mass_kg: float = NOMINAL_PAYLOAD_KG, progress=None, airframe: dict | None = None) -> dict:
+        mass_kg: float = NOMINAL_PAYLOAD_KG, progress=None, airframe: dict | None = None,
+        airframe_name: str | None = None) -> dict:
     """Everything `swingjax validate` reports, as tables (pandas) and notes; `airframe`: the
     settings of an airframe profile, the base of every simulated flight."""
     from swingjax.flightdata import simulate
@@ -252,6 +254,7 @@ def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None 
     lg = pd.DataFrame(logs_out)
     return {"episodes": ep, "logs": lg, "files": files, "param_notes": param_notes,
             "gain_sets": sets, "params_log": None if params_log is None else str(params_log),
+            "airframe": airframe_name,
             "summary": summary(ep, lg)}
 
 

@@ -135,8 +135,11 @@ def render(result: dict, command: str, wall_s: float) -> str:
         "",
         "Every real episode and hover is simulated as it was flown and both go through the same figure "
         "functions (`flightdata.episodes.swing_figures`, `flightdata.logfigures`); see "
-        "`swingjax/flightdata/validate.py` for how each is set up. Nothing here is fitted to these files: "
-        "the model's only fitted numbers are the two calibrations of the README, so every file is validation.",
+        "`swingjax/flightdata/validate.py` for how each is set up. "
+        + (f"The airframe is the profile `{result['airframe']}` (`airframes/`): the files its profile names "
+           "were its fit set, the others validate it." if result.get("airframe") else
+           "Nothing here is fitted to these files: the model's only fitted numbers are the two calibrations "
+           "of the README, so every file is validation."),
         "",
         f"- MoCap: {sum(f['episodes'] for f in result['files'])} swing episodes found in "
         f"{len(result['files'])} records, {sum(f['measured'] for f in result['files'])} measured (a decay window "
@@ -158,6 +161,7 @@ def render(result: dict, command: str, wall_s: float) -> str:
         "attitude tracking of the payload-on logs is compared with the simulated swinging episodes.",
         "- Gain sets: " + "; ".join(
             f"`{n}` " + ("(ArduPilot's defaults, the model every study uses)" if n == "default" else
+                         "(the profile's own flown gains)" if n == "profile" else
                          f"(the PARM set of `{Path(result['params_log']).name}`, {len(result['gain_sets'][n])} "
                          "values mapped by `dataflash.sim_settings`)") for n in names) + ".",
         "",
@@ -176,7 +180,7 @@ def render(result: dict, command: str, wall_s: float) -> str:
             part = rows[rows["source"] == source]
             if len(part):
                 lines += [f"### {title}", ""] + _table(part) + [""]
-        if n != "default" and result["param_notes"]:
+        if n == "flown" and result["param_notes"]:
             lines += ["### How the flown parameters map onto the model", ""]
             lines += [f"- {x}" for x in result["param_notes"]] + [""]
     lines += ["## Files", "", "- `summary.csv`: the tables above; `episodes.csv`, `logs.csv`: one row per "
