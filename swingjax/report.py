@@ -40,6 +40,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from swingjax import spec
 from swingjax import study as S
 
 STAT_METRICS = ["tau_s", "tau_r2", "swing_freq_hz", "ekf_freq_hz", "ekf_fft_diff_hz", "ekf_fft_diff_pct",
@@ -440,7 +441,8 @@ def markdown(st: S.Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame
     lines = [f"# {st.title}", "",
              f"Study `{st.name}` ({st.path.name}); paper: {st.paper or '-'}. "
              f"{n_rows} rollouts: {sp.n_points} conditions x {sp.seeds} seeds, {sp.duration_s:g} s each, "
-             f"evaluation window {sp.window_s:g} s after control ON; scenario {st.scenario}.", "",
+             f"evaluation window {sp.window_s:g} s after control ON; scenario {st.scenario}; injection "
+             f"path{'s' if len(spec.spec_paths(sp)) > 1 else ''}: {', '.join(spec.path_text(p) for p in spec.spec_paths(sp))}.", "",
              f"Made by: `{command}`", ""]
     if st.notes:
         lines += [st.notes.strip(), ""]
