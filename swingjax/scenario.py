@@ -44,8 +44,6 @@ def init() -> PathState:
                      release_s=jnp.full((), jnp.inf), hold_ne=jnp.zeros(2))
 
 
-PATH_HOVER, PATH_ZIGZAG, PATH_PUMP = 0.0, 1.0, 2.0
-
 
 def vertex_ne(k, sc: P.Scenario):
     """North-East position of vertex k (k >= 1); the origin for k = 0."""
