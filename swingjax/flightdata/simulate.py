@@ -19,7 +19,7 @@ from swingjax import params as P
 
 # Traces kept per rollout (the rest of rollout.simulate's trace is dropped on device).
 KEEP = ("t_s", "vehicle_ned", "payload_ned", "accel_frd", "throttle", "euler_rad",
-        "lean_target_rad", "tilt_rad", "cable_angle_rad", "release_s")
+        "att_target_euler_rad", "tilt_rad", "cable_angle_rad", "release_s")
 
 
 @functools.lru_cache(maxsize=4)

@@ -201,10 +201,11 @@ def simulated_hover(trace: dict) -> dict:
 
 
 def simulated_tracking(trace: dict, release_s: float, window_s: float) -> dict:
-    """Pitch tracking (lean target -> pitch) of a simulated swinging hover, sampled as ATT is."""
+    """Pitch tracking of a simulated swinging hover, sampled as ATT is: the shaped attitude
+    target (what ATT.DesPitch logs) against the pitch."""
     t = trace["t_s"]
     k = slice(9, None, int(round(100.0 / ATT_LOG_HZ)))
-    tr = logfigures.attitude_tracking(t[k], trace["lean_target_rad"][k, 1], trace["euler_rad"][k, 1],
+    tr = logfigures.attitude_tracking(t[k], trace["att_target_euler_rad"][k, 1], trace["euler_rad"][k, 1],
                                       windows=[(release_s, release_s + window_s)])
     return {"sim_pitch_gain": tr["band_gain"], "sim_pitch_phase_deg": tr["band_phase_deg"],
             "sim_pitch_coherence": tr["coherence"], "sim_pitch_rms_error_deg": math.degrees(tr["rms_error_rad"])}
