@@ -27,9 +27,9 @@ import dataclasses
 import json
 import math
 import re
-import tomllib
 from pathlib import Path
 
+from swingjax import files
 from swingjax import params as P
 
 SOURCES = ("log", "fit", "estimate", "paper", "fork", "ardupilot", "calibrated")
@@ -81,18 +81,7 @@ def resolve(name_or_path) -> Path:
 def load(name_or_path) -> Profile:
     """Read and validate a profile; any bad value is an AirframeError naming file and key."""
     path = resolve(name_or_path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise AirframeError(f"{path}: no such airframe profile") from None
-    except IsADirectoryError:
-        raise AirframeError(f"{path}: is a folder, not an airframe profile") from None
-    except UnicodeDecodeError as e:
-        raise AirframeError(f"{path}: not UTF-8 text (byte {e.start}); a profile is TOML") from None
-    except OSError as e:
-        raise AirframeError(f"{path}: cannot read it ({e.strerror or e})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise AirframeError(f"{path}: not valid TOML ({e})") from None
+    raw = files.read_toml(path, "airframe profile", AirframeError)
     extra = sorted(set(raw) - TOP_KEYS)
     if extra:
         raise _err(path, extra[0], f"unknown table (allowed: {', '.join(sorted(TOP_KEYS))})")

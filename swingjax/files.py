@@ -7,6 +7,7 @@ import json
 import math
 import os
 import tempfile
+import tomllib
 from pathlib import Path
 
 
@@ -86,3 +87,22 @@ def finite(value):
 def dumps(value, **kwargs) -> str:
     """Standard JSON: non-finite numbers become null (Python's json would write NaN/Infinity)."""
     return json.dumps(finite(value), allow_nan=False, **kwargs)
+
+
+def read_toml(path: Path, what: str, error) -> dict:
+    """A TOML file as a dict; every way it cannot be read is `error("<path>: ...")`, one line.
+
+    `what` names the kind of file in the messages ("study file", "airframe profile")."""
+    a = "an" if what[:1] in "aeiou" else "a"
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except IsADirectoryError:
+        raise error(f"{path}: is a folder, not {a} {what}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text (byte {e.start}); {a} {what} is TOML") from None
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{path}: not valid TOML ({e})") from None

@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 from swingjax import grid
 from swingjax import spec as SP
+from swingjax import files
 from swingjax import params as P
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
@@ -120,18 +120,7 @@ def _unknown(path, table, got, allowed):
 def load(path: Path | str, seeds: int | None = None, airframe: str | None = None) -> Study:
     """`airframe` (a profile name or path) replaces the study's own study.airframe."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StudyError(f"{path}: no such study file") from None
-    except IsADirectoryError:
-        raise StudyError(f"{path}: is a folder, not a study file") from None
-    except UnicodeDecodeError as e:
-        raise StudyError(f"{path}: not UTF-8 text (byte {e.start}); a study file is TOML") from None
-    except OSError as e:
-        raise StudyError(f"{path}: cannot read the study file ({e.strerror or e})") from None
-    except tomllib.TOMLDecodeError as e:
-        raise StudyError(f"{path}: not valid TOML ({e})") from None
+    raw = files.read_toml(path, "study file", StudyError)
     _unknown(path, "", raw, TOP_KEYS)
     st = _expect(path, "study", raw.get("study", {}), dict, "a table")
     _unknown(path, "study", st, STUDY_KEYS)
