@@ -6,8 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate, flight, frames, plant, rollout, sensors
+from swingjax import evaluate, flight, frames, rollout
 from swingjax import params as P
+
+import open_loop
 
 DT = 1.0 / 400.0
 
@@ -51,17 +53,8 @@ def settled_lean():
     n = 4 * rollout.PHYSICS_HZ
 
     def one(dtheta, mode, input_tc, ang_p):
-        p = P.with_values(P.SimParams(), {"payload.mass_kg": 0.002, "sensors.vibration_rms_m_s2": 0.0,
-                                           "scenario.kick_force_n": 0.0})
-        p = P.replace(p, flight=P.replace(p.flight, input_tc_s=input_tc, ang_p=ang_p,
-                                          pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0))
-        model = plant.apply(plant.base_model(), p.airframe, p.payload)
-        hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
-        d0 = rollout._initial_data(model, p, hover)
-        key = jax.random.PRNGKey(0)
-        imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
-                                p.sensors, rollout.PHYSICS_HZ)
-        target = frames.nwu_to_ned(d0.qpos[0:3])
+        p = open_loop.quiet_params(input_tc_s=input_tc, ang_p=ang_p, pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0)
+        model, hover, carry0, target = open_loop.start(p)
         c = flight.Command(pos_target_ned=target, yaw_target_rad=jnp.zeros(()), corr_euler=jnp.stack([0.0, dtheta]),
                            corr_mode=mode, accel_offset_ne=jnp.zeros(2))
 
@@ -69,7 +62,6 @@ def settled_lean():
             carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
             pitch = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
             return carry, pitch
-        carry0 = (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key)
         return jnp.mean(jax.lax.scan(body, carry0, jnp.arange(n))[1][-rollout.PHYSICS_HZ:])
     return jax.jit(jax.vmap(one))
 
@@ -100,16 +92,8 @@ def test_at_the_swing_frequency_the_forks_path_leads_unlike_its_settled_factor()
     f_hz, n = 0.5, 12 * rollout.PHYSICS_HZ
 
     def one(mode):
-        p = P.with_values(P.SimParams(), {"payload.mass_kg": 0.002, "sensors.vibration_rms_m_s2": 0.0,
-                                           "scenario.kick_force_n": 0.0})
-        p = P.replace(p, flight=P.replace(p.flight, pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0))
-        model = plant.apply(plant.base_model(), p.airframe, p.payload)
-        hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
-        d0 = rollout._initial_data(model, p, hover)
-        key = jax.random.PRNGKey(0)
-        imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
-                                p.sensors, rollout.PHYSICS_HZ)
-        target = frames.nwu_to_ned(d0.qpos[0:3])
+        p = open_loop.quiet_params(pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0)
+        model, hover, carry0, target = open_loop.start(p)
 
         def body(carry, k):
             corr = 2e-4 * jnp.sin(2.0 * jnp.pi * f_hz * k * rollout.DT)
@@ -117,7 +101,6 @@ def test_at_the_swing_frequency_the_forks_path_leads_unlike_its_settled_factor()
                                corr_mode=mode, accel_offset_ne=jnp.zeros(2))
             carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
             return carry, frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
-        carry0 = (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key)
         return jax.lax.scan(body, carry0, jnp.arange(n))[1]
     pitch = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray([flight.CORR_FORK, flight.CORR_DESIRED])))
     t = np.arange(n) * rollout.DT

@@ -7,9 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate, flight, frames, plant, rollout, sensors
+from swingjax import evaluate, flight, frames, rollout
 from swingjax import lean_loop as LL
 from swingjax import params as P
+
+import open_loop
 
 
 def test_without_position_hold_the_swing_is_the_free_vehicle_pendulum():
@@ -53,16 +55,8 @@ def mjx_pitch_response():
     n = int(dur * rollout.PHYSICS_HZ)
 
     def one(input_tc):
-        p = P.with_values(P.SimParams(), {"payload.mass_kg": 0.002, "sensors.vibration_rms_m_s2": 0.0,
-                                           "scenario.kick_force_n": 0.0})
-        p = P.replace(p, flight=P.replace(p.flight, input_tc_s=input_tc))
-        model = plant.apply(plant.base_model(), p.airframe, p.payload)
-        hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
-        d0 = rollout._initial_data(model, p, hover)
-        key = jax.random.PRNGKey(0)
-        imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
-                                p.sensors, rollout.PHYSICS_HZ)
-        target = frames.nwu_to_ned(d0.qpos[0:3])
+        p = open_loop.quiet_params(input_tc_s=input_tc)
+        model, hover, carry0, target = open_loop.start(p)
 
         def body(carry, k):
             corr = 0.02 * jnp.sin(2.0 * jnp.pi * f_hz * k * rollout.DT)
@@ -71,7 +65,6 @@ def mjx_pitch_response():
             carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
             pitch = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
             return carry, (pitch, carry[1].roll_pitch_target[1] + corr)
-        carry0 = (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key)
         return jax.lax.scan(body, carry0, jnp.arange(n))[1]
     tcs = np.array([0.05, 0.15], np.float32)
     pitch, cmd = (np.asarray(v) for v in jax.jit(jax.vmap(one))(jnp.asarray(tcs)))
