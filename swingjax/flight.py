@@ -360,7 +360,7 @@ def _position_xy(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, d
     pos_t, vel_t, acc_t = _shape_xy(s, c.pos_target_ned[:2], p, dt)
     off = update_offsets(s.offsets, c, p, dt)
     accel_max = GRAVITY_M_S2 * jnp.tan(p.angle_max_rad)
-    vel_target = (vel_t + sqrt_controller(pos_t + off.pos - m.pos_ned[:2], p.pos_p, p.shape_accel_xy_m_s2, dt)
+    vel_target = (vel_t + sqrt_controller(pos_t + off.pos - m.pos_ned[:2], p.pos_p, p.pos_corr_accel_m_s2, dt)
                   + off.vel)
     err = vel_target - m.vel_ned[:2]
     err_f = s.vel_err_filt + lowpass_alpha(p.vel_filt_e_hz, dt) * (err - s.vel_err_filt)

@@ -139,7 +139,8 @@ def test_sim_settings_maps_converts_and_reports():
         "ATC_RAT_PIT_P": 0.05, "ATC_RAT_RLL_P": 0.04,          # roll differs: pitch is used
         "ATC_RAT_PIT_FF": 0.0,                                  # what the model assumes: no note
         "ANGLE_MAX": 3000.0, "PSC_VELXY_IMAX": 1000.0, "WPNAV_ACCEL": 250.0,
-        "PSC_POSXY_P": 20.0,                                    # above the model's range
+        "PSC_POSXY_P": 60.0,                                    # above the model's range
+        "LOIT_ACC_MAX": 50.0,                                   # Loiter's position-correction accel
         "MOT_THST_HOVER": 0.223, "OBS_DIST_FREQ": 0.57,         # not represented
         "ATC_SLEW_YAW": 6000.0, "BATT_CAPACITY": 5000.0, "SERIAL1_BAUD": 57.0,
     }
@@ -150,6 +151,7 @@ def test_sim_settings_maps_converts_and_reports():
     assert settings["flight.shape_accel_xy_m_s2"] == pytest.approx(2.5)
     assert settings["flight.rate_rp_p"] == 0.05 and settings["flight.input_tc_s"] == 0.15
     assert "flight.pos_p" not in settings
+    assert settings["flight.pos_corr_accel_m_s2"] == pytest.approx(0.5)                   # cm/s^2 -> m/s^2
     text = "\n".join(notes)
 
     def note(name):
@@ -157,7 +159,7 @@ def test_sim_settings_maps_converts_and_reports():
         assert len(hits) == 1, (name, notes)
         return hits[0]
 
-    assert "above the model's range" in note("PSC_POSXY_P = 20") and "flight.pos_p" in note("PSC_POSXY_P")
+    assert "above the model's range" in note("PSC_POSXY_P = 60") and "flight.pos_p" in note("PSC_POSXY_P")
     assert "ATC_RAT_PIT_P" in note("ATC_RAT_RLL_P = 0.04")
     assert "disables" in note("ATC_ACCEL_Y_MAX = 0") and "flight.accel_y_max_rad_s2" not in settings
     assert "not represented" in note("MOT_THST_HOVER = 0.223")

@@ -351,3 +351,20 @@ def test_without_accel_injection_the_rollout_is_bit_identical(monkeypatch):
     assert np.max(np.abs(new["corr_rad"][1])) > 1e-3
     moved = np.max(np.abs(new["vehicle_ned"][1] - old["vehicle_ned"][1]))
     assert moved > 1e-3, moved
+
+
+@pytest.mark.parametrize("err_m", [0.005, 0.05, 0.3])
+def test_position_p_is_a_sqrt_controller_limited_by_the_modes_correction_accel(err_m):
+    """Loiter's LOIT_ACC_MAX (0.5 m/s^2 in the authors' logs) softens PSC_POSXY_P 5 beyond 2 cm."""
+    fp = P.replace(FP, pos_p=5.0, pos_corr_accel_m_s2=0.5, shape_accel_xy_m_s2=5.0)
+    s = flight.init(jnp.array([err_m, 0.0, -1.0]))   # the shaped target sits at the target
+    m = flight.Measurement(pos_ned=jnp.array([0.0, 0.0, -1.0]), vel_ned=jnp.zeros(3),
+                           quat=jnp.array([1.0, 0.0, 0.0, 0.0]), gyro_frd=jnp.zeros(3), accel_frd=jnp.zeros(3))
+    c = flight.Command(pos_target_ned=jnp.array([err_m, 0.0, -1.0]), yaw_target_rad=jnp.zeros(()),
+                       corr_euler=jnp.zeros(2), corr_mode=jnp.zeros(()), accel_offset_ne=jnp.zeros(2))
+    _, (_, _, _, err_f, _, _, _) = flight._position_xy(s, m, c, fp, DT)
+    vel_target = float(err_f[0]) / float(flight.lowpass_alpha(fp.vel_filt_e_hz, DT))
+    expected = _ap_sqrt_controller(err_m, 5.0, 0.5, DT)
+    assert vel_target == pytest.approx(expected, rel=1e-4)
+    if err_m > 0.5 / 25.0:   # beyond the linear region the law is softer than the linear P
+        assert vel_target < 0.85 * 5.0 * err_m

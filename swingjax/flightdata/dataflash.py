@@ -328,8 +328,9 @@ AP_TABLE = (
     ApParam("PSC_JERK_XY", "flight.shape_jerk_xy_m_s3", 1.0, "m/s/s/s"),
     ApParam("WPNAV_ACCEL", "flight.shape_accel_xy_m_s2", _CM, "cm/s/s"),
     ApParam("WPNAV_SPEED", "flight.shape_vel_xy_m_s", _CM, "cm/s"),
-    ApParam("LOIT_ACC_MAX", None, unit="cm/s/s",
-            note="LOITER shapes the pilot's sticks with LOIT_*; the model shapes a position target with WPNAV_*"),
+    # Every published log hovers in Loiter (MODE 5), where AC_Loiter sets the position P's
+    # correction accel (set_correction_speed_accel_NE) to LOIT_ACC_MAX.
+    ApParam("LOIT_ACC_MAX", "flight.pos_corr_accel_m_s2", _CM, "cm/s/s"),
     ApParam("LOIT_SPEED", None, unit="cm/s",
             note="LOITER shapes the pilot's sticks with LOIT_*; the model shapes a position target with WPNAV_*"),
     ApParam("PSC_POSZ_P", "flight.posz_p", 1.0, "1/s"),
