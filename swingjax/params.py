@@ -139,7 +139,7 @@ class FlightStack:
     rate_yaw_filt_hz: float = field(2.5, "Hz", "[AP] ATC_RAT_YAW_FLTE", lo=0.0, lo_open=True)
     angle_max_rad: float = field(math.radians(30.0), "rad", "[AP] ANGLE_MAX 3000 cdeg (issue: 30 deg)",
                                  lo=0.0, lo_open=True, hi=math.radians(80.0))
-    pos_p: float = field(1.0, "1/s", "[AP] PSC_POSXY_P", lo=0.0, hi=10.0)
+    pos_p: float = field(1.0, "1/s", "[AP] PSC_POSXY_P (the s1_* logs flew 20-25)", lo=0.0, hi=50.0)
     vel_p: float = field(2.0, "1/s", "[AP] PSC_VELXY_P", lo=0.0, hi=20.0)
     vel_i: float = field(1.0, "1/s^2", "[AP] PSC_VELXY_I", lo=0.0)
     vel_d: float = field(0.5, "-", "[AP] PSC_VELXY_D", lo=0.0)
@@ -151,6 +151,11 @@ class FlightStack:
     shape_accel_xy_m_s2: float = field(2.5, "m/s^2", "[AP] WPNAV_ACCEL 250 cm/s^2", lo=0.0, lo_open=True)
     shape_jerk_xy_m_s3: float = field(5.0, "m/s^3", "[AP] PSC_JERK_XY", lo=0.0, lo_open=True)
     shape_vel_xy_m_s: float = field(5.0, "m/s", "[AP] WPNAV_SPEED 500 cm/s", lo=0.0, lo_open=True)
+    # The position P is a sqrt_controller whose accel limit each mode sets with
+    # set_correction_speed_accel_NE: Loiter LOIT_ACC_MAX, Auto/Guided WPNAV_ACCEL. Beyond
+    # accel / pos_p^2 of error it softens, so a small limit makes a stiff POSXY_P soft.
+    pos_corr_accel_m_s2: float = field(2.5, "m/s^2", "[AP] WPNAV_ACCEL 250 cm/s^2 (Loiter: LOIT_ACC_MAX)",
+                                       lo=0.0, lo_open=True)
     posz_p: float = field(1.0, "1/s", "[AP] PSC_POSZ_P", lo=0.0)
     velz_p: float = field(5.0, "1/s", "[AP] PSC_VELZ_P", lo=0.0)
     accz_p: float = field(0.5, "thr/(1000 cm/s^2)", "[AP] PSC_ACCZ_P", lo=0.0)
