@@ -1,6 +1,7 @@
 """Airframe profiles: one TOML file per vehicle, everything vehicle-specific, each value with its source.
 
-    [profile]           name, title, notes
+    [profile]           name, title, notes; base: a profile this one starts from (its values
+                        and flown parameters, each replaced where this file gives its own)
     [airframe]          plant leaves (mass, inertia, arm, rotor thrust curve and lag, hook, drag)
     [payload]           the payload and cable (drag; the nominal mass)
     [sensors]           accelerometer noise (white, rotor tones, low-pass part per axis, ...)
@@ -37,7 +38,7 @@ PLANT_GROUPS = ("airframe", "payload", "sensors", "observer", "flight")
 # The observer's constants that describe the vehicle (its EKF tuning is not the vehicle's).
 OBSERVER_LEAVES = ("mass_kg", "k_scale_kg", "k_offset_kg", "g_m_s2")
 TOP_KEYS = {"profile", "ardupilot", *PLANT_GROUPS}
-PROFILE_KEYS = {"name", "title", "notes"}
+PROFILE_KEYS = {"name", "title", "notes", "base"}
 LEAF_KEYS = {"value", "unit", "source", "note"}
 AP_NAME = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")   # ArduPilot: at most 16 characters
 SHIPPED_DIR = Path(__file__).resolve().parent.parent / "airframes"
@@ -57,6 +58,7 @@ class Profile:
     ardupilot: dict       # {PARM name: value as given}
     notes: tuple = ()     # what the PARM mapping reported (unrepresented values, roll != pitch)
     text: str = ""        # the profile's notes
+    plant: dict = dataclasses.field(default_factory=dict)   # the plant tables' leaves alone (a child's base)
 
     def params(self, base: P.SimParams | None = None) -> P.SimParams:
         return P.with_values(base or P.SimParams(), self.settings, where=str(self.path))
@@ -78,9 +80,11 @@ def resolve(name_or_path) -> Path:
     raise AirframeError(f"{name_or_path}: no such airframe profile (shipped: {', '.join(shipped) or 'none found'})")
 
 
-def load(name_or_path) -> Profile:
+def load(name_or_path, _children: tuple = ()) -> Profile:
     """Read and validate a profile; any bad value is an AirframeError naming file and key."""
     path = resolve(name_or_path)
+    if path.resolve() in _children:
+        raise _err(path, "profile.base", "profiles name each other as base (a cycle)")
     raw = files.read_toml(path, "airframe profile", AirframeError)
     extra = sorted(set(raw) - TOP_KEYS)
     if extra:
@@ -91,8 +95,15 @@ def load(name_or_path) -> Profile:
         raise _err(path, f"profile.{bad[0]}", f"unknown key (allowed: {', '.join(sorted(PROFILE_KEYS))})")
     for k in head:
         _string(path, f"profile.{k}", head[k])
+    base = load(head["base"], _children + (path.resolve(),)) if "base" in head else None
     settings, sources = _plant(path, raw)
-    ap_settings, ap_values, ap_sources, notes = _ardupilot(path, raw.get("ardupilot"))
+    ap_settings, ap_values, ap_sources, notes = _ardupilot(path, raw.get("ardupilot"),
+                                                           base.ardupilot if base else {})
+    if base is not None:
+        settings = {**base.plant, **settings}
+        sources = {**{k: v for k, v in base.sources.items() if k in base.plant}, **sources}
+        ap_sources = {**{k: base.sources[k] for k in ap_values if k not in ap_sources}, **ap_sources}
+    plant = dict(settings)
     if "airframe.mass_kg" in settings and "observer.mass_kg" not in settings:
         settings["observer.mass_kg"] = settings["airframe.mass_kg"]
         sources["observer.mass_kg"] = ("estimate", "the vehicle's mass (airframe.mass_kg)")
@@ -104,7 +115,7 @@ def load(name_or_path) -> Profile:
     sources.update(ap_sources)
     return Profile(path=path, name=head.get("name", path.stem), title=head.get("title", ""),
                    settings=merged, sources=sources, ardupilot=ap_values, notes=tuple(notes),
-                   text=head.get("notes", ""))
+                   text=head.get("notes", ""), plant=plant)
 
 
 def settings(name_or_path) -> dict:
@@ -187,10 +198,11 @@ def _plant(path, raw) -> tuple[dict, dict]:
     return settings, sources
 
 
-def _ardupilot(path, table) -> tuple[dict, dict, dict, list]:
+def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
+    """The flown parameters (a base's, replaced by this file's) through the one mapping."""
     from swingjax.flightdata import dataflash
     if table is None:
-        return {}, {}, {}, []
+        table = {"params": {}}
     table = _table(path, "ardupilot", table)
     bad = sorted(set(table) - {"source", "note", "params"})
     if bad:
@@ -213,6 +225,10 @@ def _ardupilot(path, table) -> tuple[dict, dict, dict, list]:
             if why:
                 raise _err(path, key, f"{value:g} {p.unit} -> {p.dotted} = {dataflash.to_model(p, value):g} is {why}")
         values[name] = value
+    own = set(values)
+    values = {**inherited, **values}
+    if not values:
+        return {}, {}, {}, []
     lo, hi = values.get("MOT_SPIN_MIN", P.FlightStack().spin_min), values.get("MOT_SPIN_MAX", P.FlightStack().spin_max)
     if lo >= hi:
         raise _err(path, "ardupilot.params.MOT_SPIN_MIN", f"{lo:g} must be below MOT_SPIN_MAX {hi:g}")
@@ -220,7 +236,7 @@ def _ardupilot(path, table) -> tuple[dict, dict, dict, list]:
         mapped, notes = dataflash.sim_settings(values, where=str(path))
     except P.ParamError as e:
         raise AirframeError(f"{path}: ardupilot.params: {e}") from None
-    return mapped, values, {name: (src, note) for name in values}, notes
+    return mapped, values, {name: (src, note) for name in own}, notes
 
 
 # ---------------------------------------------------------------------------------------------

@@ -128,3 +128,24 @@ def test_study_airframe_key(tmp_path):
     f.write_text(f.read_text().replace('"umemoto-pixhawk6c"', '"bad.toml"'))
     with pytest.raises(S.StudyError, match=r"study.airframe: .*bad.toml: airframe.mass_kg: expected a table"):
         S.load(f)
+
+
+def test_a_profile_starts_from_its_base(tmp_path):
+    """`profile.base`: the base's plant and flown parameters, replaced only where the child says."""
+    base = tmp_path / "base.toml"
+    base.write_text('[profile]\nname = "base"\n[airframe]\n'
+                    'ixx_kgm2 = { value = 0.01, unit = "kg m^2", source = "fit" }\n'
+                    'motor_tau_s = { value = 0.03, unit = "s", source = "fit" }\n'
+                    '[ardupilot]\nsource = "log"\n[ardupilot.params]\nPSC_VELXY_P = 3.0\nPSC_VELXY_D = 0.5\n')
+    child = tmp_path / "child.toml"
+    child.write_text(f'[profile]\nname = "child"\nbase = "{base}"\n[airframe]\n'
+                     'motor_tau_s = { value = 0.05, unit = "s", source = "estimate" }\n'
+                     '[ardupilot]\nsource = "fork"\n[ardupilot.params]\nPSC_VELXY_P = 6.0\n')
+    prof = A.load(child)
+    assert prof.settings["airframe.ixx_kgm2"] == 0.01 and prof.settings["airframe.motor_tau_s"] == 0.05
+    assert prof.settings["flight.vel_p"] == 6.0 and prof.settings["flight.vel_d"] == 0.5
+    assert prof.sources["PSC_VELXY_P"][0] == "fork" and prof.sources["PSC_VELXY_D"][0] == "log"
+    assert prof.sources["airframe.ixx_kgm2"][0] == "fit" and prof.sources["airframe.motor_tau_s"][0] == "estimate"
+    base.write_text(f'[profile]\nname = "base"\nbase = "{child}"\n')
+    with pytest.raises(A.AirframeError, match="cycle"):
+        A.load(child)
