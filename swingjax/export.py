@@ -148,6 +148,9 @@ class Exported:
         return self.fork_offset + self.fork_scale * value_si
 
 
+_NO_SCHEDULE = "the fork has no gain schedule: OBS_CORR_GAIN is a fixed k_c"
+
+
 def _freq(key, index, name, display, what, fork):
     return Exported(key, index, name, display,
                     f"{what} Frequencies are in Hz here; the EKF state and the fork's OBS_ "
@@ -166,13 +169,13 @@ PARAMETERS: tuple[Exported, ...] = (
     Exported("applet.enable", 1, "ENABLE", "Swing damper enable",
              "0: the script does nothing and clears its offset; 1: it estimates the payload swing "
              "and, when its switch is on and the vehicle flies in a supported mode (Auto, Guided, "
-             "Loiter, Brake), injects the correction. With KC = 0 it only estimates.",
+             "Loiter, Brake), injects the correction. With KC = 0 and KC_MODE 0 it only estimates.",
              values=((0, "Disabled"), (1, "Enabled")), default=1.0, unit="flag",
              lo=0.0, hi=1.0,
              fork_note="the fork switches its output with an RC aux switch (RC7_OPTION 47)"),
     Exported("damper.kc", 2, "KC", "Swing damping gain k_c",
              "Correction angle per unit of estimated swing acceleration: roll = KC*F_y/MASS, "
-             "pitch = -KC*F_x/MASS.",
+             "pitch = -KC*F_x/MASS. With KC_MODE 1 the gain until a payload is detected.",
              fork_name="OBS_CORR_GAIN", fork_lo=0.0, fork_hi=1.0),
     Exported("damper.theta_max_rad", 3, "ANG_MAX", "Swing correction angle limit",
              "Limit of each correction angle (roll and pitch).", applet_units="rad",
@@ -315,6 +318,47 @@ PARAMETERS: tuple[Exported, ...] = (
           "1/variance-weighted mean of the frequencies of the axes that updated theirs; an axis "
           "whose innovation exceeds INN_MAX is left out.",
           "the fork has none", note="the fork estimates the frequency of each axis on its own"),
+    # Gain schedule (issue 18; swingjax/mass_estimate.py, damper.schedule_step). The fork has none:
+    # its OBS_CORR_GAIN is a fixed k_c, so KC_MODE 1 is refused for it and the rest is listed.
+    Exported("damper.kc_mode", 41, "KC_MODE", "Swing gain mode",
+             "0: the gain is KC. 1: the gain is scheduled to hold the lean feedback G = k_c m_L g / MASS "
+             "at G_TGT, with the payload mass m_L estimated from the hover thrust (THR_SCALE, THR_OFS "
+             "must fit this vehicle), clipped to [KC_MIN, KC_MAX] and rate limited by KC_RATE; until a "
+             "payload is detected the gain is KC clipped the same way.",
+             values=((0, "Fixed KC"), (1, "Scheduled from payload mass")),
+             fork_fixed=0.0, fork_note=_NO_SCHEDULE),
+    Exported("damper.g_target", 42, "G_TGT", "Swing lean feedback target",
+             "Lean feedback G* the schedule holds: k_c = G_TGT*MASS/(m_L*g) (KC_MODE 1).",
+             fork_note=_NO_SCHEDULE),
+    Exported("damper.kc_min", 43, "KC_MIN", "Scheduled gain lower limit",
+             "Lower clip of the scheduled k_c (KC_MODE 1); must not exceed KC_MAX.",
+             fork_note=_NO_SCHEDULE),
+    Exported("damper.kc_max", 44, "KC_MAX", "Scheduled gain upper limit",
+             "Upper clip of the scheduled k_c (KC_MODE 1): a light or missed payload never gets "
+             "more gain than this.", fork_note=_NO_SCHEDULE),
+    Exported("damper.kc_rate", 45, "KC_RATE", "Scheduled gain rate limit",
+             "Largest change of the scheduled k_c per second (KC_MODE 1).", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_tau_s", 46, "MEST_TAU", "Payload mass filter time constant",
+             "Time constant of the first-order filter over the per-swing-period mass (the first "
+             "accepted period sets the estimate).", user="Advanced", applet_units="s",
+             fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_thr_min", 47, "MEST_THR", "Payload mass throttle gate",
+             "A sample with motors:get_throttle() below this (spool-up, landed) is not used.",
+             user="Advanced", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_tilt_max_rad", 48, "MEST_TILT", "Payload mass tilt gate",
+             "A sample with the vehicle tilted more than this is not used.", user="Advanced",
+             applet_units="rad", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_acc_max_m_s2", 49, "MEST_ACC", "Payload mass climb gate",
+             "A swing period whose mean vertical acceleration exceeds this (climb, descent) is not "
+             "used.", user="Advanced", applet_units="m/s/s", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_lift_kg", 50, "MEST_LIFT", "Payload detection mass",
+             "Below this estimated mass no payload hangs (none, or resting on the ground): the "
+             "gain is KC.", user="Advanced", applet_units="kg", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_stale_s", 51, "MEST_STALE", "Payload mass sample age limit",
+             "A sample whose throttle is older than this is not used. The script reads the live "
+             "throttle each call, so its age is how late the call is beyond the 10 ms schedule (the "
+             "time without a throttle sample); a nil or non-finite throttle is never used.",
+             user="Advanced", applet_units="s", fork_note=_NO_SCHEDULE),
 )
 BY_KEY = {row.key: row for row in PARAMETERS}
 # The fork's names that exist only in its gated version (research notes A.2 "gated-version extras").
@@ -393,10 +437,10 @@ def target_values(values: dict | None, target: str = "applet", where: str = "val
         if name is None:
             if target == "obs-fork" and row.fork_fixed is not None \
                     and as_float32(v_si) != as_float32(row.fork_fixed):
+                why = row.fork_note or f"the fork hard-codes {_fmt_si(row.fork_fixed)} (libraries/AP_Observer)"
                 raise ExportError(
-                    f"{row.key} = {_fmt_si(v_si)} cannot be exported to the obs-fork target: the "
-                    f"fork hard-codes {_fmt_si(row.fork_fixed)} (libraries/AP_Observer); use the "
-                    f"applet target ({where})")
+                    f"{row.key} = {_fmt_si(v_si)} cannot be exported to the obs-fork target: {why}; "
+                    f"use the applet target ({where})")
             continue
         check_name(name, where)
         v_t = as_float32(row.to_target(v_si, target))
@@ -410,6 +454,9 @@ def _check_cross(merged: dict, where: str) -> None:
         raise ExportError(f"observer.w_min_rad_s = {_fmt_si(merged['observer.w_min_rad_s'])} "
                           f"must be below observer.w_max_rad_s = "
                           f"{_fmt_si(merged['observer.w_max_rad_s'])} rad/s ({where})")
+    if not merged["damper.kc_min"] <= merged["damper.kc_max"]:
+        raise ExportError(f"damper.kc_min = {_fmt_si(merged['damper.kc_min'])} must not exceed "
+                          f"damper.kc_max = {_fmt_si(merged['damper.kc_max'])} ({where})")
 
 
 def _check_range(row: Exported, name: str, v_t: float, target: str, where: str) -> None:
@@ -472,11 +519,13 @@ def _render(values, fmt, target, provenance, where):
         head.append(f"{', '.join(FORK_GATED_ONLY)}: only in the fork's gated version of AP_Observer, "
                     "which has no fade (it reuses the FADE_ indices); OBS_FADE_*: only in its fade "
                     "version. A vehicle reports the names it does not have.")
+        missing: dict[str, list[str]] = {}  # rows the fork lacks, one line per reason
         for row in PARAMETERS:
-            if row.fork_name is None and row.fork_fixed is None:
-                head.append(f"not on the fork: {row.key} = {_fmt_si(merged[row.key])} ({row.fork_note})")
+            if row.fork_name is None and (row.fork_fixed is None or row.fork_note):
+                missing.setdefault(row.fork_note, []).append(f"{row.key} = {_fmt_si(merged[row.key])}")
             elif row.fork_name is not None and row.fork_note:
                 head.append(f"{row.fork_name}: {row.fork_note}")
+        head.extend(f"not on the fork: {', '.join(keys)} ({note})" for note, keys in missing.items())
     lines = ["# " + _printable(h) if h else "#" for h in head]
     lines += [f"{name}{sep}{format_value(v)}" for name, v, _ in rows]
     return "\n".join(lines) + "\n", rows
@@ -485,6 +534,9 @@ def _render(values, fmt, target, provenance, where):
 # What the lean_feedback study found with ArduPilot's default attitude loop: damping up to a lean
 # feedback gain of ~0.4, pumping from ~0.5 (evaluate.lean_feedback_gain; README, Findings).
 LEAN_FEEDBACK_DAMPS_UP_TO = 0.4
+# The g of the schedule's k_c = G* m_Q / (m_L g): the thrust model's (params.Observer.g_m_s2,
+# the applet's THRUST_G), which is not exported.
+SCHEDULE_G_M_S2 = P.Observer().g_m_s2
 
 
 def lean_feedback_per_kg(merged: dict, target: str) -> float:
@@ -497,10 +549,25 @@ def lean_feedback_per_kg(merged: dict, target: str) -> float:
     return float(evaluate.lean_feedback_gain(one_kg))
 
 
+def _schedule_note(merged: dict) -> list[str]:
+    """Header line of a scheduled gain: the payload masses over which it holds G*."""
+    if merged["damper.kc_mode"] < 0.5:
+        return []
+    g_star, m_q, g = merged["damper.g_target"], merged["observer.mass_kg"], SCHEDULE_G_M_S2
+    lo, hi = merged["damper.kc_min"], merged["damper.kc_max"]
+    light = g_star * m_q / (hi * g) if hi > 0 else math.inf
+    heavy = (f" to {g_star * m_q / (lo * g):.3g} kg (heavier: k_c = KC_MIN {lo:.3g}, more G)" if lo > 0
+             else " up")
+    return [f"k_c scheduled (KC_MODE 1): k_c = G* m_Q / (m_L g) holds the lean feedback at G* = {g_star:.3g} for "
+            f"payloads from {light:.3g} kg (lighter: k_c = KC_MAX {hi:.3g}, less G){heavy}; m_L is estimated "
+            f"from the hover thrust, so THR_SCALE and THR_OFS must fit this vehicle (swingjax identify); "
+            f"until a payload is detected k_c = KC"]
+
+
 def _lean_feedback_note(merged: dict, target: str) -> list[str]:
     """Header lines: the payload mass up to which this k_c stays inside the simulated boundary."""
     if merged["damper.kc"] <= 0.0:
-        return []
+        return _schedule_note(merged)
     per_kg = lean_feedback_per_kg(merged, target)
     via = ""
     if target == "obs-fork":
@@ -511,7 +578,7 @@ def _lean_feedback_note(merged: dict, target: str) -> list[str]:
     return [f"lean feedback G = k_c m_L g / m_Q = {per_kg:.3g} per kg of payload{via}; swingjax's model "
             f"damps up to |G| ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} with ArduPilot's default attitude loop and pumps "
             f"from ~0.5 (studies/lean_feedback), i.e. payloads up to {LEAN_FEEDBACK_DAMPS_UP_TO / abs(per_kg):.3g} kg "
-            "at this gain; check yours before flying"]
+            "at this gain; check yours before flying"] + _schedule_note(merged)
 
 
 def _printable(text: str) -> str:
@@ -696,6 +763,12 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
                     f"k_c {g(kc_part, 'largest_safe_kc')} everywhere in the band; picked within "
                     f"{g(kc_part, 'margin')} x that = {g(kc_part, 'kc_limit')}; worst tau ratio "
                     f"{g(kc_part, 'worst_ratio')}")
+    gt_part = doc.get("g_target", {}) if isinstance(doc.get("g_target"), dict) else {}
+    if gt_part.get("tuned"):
+        prov.append(f"G* {g(gt_part, 'value')} (g_target, gain scheduled: KC_MODE 1): safe up to G* "
+                    f"{g(gt_part, 'largest_safe_kc')} everywhere in the band; picked within "
+                    f"{g(gt_part, 'margin')} x that = {g(gt_part, 'kc_limit')}; worst tau ratio "
+                    f"{g(gt_part, 'worst_ratio')}")
     qw_part = doc.get("qw", {}) if isinstance(doc.get("qw"), dict) else {}
     if qw_part.get("tuned"):
         prov.append(f"Q_W {g(qw_part, 'value')}: worst convergence rate "
@@ -724,14 +797,16 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
     for dotted, v in overrides.items():
         if dotted.startswith("applet."):
             prov.append(f"set on export: {dotted} = {_fmt_si(v)} (a vehicle-only setting)")
-        elif dotted == "damper.kc" and kc_part.get("tuned"):
-            safe = float(kc_part.get("largest_safe_kc", 0.0))
+        elif (dotted, True) in (("damper.kc", bool(kc_part.get("tuned"))),
+                                ("damper.g_target", bool(gt_part.get("tuned")))):
+            part, sym = (kc_part, "k_c") if dotted == "damper.kc" else (gt_part, "G*")
+            safe = float(part.get("largest_safe_kc", 0.0))
             if not (0.0 <= v <= safe * (1 + 1e-9)):
-                warnings.append(f"k_c = {v:g} (--set) is outside the region the sweep found safe for "
-                                f"{band.get('description', 'the band')}: 0 <= k_c <= {safe:g}")
-            elif v > float(kc_part.get("kc_limit", safe)) * (1 + 1e-9):
-                prov.append(f"set on export: k_c = {v:g}, inside the safe region but beyond the "
-                            f"{g(kc_part, 'margin')} margin (k_c <= {g(kc_part, 'kc_limit')})")
+                warnings.append(f"{sym} = {v:g} (--set) is outside the region the sweep found safe for "
+                                f"{band.get('description', 'the band')}: 0 <= {sym} <= {safe:g}")
+            elif v > float(part.get("kc_limit", safe)) * (1 + 1e-9):
+                prov.append(f"set on export: {sym} = {v:g}, inside the safe region but beyond the "
+                            f"{g(part, 'margin')} margin ({sym} <= {g(part, 'kc_limit')})")
         elif dotted in swept_dotted:
             name, options = swept_dotted[dotted]
             if not any(_close(v, o) for o in options):
@@ -767,6 +842,10 @@ def given_values(values: dict, target: str, payload_mass_kg: float | None) -> tu
                             f"is a lean feedback G = {g:.3g} on the {SP.TARGET_PATH[target]} path, past the "
                             f"|G| ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps (far past it the "
                             f"simulated vehicle flips); tune k_c with swingjax sweep and swingjax tune")
+    if merged["damper.kc_mode"] >= 0.5 and merged["damper.g_target"] > LEAN_FEEDBACK_DAMPS_UP_TO:
+        warnings.append(f"G* = {merged['damper.g_target']:g} (g_target, KC_MODE 1) is past the |G| ~ "
+                        f"{LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps; tune it with "
+                        f"swingjax sweep --set kc_mode=1 --param g_target and swingjax tune")
     return prov, warnings
 
 

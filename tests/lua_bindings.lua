@@ -9,6 +9,7 @@
     sim.now_ms                 the clock millis() reads
     sim.accel = {x, y, z}      what ins:get_accel(0) returns (nil: no sample)
     sim.throttle, sim.yaw      motors:get_throttle(), ahrs:get_yaw_rad()
+    sim.quat = {w, x, y, z}    what ahrs:get_quaternion() returns (nil: no attitude)
     sim.armed, sim.flying, sim.mode, sim.rc_valid, sim.aux[fn] = switch position
     sim.preset[NAME] = value   parameter values in storage (a loaded .param file)
     sim.fail[name] = true      make binding `name` raise an error
@@ -22,7 +23,7 @@
 --]]
 
 sim = {
-    now_ms = 0, accel = nil, throttle = 0.0, yaw = 0.0,
+    now_ms = 0, accel = nil, throttle = 0.0, yaw = 0.0, quat = {1.0, 0.0, 0.0, 0.0},
     armed = true, flying = true, mode = 5, rc_valid = true, aux = {},
     preset = {}, params = {}, tables = {}, names = {},
     texts = {}, log = {}, offset = nil, offset_calls = 0, fail = {},
@@ -154,6 +155,17 @@ motors = {}
 function motors:get_throttle() return sim.throttle end
 ahrs = {}
 function ahrs:get_yaw_rad() return sim.yaw end
+-- Quaternion_ud: q1..q4 = w, x, y, z (body to earth NED)
+local Quat = {}
+Quat.__index = Quat
+function Quat:q1() return self[1] end
+function Quat:q2() return self[2] end
+function Quat:q3() return self[3] end
+function Quat:q4() return self[4] end
+function ahrs:get_quaternion()
+    if sim.quat == nil then return nil end
+    return setmetatable({sim.quat[1], sim.quat[2], sim.quat[3], sim.quat[4]}, Quat)
+end
 arming = {}
 function arming:is_armed() return sim.armed end
 vehicle = {}

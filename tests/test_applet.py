@@ -506,7 +506,8 @@ def test_every_call_stays_within_the_instruction_budget(gates_trace):
     counts = run_applet(GATE_CASES["all"][0], inputs, count_at=steps)["instructions"]
     worst = max(counts.values())
     # measured 2026-12: worst 3.6e3 (the NaN-guard step with its warning), median 3.5e3; the
-    # ungated applet took 8.2e3 a step before its EKF used the structure of F and K H
+    # ungated applet took 8.2e3 a step before its EKF used the structure of F and K H; with the
+    # mass estimate and gain schedule (issue 18, run in either KC_MODE) worst 4.0e3, median 4.0e3
     assert worst < 0.6 * VM_I_COUNT, (worst, max(counts, key=counts.get))
     assert min(counts.values()) > 1000  # the count is real
 

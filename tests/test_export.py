@@ -350,3 +350,79 @@ def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated
     fork = E.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork")
     assert "-20.2 per kg" in fork and "x-28.9" in fork and "up to 0.0198 kg" in fork
     assert "lean feedback" not in E.render_param_file({"damper.kc": 0.0})
+
+
+# --- the gain schedule (issue 18) ---------------------------------------------------------------
+
+SCHEDULE_TUNED = """[values]
+g_target = 0.3
+
+[g_target]
+tuned = true
+value = 0.3
+margin = 0.7
+largest_safe_kc = 0.45
+kc_limit = 0.315
+worst_ratio = 0.62
+
+[configuration]
+paths = ["applet"]
+spec_sha256 = "abc"
+
+[configuration.fixed]
+"damper.kc_mode" = 1.0
+"damper.kc" = 0.0
+"damper.inject_accel" = 1.0
+
+[configuration.swept]
+g_target = [0.0, 0.15, 0.3, 0.45, 0.6]
+mass = [0.2, 0.4]
+"""
+
+
+def test_schedule_rows_are_applet_parameters_with_params_py_ranges(tmp_path):
+    keys = ("damper.kc_mode", "damper.g_target", "damper.kc_min", "damper.kc_max", "damper.kc_rate",
+            "damper.mest_tau_s", "damper.mest_thr_min", "damper.mest_tilt_max_rad", "damper.mest_acc_max_m_s2",
+            "damper.mest_lift_kg", "damper.mest_stale_s")
+    for key in keys:
+        row = E.BY_KEY[key]
+        meta = P.field_meta(*key.split("."))
+        assert row.index > 40 and len(E.PREFIX + row.name) <= 16 and row.fork_name is None, key
+        assert row.range_si() == (meta["lo"], meta["hi"], bool(meta.get("lo_open"))), key
+        assert row.default_si() == getattr(P.Damper(), key.split(".")[1]), key
+    assert E.BY_KEY["damper.kc_mode"].values == ((0, "Fixed KC"), (1, "Scheduled from payload mass"))
+    with pytest.raises(E.ExportError, match=r"damper.kc_min = 0.3 must not exceed damper.kc_max = 0.2"):
+        E.write_param_file({"damper.kc_min": 0.3, "damper.kc_max": 0.2}, tmp_path / "x.param")
+
+
+def test_export_of_a_tuned_g_target(tmp_path):
+    """A tuned.toml from a scheduled sweep: the applet file carries KC_MODE 1, the tuned G_TGT and
+    says what the schedule holds; the fork cannot run a schedule and refuses it in one line."""
+    toml = tmp_path / "tuned.toml"
+    toml.write_text(SCHEDULE_TUNED)
+    out = tmp_path / "applet.param"
+    written = E.export(toml, out)
+    assert written["SWNG_KC_MODE"] == 1.0 and written["SWNG_G_TGT"] == np.float32(0.3)
+    assert written["SWNG_KC"] == 0.0 and written["SWNG_KC_MAX"] == np.float32(0.6)
+    text = out.read_text()
+    assert "G* 0.3 (g_target, gain scheduled: KC_MODE 1): safe up to G* 0.45" in text
+    assert "k_c scheduled (KC_MODE 1)" in text and "THR_SCALE and THR_OFS must fit this vehicle" in text
+    # --set G* beyond what the sweep found safe: refused unless forced, as for k_c
+    with pytest.raises(E.ExportError, match=r"G\* = 0.5 \(--set\) is outside the region the sweep found safe"):
+        E.export(toml, tmp_path / "b.param", overrides={"damper.g_target": 0.5})
+    # the fork: a one-line refusal, for a file that says kc_mode 1 and for a typed kc_mode 1
+    with pytest.raises(E.ExportError, match=r"^damper.kc_mode = 1 cannot be exported to the obs-fork target: "
+                                            r"the fork has no gain schedule"):
+        E.write_param_file({"damper.kc_mode": 1.0}, tmp_path / "f.param", target="obs-fork")
+    fork = tmp_path / "fork.param"
+    E.write_param_file({"damper.kc": 0.1}, fork, target="obs-fork")
+    comments = [line for line in fork.read_text().splitlines() if line.startswith("#")]
+    assert sum("no gain schedule" in line for line in comments) == 1
+    assert any(line.startswith("# not on the fork: damper.kc_mode = 0, damper.g_target = 0.34") for line in comments)
+
+
+def test_given_g_target_past_the_boundary_is_refused(tmp_path):
+    with pytest.raises(E.ExportError, match=r"G\* = 0.6 \(g_target, KC_MODE 1\) is past the \|G\| ~ 0.4"):
+        E.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.6}, tmp_path / "x.param")
+    written = E.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.34}, tmp_path / "y.param")
+    assert written["SWNG_KC_MODE"] == 1.0

@@ -12,11 +12,13 @@
   The equations are those of swingjax (swingjax/observer.py, swingjax/damper.py), including the
   observer's robustness gates (SWNG_EN_GATE energy gate, SWNG_AMP_GATE amplitude hold/reject,
   SWNG_NIS_GATE NIS-adaptive R, SWNG_NAN_GUARD, SWNG_FRQ_SHARED one frequency for X and Y; all
-  off by default, as in swingjax), and a test runs this file in Lua 5.3 against them, every
-  option on traces where it acts (tests/test_applet.py). The parameter section between the
+  off by default, as in swingjax), and the gain schedule (SWNG_KC_MODE 1: the payload mass
+  estimated from the hover thrust, swingjax/mass_estimate.py, holds the lean feedback at
+  SWNG_G_TGT), and a test runs this file in Lua 5.3 against them, every option on traces where
+  it acts (tests/test_applet.py, tests/test_applet_schedule.py). The parameter section between the
   GENERATED markers is written by swingjax.export.sync_applet_docs from the same table as the
   exported .param files. One call stays well inside ArduPilot's budget of SCR_VM_I_COUNT
-  (10000) VM instructions: about 3600 with every gate on (tested).
+  (10000) VM instructions: about 4000 with every gate on (tested).
 
   How to use: copy to the autopilot's scripts/ folder, set SCR_ENABLE 1, reboot, load the
   .param file written by `swingjax export --target applet`, fly in Loiter with SWNG_KC > 0.
@@ -58,7 +60,7 @@ local SWITCH_HIGH = 2                   -- RC_Channel:get_aux_switch_pos() of th
 -- BEGIN GENERATED PARAMETERS (swingjax.export.sync_applet_docs; do not edit by hand)
 local PARAM_TABLE_KEY = 167
 local PARAM_TABLE_PREFIX = "SWNG_"
-assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 40), "could not add param table")
+assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 51), "could not add param table")
 
 -- P.NAME: the Parameter object; P_RANGE.NAME: {lo, hi, lo_open} of its documented range
 local P = {}
@@ -73,7 +75,7 @@ end
 --[[
   // @Param: SWNG_ENABLE
   // @DisplayName: Swing damper enable
-  // @Description: 0: the script does nothing and clears its offset; 1: it estimates the payload swing and, when its switch is on and the vehicle flies in a supported mode (Auto, Guided, Loiter, Brake), injects the correction. With KC = 0 it only estimates.
+  // @Description: 0: the script does nothing and clears its offset; 1: it estimates the payload swing and, when its switch is on and the vehicle flies in a supported mode (Auto, Guided, Loiter, Brake), injects the correction. With KC = 0 and KC_MODE 0 it only estimates.
   // @Values: 0:Disabled,1:Enabled
   // @User: Standard
 --]]
@@ -82,7 +84,7 @@ P.ENABLE = bind_add_param("ENABLE", 1, 1, 0, 1, false)
 --[[
   // @Param: SWNG_KC
   // @DisplayName: Swing damping gain k_c
-  // @Description: Correction angle per unit of estimated swing acceleration: roll = KC*F_y/MASS, pitch = -KC*F_x/MASS. Unit: rad/(m/s/s). Default from [paper] k_c; 0 = passive vehicle.
+  // @Description: Correction angle per unit of estimated swing acceleration: roll = KC*F_y/MASS, pitch = -KC*F_x/MASS. With KC_MODE 1 the gain until a payload is detected. Unit: rad/(m/s/s). Default from [paper] k_c; 0 = passive vehicle.
   // @Range: 0 5
   // @User: Standard
 --]]
@@ -450,12 +452,117 @@ P.NAN_GUARD = bind_add_param("NAN_GUARD", 39, 0, 0, 1, false)
   // @User: Standard
 --]]
 P.FRQ_SHARED = bind_add_param("FRQ_SHARED", 40, 0, 0, 1, false)
+
+--[[
+  // @Param: SWNG_KC_MODE
+  // @DisplayName: Swing gain mode
+  // @Description: 0: the gain is KC. 1: the gain is scheduled to hold the lean feedback G = k_c m_L g / MASS at G_TGT, with the payload mass m_L estimated from the hover thrust (THR_SCALE, THR_OFS must fit this vehicle), clipped to [KC_MIN, KC_MAX] and rate limited by KC_RATE; until a payload is detected the gain is KC clipped the same way. Default from issue 18: 0 fixed, 1 scheduled.
+  // @Values: 0:Fixed KC,1:Scheduled from payload mass
+  // @User: Standard
+--]]
+P.KC_MODE = bind_add_param("KC_MODE", 41, 0, 0, 1, false)
+
+--[[
+  // @Param: SWNG_G_TGT
+  // @DisplayName: Swing lean feedback target
+  // @Description: Lean feedback G* the schedule holds: k_c = G_TGT*MASS/(m_L*g) (KC_MODE 1). Default from studies/lean_feedback optimum G 0.26-0.42.
+  // @Range: 0 2
+  // @User: Standard
+--]]
+P.G_TGT = bind_add_param("G_TGT", 42, 0.34, 0, 2, false)
+
+--[[
+  // @Param: SWNG_KC_MIN
+  // @DisplayName: Scheduled gain lower limit
+  // @Description: Lower clip of the scheduled k_c (KC_MODE 1); must not exceed KC_MAX. Unit: rad/(m/s/s). Default from [est] lower clip of the scheduled k_c.
+  // @Range: 0 5
+  // @User: Standard
+--]]
+P.KC_MIN = bind_add_param("KC_MIN", 43, 0, 0, 5, false)
+
+--[[
+  // @Param: SWNG_KC_MAX
+  // @DisplayName: Scheduled gain upper limit
+  // @Description: Upper clip of the scheduled k_c (KC_MODE 1): a light or missed payload never gets more gain than this. Unit: rad/(m/s/s). Default from [paper] III-D's largest k_c.
+  // @Range: 0 5
+  // @User: Standard
+--]]
+P.KC_MAX = bind_add_param("KC_MAX", 44, 0.6, 0, 5, false)
+
+--[[
+  // @Param: SWNG_KC_RATE
+  // @DisplayName: Scheduled gain rate limit
+  // @Description: Largest change of the scheduled k_c per second (KC_MODE 1). Unit: rad/(m/s^2)/s. Default from [est] 0 -> 0.3 in 3 s, slower than the swing.
+  // @Range: 0 10
+  // @User: Standard
+--]]
+P.KC_RATE = bind_add_param("KC_RATE", 45, 0.1, 0, 10, true)
+
+--[[
+  // @Param: SWNG_MEST_TAU
+  // @DisplayName: Payload mass filter time constant
+  // @Description: Time constant of the first-order filter over the per-swing-period mass (the first accepted period sets the estimate). Default from [est] about one swing period at L ~ 1 m.
+  // @Range: 0 60
+  // @Units: s
+  // @User: Advanced
+--]]
+P.MEST_TAU = bind_add_param("MEST_TAU", 46, 2, 0, 60, false)
+
+--[[
+  // @Param: SWNG_MEST_THR
+  // @DisplayName: Payload mass throttle gate
+  // @Description: A sample with motors:get_throttle() below this (spool-up, landed) is not used. Default from [est] below ArduPilot's hover band (MOT_THST_HOVER 0.2-0.8).
+  // @Range: 0 1
+  // @User: Advanced
+--]]
+P.MEST_THR = bind_add_param("MEST_THR", 47, 0.2, 0, 1, false)
+
+--[[
+  // @Param: SWNG_MEST_TILT
+  // @DisplayName: Payload mass tilt gate
+  // @Description: A sample with the vehicle tilted more than this is not used. Default from [est] 20 deg.
+  // @Range: 0 1.5
+  // @Units: rad
+  // @User: Advanced
+--]]
+P.MEST_TILT = bind_add_param("MEST_TILT", 48, 0.35, 0, 1.5, true)
+
+--[[
+  // @Param: SWNG_MEST_ACC
+  // @DisplayName: Payload mass climb gate
+  // @Description: A swing period whose mean vertical acceleration exceeds this (climb, descent) is not used. Default from [est] 5% of g on the period mean.
+  // @Range: 0 20
+  // @Units: m/s/s
+  // @User: Advanced
+--]]
+P.MEST_ACC = bind_add_param("MEST_ACC", 49, 0.5, 0, 20, true)
+
+--[[
+  // @Param: SWNG_MEST_LIFT
+  // @DisplayName: Payload detection mass
+  // @Description: Below this estimated mass no payload hangs (none, or resting on the ground): the gain is KC. Default from [est] below: no payload hanging (resting or none).
+  // @Range: 0 20
+  // @Units: kg
+  // @User: Advanced
+--]]
+P.MEST_LIFT = bind_add_param("MEST_LIFT", 50, 0.05, 0, 20, false)
+
+--[[
+  // @Param: SWNG_MEST_STALE
+  // @DisplayName: Payload mass sample age limit
+  // @Description: A sample whose throttle is older than this is not used. The script reads the live throttle each call, so its age is how late the call is beyond the 10 ms schedule (the time without a throttle sample); a nil or non-finite throttle is never used. Default from [est] five 100 Hz samples.
+  // @Range: 0 10
+  // @Units: s
+  // @User: Advanced
+--]]
+P.MEST_STALE = bind_add_param("MEST_STALE", 51, 0.05, 0, 10, false)
 -- END GENERATED PARAMETERS
 
 -- ---------------------------------------------------------------------------------------------
 -- state
 
 local est = nil            -- the estimator: {axes = {X, Y}, fade_ms = {}, gain = {}}; nil = start anew
+local sched = nil          -- mass estimate and scheduled k_c (new_schedule); kept across EKF resets
 local last_ms = nil        -- millis() of the previous estimator step
 local offset_set = false   -- we have left a non-zero offset target on the position controller
 local last_reset_pos = nil -- previous position of the reset switch (its rising edge resets)
@@ -515,9 +622,17 @@ local function read_config()
         gate_nis = P.NIS_GATE:get() >= 0.5, nis_max = nis_max,
         nis_reject = nis_max * math.max(P.NIS_REJ:get(), 1.0),
         gate_nan = P.NAN_GUARD:get() >= 0.5, shared_w = P.FRQ_SHARED:get() >= 0.5,
+        -- the gain schedule and its mass estimate (KC_MODE is on above 0.5, as swingjax's)
+        kc_mode = P.KC_MODE:get() > 0.5, g_target = P.G_TGT:get(),
+        kc_min = P.KC_MIN:get(), kc_max = P.KC_MAX:get(), kc_rate = P.KC_RATE:get(),
+        mest_tau = P.MEST_TAU:get(), mest_thr = P.MEST_THR:get(), mest_cos_tilt = math.cos(P.MEST_TILT:get()),
+        mest_acc = P.MEST_ACC:get(), mest_lift = P.MEST_LIFT:get(), mest_stale = P.MEST_STALE:get(),
     }
     if not (cfg.w_min < cfg.w_max) then
         return nil, PARAM_TABLE_PREFIX .. "FRQ_MIN must be below " .. PARAM_TABLE_PREFIX .. "FRQ_MAX"
+    end
+    if not (cfg.kc_min <= cfg.kc_max) then
+        return nil, PARAM_TABLE_PREFIX .. "KC_MIN must not exceed " .. PARAM_TABLE_PREFIX .. "KC_MAX"
     end
     return cfg
 end
@@ -776,18 +891,85 @@ end
 -- inputs and outputs
 
 -- Horizontal disturbance force F = m * f_IMU (body FRD) [N], nil if no IMU sample, and whether
--- the sample is finite. The thrust model T = (THR_SCALE u + THR_OFS) g only enters the vertical
--- force (logged).
+-- the sample is finite; then the sample itself and the throttle u (nil if none) for the mass
+-- estimate. The thrust model T = (THR_SCALE u + THR_OFS) g only enters the vertical force
+-- (logged) and the mass estimate.
 local function read_force(cfg)
+    local thr = motors:get_throttle()
     local acc = ins:get_accel(0)
-    if acc == nil then return nil end
+    if acc == nil then return nil, nil, nil, false, nil, nil, nil, thr end
     local ax, ay, az = acc:x(), acc:y(), acc:z()
     local fz = 0.0 / 0.0
-    local thr = motors:get_throttle()
     if thr ~= nil and finite(thr) then
         fz = cfg.mass * az + (cfg.thr_scale * thr + cfg.thr_ofs) * THRUST_G
     end
-    return cfg.mass * ax, cfg.mass * ay, fz, finite(ax) and finite(ay) and finite(az)
+    return cfg.mass * ax, cfg.mass * ay, fz, finite(ax) and finite(ay) and finite(az), ax, ay, az, thr
+end
+
+-- ---------------------------------------------------------------------------------------------
+-- the gain schedule (swingjax/mass_estimate.py, swingjax.damper.schedule_step)
+
+local function new_schedule()
+    -- period sums of mass and vertical acceleration, samples, time [ms]; filtered mass [kg],
+    -- accepted periods; k_c (nil until the first step)
+    return {sum_kg = 0.0, sum_az = 0.0, n = 0, elapsed_ms = 0, m_est = 0.0, periods = 0, kc = nil}
+end
+
+-- One sample of the payload mass: the disturbance force m f_IMU + T e_z projected on earth-down
+-- (the attitude's third row), over g. A sample is used if it is finite, the throttle is fresh
+-- (age_s <= MEST_STALE), at least MEST_THR and the tilt below MEST_TILT; an unused one discards
+-- the period being summed. A period of 2 pi / omega whose mean vertical acceleration is within
+-- MEST_ACC updates the first-order filter (the first one sets it).
+local function mass_step(s, cfg, dt_ms, age_s, thr, ax, ay, az, omega)
+    local q = ahrs:get_quaternion()
+    local valid = q ~= nil and ax ~= nil and thr ~= nil
+    local mass, a_down = 0.0, 0.0
+    if valid then
+        local w, x, y, z = q:q1(), q:q2(), q:q3(), q:q4()
+        local dx, dy, dz = 2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)
+        local a_proj = dx * ax + dy * ay + dz * az
+        mass = (cfg.mass * a_proj + dz * (cfg.thr_scale * thr + cfg.thr_ofs) * THRUST_G) / THRUST_G
+        a_down = a_proj + THRUST_G
+        valid = finite(mass) and finite(a_down) and finite(omega) and omega > 0.0 and age_s <= cfg.mest_stale
+                and thr >= cfg.mest_thr and dz >= cfg.mest_cos_tilt
+    end
+    if not valid then
+        s.sum_kg, s.sum_az, s.n, s.elapsed_ms = 0.0, 0.0, 0, 0
+        return
+    end
+    local n, elapsed_ms = s.n + 1, s.elapsed_ms + dt_ms
+    local sum_kg, sum_az = s.sum_kg + mass, s.sum_az + a_down
+    if elapsed_ms >= 1000.0 * TWO_PI / omega - 0.5 * dt_ms then
+        if math.abs(sum_az / n) <= cfg.mest_acc then
+            local m_period = sum_kg / n
+            if s.periods > 0 then
+                local elapsed = elapsed_ms * 0.001
+                s.m_est = s.m_est + elapsed / (elapsed + cfg.mest_tau) * (m_period - s.m_est)
+            else
+                s.m_est = m_period
+            end
+            s.periods = s.periods + 1
+        end
+        n, elapsed_ms, sum_kg, sum_az = 0, 0, 0.0, 0.0
+    end
+    s.sum_kg, s.sum_az, s.n, s.elapsed_ms = sum_kg, sum_az, n, elapsed_ms
+end
+
+-- k_c towards G_TGT MASS / (m_L g) (KC until a payload of at least MEST_LIFT is estimated),
+-- clipped to [KC_MIN, KC_MAX], at most KC_RATE per second.
+local function schedule_step(s, cfg, dt)
+    local target = cfg.kc
+    if s.periods > 0 and s.m_est >= cfg.mest_lift then
+        local t = cfg.g_target * cfg.mass / (math.max(s.m_est, 1e-3) * THRUST_G)
+        if finite(t) then target = t end
+    end
+    target = clamp(target, cfg.kc_min, cfg.kc_max)
+    local kc = target
+    if s.kc ~= nil then
+        local max_step = cfg.kc_rate * dt
+        kc = s.kc + clamp(target - s.kc, -max_step, max_step)
+    end
+    s.kc = clamp(kc, cfg.kc_min, cfg.kc_max)
 end
 
 local function aux_switch_pos(fn)
@@ -854,13 +1036,13 @@ end
 local function update_damper()
     if P.ENABLE:get() < 0.5 then
         clear_offset("disabled")
-        est, last_ms = nil, nil
+        est, last_ms, sched = nil, nil, nil
         return IDLE_MS
     end
     local cfg, why = read_config()
     if cfg == nil then
         clear_offset("bad parameter")
-        est, last_ms = nil, nil
+        est, last_ms, sched = nil, nil, nil
         send_text("param", MAV_SEVERITY.WARNING, why)
         return UPDATE_MS
     end
@@ -871,20 +1053,26 @@ local function update_damper()
     if not arming:is_armed() then
         -- as the fork: the estimate starts afresh at arming
         clear_offset("disarmed")
-        est, last_ms = nil, nil
+        est, last_ms, sched = nil, nil, nil
         return UPDATE_MS
     end
 
     local now = millis()
-    local dt_ms = DT_FIRST_MS
-    if last_ms ~= nil then dt_ms = clamp((now - last_ms):toint(), DT_MIN_MS, DT_MAX_MS) end
+    local dt_ms, late_ms = DT_FIRST_MS, 0
+    if last_ms ~= nil then
+        local gap_ms = (now - last_ms):toint()
+        dt_ms = clamp(gap_ms, DT_MIN_MS, DT_MAX_MS)
+        -- the age of the throttle the script last had: the time without a sample beyond its schedule
+        late_ms = math.max(gap_ms - UPDATE_MS, 0)
+    end
     last_ms = now
     local dt = dt_ms * 0.001
     if est == nil then est = new_estimator(cfg) end
+    if sched == nil then sched = new_schedule() end
 
     -- EKF: a missing IMU sample leaves the prediction only, and so does a non-finite one
     -- unless the NaN guard is on (then the EKF takes it and the guard answers)
-    local fx, fy, fz, sample_finite = read_force(cfg)
+    local fx, fy, fz, sample_finite, acc_x, acc_y, acc_z, thr = read_force(cfg)
     if fx ~= nil and not (sample_finite or cfg.gate_nan) then fx, fy = nil, nil end
     if fx == nil then
         fz = 0.0 / 0.0   -- logged as NaN: the log takes numbers only
@@ -898,6 +1086,12 @@ local function update_damper()
         send_text("guard", MAV_SEVERITY.WARNING, "EKF step not finite: axis restarted, frequency kept")
     end
     local axes = est.axes
+    -- payload mass (the swing period from the mean of the two frequencies) and scheduled k_c
+    mass_step(sched, cfg, dt_ms, late_ms * 0.001, thr, acc_x, acc_y, acc_z,
+              clamp(0.5 * (axes[1].x[4] + axes[2].x[4]), cfg.w_min, cfg.w_max))
+    schedule_step(sched, cfg, dt)
+    local kc = cfg.kc
+    if cfg.kc_mode then kc = sched.kc end
     -- (with the guard on, every axis is finite here already)
     if not cfg.gate_nan and not (axis_finite(axes[1]) and axis_finite(axes[2])) then
         est = nil
@@ -923,10 +1117,10 @@ local function update_damper()
         gain[i] = gain[i] + dt / (dt + tau) * (target - gain[i])
     end
     local allowed, reason = output_allowed(cfg)
-    local active = allowed and cfg.kc ~= 0.0
+    local active = allowed and kc ~= 0.0
     local dphi, dtheta, acc_n, acc_e = 0.0, 0.0, 0.0, 0.0
     if active then
-        local scale = cfg.kc / cfg.mass
+        local scale = kc / cfg.mass
         dphi = clamp(force[2] * gain[2] * scale, -cfg.ang_max, cfg.ang_max)
         dtheta = clamp(-(force[1] * gain[1]) * scale, -cfg.ang_max, cfg.ang_max)
         acc_n, acc_e = accel_offset_ne(dphi, dtheta, get_yaw())
@@ -943,6 +1137,10 @@ local function update_damper()
     logger:write("SWNG", "FX,FY,FZ,WX,WY,GX,GY,CR,CP,AN,AE,SX,SY", "fffffffffffff",
                  force[1], force[2], fz, axes[1].x[4], axes[2].x[4], gain[1], gain[2],
                  dphi, dtheta, acc_n, acc_e, axes[1].status, axes[2].status)
+    -- (a second message: SWNG has the 14 fields a log message takes besides TimeUS)
+    local present = 0
+    if sched.periods > 0 and sched.m_est >= cfg.mest_lift then present = 1 end
+    logger:write("SWNM", "ML,MP,NP,KC", "ffff", sched.m_est, present, sched.periods, kc)
     return UPDATE_MS
 end
 
@@ -950,7 +1148,7 @@ end
 local function protected_wrapper()
     local ok, res = pcall(update_damper)
     if not ok then
-        est, last_ms = nil, nil
+        est, last_ms, sched = nil, nil, nil
         pcall(function() poscontrol:set_posvelaccel_offset(Vector3f(), Vector3f(), Vector3f()) end)
         offset_set = false
         send_text("error", MAV_SEVERITY.ERROR, "error: " .. tostring(res))
