@@ -485,7 +485,8 @@ def tune(
         mb = T.parse_band(mass, "--mass") if mass else None
         lb = T.parse_band(length, "--length") if length else None
         configuration = T.configuration(sweep_dir)
-        result = T.tune(R.read_table(sweep_dir), mb, lb, margin)
+        result = T.tune(R.read_table(sweep_dir), mb, lb, margin,
+                        kc_min=float(configuration["fixed"].get("damper.kc_min", 0.0)))
         result["configuration"] = configuration
         path = T.write_tuned(sweep_dir, result, dest, force=force)
     except (T.TuneError, R.RegionError, SweepError) as e:
@@ -496,6 +497,10 @@ def tune(
     if kc.get("tuned"):
         typer.echo(f"k_c is safe up to {kc['largest_safe_kc']:g} everywhere in {result['band']['description']} "
                    f"(worst tau ratio at the pick {kc['worst_ratio']:.3g})")
+    g_star = result.get("g_target", {})
+    if g_star.get("tuned"):
+        typer.echo(f"gain scheduled (kc_mode 1): G* is safe up to {g_star['largest_safe_kc']:g} everywhere in "
+                   f"{result['band']['description']} (worst tau ratio at the pick {g_star['worst_ratio']:.3g})")
     typer.echo(f"injection path: {configuration['injection_path']}")
     typer.echo(f"wrote {path}; next: swingjax export --from {path} --out swing_damper.param")
 

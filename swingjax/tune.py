@@ -23,6 +23,15 @@ k_c (judged at the picked Q_W when Q_W is swept too, else on all rows)
 4. The pick is the candidate of smallest worst-case ratio (ties: the smaller k_c). It must help:
    a worst-case ratio >= 1 is refused, since k_c = 0 would then do as well.
 
+G* instead of k_c (a sweep that ran the gain schedule, kc_mode 1 in every row)
+---
+The schedule sets k_c = G* m_Q / (m_L g) from the estimated payload mass, so the gain to pick is G*
+(g_target): the same criteria with G* in the place of k_c, its passive reference the G* = 0 rows.
+Those are passive only when the fallback k_c (the gain until a payload is detected) and kc_min are
+0, so a sweep with another k_c (or k_c swept, or kc_min > 0) is refused, as is one that mixes
+kc_mode 0 and 1. The result has "g_target" in [values] and a [g_target] table (the [kc] one's
+fields), and [kc] says why k_c was not tuned.
+
 Q_W (judged on the k_c = 0 rows when k_c is swept, as the paper measured convergence: control OFF)
 ---
 Per Q_W, over the band: the lowest convergence rate, the longest median convergence time and the
@@ -126,9 +135,27 @@ def _condition(row, columns) -> dict:
     return {c: float(row[c]) for c in columns}
 
 
+def _scheduled(df: pd.DataFrame, kc_min: float) -> bool:
+    """True when every row ran the gain schedule (then G* is tuned); refuses what cannot be tuned."""
+    if "kc_mode" not in df.columns or not (df["kc_mode"].to_numpy(float) >= 0.5).any():
+        return False
+    if not (df["kc_mode"].to_numpy(float) >= 0.5).all():
+        raise TuneError("the sweep mixes kc_mode 0 and 1 (fixed and scheduled gains): tune each from its own sweep")
+    R.require_columns(df, ["g_target"], "tuning the scheduled gain")
+    fallback = np.unique(df["kc"].to_numpy(float))
+    if len(fallback) > 1 or fallback[0] != 0.0 or kc_min != 0.0:
+        ran = (f"k_c swept ({', '.join(f'{v:g}' for v in fallback[:6])})" if len(fallback) > 1
+               else f"k_c = {fallback[0]:g}, kc_min = {kc_min:g}")
+        raise TuneError(f"with kc_mode 1 G* (g_target) is tuned against its passive G* = 0 rows, which are passive "
+                        f"only with the fallback k_c and kc_min at 0; the sweep ran {ran}: sweep again with "
+                        f"--set kc=0 --param g_target=0:...")
+    return True
+
+
 def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7, *,
-         rate_min: float = QW_RATE_MIN, error_max_pct: float = QW_ERROR_MAX_PCT) -> dict:
-    """Pick k_c and Q_W for the band (criteria in the module docstring).
+         rate_min: float = QW_RATE_MIN, error_max_pct: float = QW_ERROR_MAX_PCT, kc_min: float = 0.0) -> dict:
+    """Pick k_c (or G*, when the sweep ran the gain schedule) and Q_W for the band (criteria in
+    the module docstring). `kc_min`: the sweep's damper.kc_min (a scheduled gain needs 0).
 
     Returns {"values": {name: value for each tuned constant}, "kc": {...}, "qw": {...},
     "band": {...}, "source": {...}}; "kc"/"qw" hold `tuned`, the criterion, the worst-case figures
@@ -138,6 +165,11 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
     if not (isinstance(margin, (int, float)) and 0.0 < margin <= 1.0):
         raise TuneError(f"margin must be in (0, 1], got {margin!r}")
     R.require_columns(df, ["kc", "qw", "mass", "length"], "tuning")
+    scheduled = _scheduled(df, kc_min)
+    gain = ("g_target", "G*") if scheduled else ("kc", "k_c")
+    if scheduled:  # G* takes k_c's place (column "kc") in every figure below
+        fallback = float(df["kc"].iloc[0])
+        df = df.drop(columns=["kc"]).rename(columns={"g_target": "kc"})
     bands = {"mass": None if mass_band is None else _check_band(mass_band, "mass band"),
              "length": None if length_band is None else _check_band(length_band, "length band")}
     covered = {c: _band_values(df, c, b) for c, b in bands.items()}
@@ -145,7 +177,7 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
     band_text = ", ".join(_band_text(c, b) for c, b in bands.items() if b is not None) or "the whole sweep"
     swept = R.swept_columns(df)
     if "kc" not in swept and "qw" not in swept:
-        raise TuneError(f"the sweep varies neither kc nor qw, nothing to tune "
+        raise TuneError(f"the sweep varies neither {gain[0]} nor qw, nothing to tune "
                         f"(swept: {', '.join(swept) or 'nothing'})")
     try:
         qw = _tune_qw(rows, swept, band_text, rate_min, error_max_pct)
@@ -153,7 +185,7 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
         if qw["tuned"] and "kc" in swept:
             at_qw = rows[np.isclose(rows["qw"], qw["value"], rtol=1e-12, atol=0)]
             kc_rows = at_qw if (at_qw["kc"] > 0).any() else rows
-        kc = _tune_kc(kc_rows, swept, band_text, margin)
+        kc = _tune_kc(kc_rows, swept, band_text, margin, *gain)
         if qw["tuned"] and kc["tuned"]:
             kc["judged_at_qw"] = qw["value"] if kc_rows is not rows else None
     except R.RegionError as error:
@@ -170,8 +202,16 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
     digest = pd.util.hash_pandas_object(df, index=False).to_numpy().sum(dtype=np.uint64)
     source = {"n_rollouts": int(len(df)), "swept": swept,
               "table_digest": f"{int(digest):016x}"}
-    values = {name: part["value"] for name, part in (("kc", kc), ("qw", qw)) if part["tuned"]}
-    return _clean({"values": values, "kc": kc, "qw": qw, "band": band, "source": source})
+    values = {name: part["value"] for name, part in ((gain[0], kc), ("qw", qw)) if part["tuned"]}
+    if not scheduled:
+        return _clean({"values": values, "kc": kc, "qw": qw, "band": band, "source": source})
+    source["swept"] = ["g_target" if c == "kc" else c for c in swept]
+    if qw.get("judged_on"):
+        qw["judged_on"] = qw["judged_on"].replace("k_c = 0", "G* = 0")
+    held = {"tuned": False, "held_value": fallback,
+            "reason": "kc_mode 1: the schedule sets k_c = G* m_Q / (m_L g); G* is tuned instead ([g_target]), "
+                      "k_c is the gain until a payload is detected"}
+    return _clean({"values": values, "kc": held, "g_target": kc, "qw": qw, "band": band, "source": source})
 
 
 def _clean(obj):
@@ -183,9 +223,9 @@ def _clean(obj):
     return _py(obj)
 
 
-def _not_swept(df: pd.DataFrame, column: str) -> dict:
+def _not_swept(df: pd.DataFrame, column: str, symbol: str | None = None) -> dict:
     held = float(df[column].iloc[0])
-    return {"tuned": False, "reason": f"{R.LABELS[column][0]} is not swept (every row at {held:g})",
+    return {"tuned": False, "reason": f"{symbol or R.LABELS[column][0]} is not swept (every row at {held:g})",
             "held_value": held}
 
 
@@ -208,7 +248,7 @@ def _figure(row) -> str:
     return f" (tau {on:.3g} s against {off:.3g} s passive, ratio {row['ratio']:.3g})"
 
 
-def _what_to_try(row, passive: bool) -> str:
+def _what_to_try(row, passive: bool, name: str = "kc") -> str:
     region, kc = row["region"], float(row["kc"])
     if passive and region == "diverged":
         return ("try: the vehicle flips without the damper, so check the airframe and the scenario first "
@@ -217,14 +257,17 @@ def _what_to_try(row, passive: bool) -> str:
         return ("try: tau has no fit in the evaluation window (no decay, or no swing): a longer --duration and "
                 "--window, or a larger kick (--set scenario.kick_force_n=2); look at one run with swingjax simulate --plot")
     if region == "diverged":
-        return (f"try: smaller gains (--param kc=0:{kc / 2:.3g}:5); a diverged seed is a flipped vehicle; "
+        return (f"try: smaller gains (--param {name}=0:{kc / 2:.3g}:5); a diverged seed is a flipped vehicle; "
                 f"the lean feedback G = k_c m_L g / m_Q should stay below ~0.4")
-    return f"try: smaller gains (--param kc=0:{kc / 2:.3g}:5) and {_OBSERVER_HINT}"
+    return f"try: smaller gains (--param {name}=0:{kc / 2:.3g}:5) and {_OBSERVER_HINT}"
 
 
-def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float) -> dict:
+def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float, name: str = "kc",
+             sym: str = "k_c") -> dict:
+    """The gain pick; `name`, `sym`: the gain's sweep name and symbol (kc, or g_target under the
+    schedule, whose values the "kc" column then holds)."""
     if "kc" not in swept:
-        return _not_swept(rows, "kc")
+        return _not_swept(rows, "kc", sym)
     others = [c for c in swept if c != "kc" and rows[c].nunique() > 1]
     ratios = R.tau_ratio(rows, by=["kc", *others])
     curve = R.worst_case(ratios, ["kc"]).sort_values("kc").reset_index(drop=True)
@@ -233,27 +276,27 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float) -> dict:
     if not np.isfinite(largest_safe) or largest_safe == 0.0:
         bad = curve.iloc[0] if not np.isfinite(largest_safe) else curve.iloc[1]
         where = f" at {R.describe(bad, others)}" if others else ""
-        what = ("the passive runs (k_c = 0) already " + bad["region"] if not np.isfinite(largest_safe)
-                else f"{bad['region']} from k_c = {bad['kc']:g}")
-        raise TuneError(f"no safe k_c for {band_text}: {what}{where}{_figure(bad)}; "
-                        f"{_what_to_try(bad, not np.isfinite(largest_safe))}")
+        what = (f"the passive runs ({sym} = 0) already " + bad["region"] if not np.isfinite(largest_safe)
+                else f"{bad['region']} from {sym} = {bad['kc']:g}")
+        raise TuneError(f"no safe {sym} for {band_text}: {what}{where}{_figure(bad)}; "
+                        f"{_what_to_try(bad, not np.isfinite(largest_safe), name)}")
     limit = margin * largest_safe
     candidates = curve[(curve["kc"] > 0) & (curve["kc"] <= limit * (1 + 1e-9))]
     if candidates.empty:
         smallest = curve.loc[curve["kc"] > 0, "kc"].min()
-        raise TuneError(f"no swept k_c within the margin for {band_text}: k_c <= {margin:g} x {largest_safe:g} "
-                        f"= {limit:.3g}, smallest swept k_c > 0 is {smallest:g}; sweep finer k_c values")
+        raise TuneError(f"no swept {sym} within the margin for {band_text}: {sym} <= {margin:g} x {largest_safe:g} "
+                        f"= {limit:.3g}, smallest swept {sym} > 0 is {smallest:g}; sweep finer {sym} values")
     best = candidates.sort_values(["ratio", "kc"], kind="stable").iloc[0]
     where = R.describe(best, others) if others else "every condition"
     if not best["ratio"] < 1.0:
-        raise TuneError(f"no k_c shortens the decay across {band_text}: the best worst-case tau ratio within "
-                        f"the margin is {best['ratio']:.3g} (k_c = {best['kc']:g}, at {where}); "
-                        f"{_what_to_try(best, False)}")
+        raise TuneError(f"no {sym} shortens the decay across {band_text}: the best worst-case tau ratio within "
+                        f"the margin is {best['ratio']:.3g} ({sym} = {best['kc']:g}, at {where}); "
+                        f"{_what_to_try(best, False, name)}")
     return {
         "tuned": True, "value": float(best["kc"]),
-        "criterion": (f"smallest worst-case tau_on/tau_off over the band among swept k_c in "
+        "criterion": (f"smallest worst-case tau_on/tau_off over the band among swept {sym} in "
                       f"(0, margin x largest_safe_kc]; safe = helps or neutral (|ratio - 1| <= "
-                      f"{R.NEUTRAL_BAND:g}) with no diverged seed, for every k_c from 0 up"),
+                      f"{R.NEUTRAL_BAND:g}) with no diverged seed, for every {sym} from 0 up"),
         "margin": float(margin), "largest_safe_kc": float(largest_safe), "kc_limit": float(limit),
         "limited_by": bound["limited_by"],
         "worst_ratio": float(best["ratio"]), "worst_region": best["region"],

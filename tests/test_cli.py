@@ -229,6 +229,41 @@ def test_export_refuses_what_the_sweep_did_not_simulate(capsys, tmp_path):
     assert "OBS_EKF_R_MEAS,1\n" in text and "OBS_FADE_TH,0.3\n" in text
 
 
+def test_tune_and_export_a_scheduled_sweep(capsys, tmp_path):
+    """kc_mode 1 in every row: tune picks G* (g_target) with the k_c criteria, export writes it with
+    KC_MODE 1 for the applet; the fork has no schedule and refuses it, even with --force."""
+    from test_regions import KC, LENGTHS, MASSES, damping_metrics, table
+    fixed = {**TUNED_FIXED, "damper.kc_mode": 1.0, "damper.kc": 0.0}
+    axes = [grid.parse_axis("g_target=" + ",".join(repr(float(v)) for v in KC)),
+            grid.parse_axis("mass=" + ",".join(map(repr, MASSES))),
+            grid.parse_axis("length=" + ",".join(map(repr, LENGTHS)))]
+    spec = SP.make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
+    df = table({"g_target": tuple(KC), "mass": MASSES, "length": LENGTHS, "kc_mode": (1.0,)},
+               lambda row, seed: damping_metrics({**row, "kc": row["g_target"]}, seed), seeds=3)
+    sw = tmp_path / "sw"
+    (sw / SP.TABLE).mkdir(parents=True)
+    df.to_parquet(sw / SP.TABLE / "part-00000.parquet", index=False)
+    (sw / SP.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(df))))
+    code, out, err = main(capsys, "tune", sw, "--mass", "0.134:0.378")
+    assert code == 0, err
+    tuned = tomllib_load(sw / "tuned.toml")
+    g_star = tuned["values"]["g_target"]
+    assert "kc" not in tuned["values"] and f"g_target = {g_star:g}" in out and "G* is safe up to" in out
+    param = tmp_path / "x.param"
+    code, out, err = main(capsys, "export", "--from", sw / "tuned.toml", "--out", param)
+    assert code == 0, err
+    text = param.read_text()
+    assert "SWNG_KC_MODE,1\n" in text and f"SWNG_G_TGT,{E_format(g_star)}\n" in text and "SWNG_KC,0\n" in text
+    code, out, err = main(capsys, "export", "--from", sw / "tuned.toml", "--out", tmp_path / "f.param",
+                          "--target", "obs-fork", "--force")
+    assert code == 2 and "the fork has no gain schedule" in err and len(err.strip().splitlines()) == 1, err
+
+
+def E_format(value):
+    from swingjax import export as E
+    return E.format_value(value)
+
+
 def tomllib_load(path):
     import tomllib
     return tomllib.loads(Path(path).read_text())

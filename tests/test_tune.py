@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from swingjax import tune as T
-from test_regions import (CONV_LENGTHS, KC, LENGTHS, convergence_table, damping_table, known_error_pct,
+from test_regions import (CONV_LENGTHS, KC, LENGTHS, convergence_table, damping_metrics, damping_table,
+                          known_error_pct,
                           known_largest_safe_kc, known_ratio, known_time, table)
 
 
@@ -178,3 +179,43 @@ def test_parse_band():
         T.parse_band("0.42-0.47", "--mass")
     with pytest.raises(T.TuneError, match="--length: band"):
         T.parse_band("1:nan", "--length")
+
+
+# ------------------------------------------------------------------------------------------
+# G* under the gain schedule (kc_mode 1)
+# ------------------------------------------------------------------------------------------
+
+def scheduled_table(kc=0.0, kc_mode=(1.0,)):
+    """The damping table with G* (g_target) in k_c's place, every row scheduled: the known ratios
+    of test_regions as functions of G*."""
+    def metrics(row, seed):
+        return damping_metrics({**row, "kc": row["g_target"]}, seed)
+    return table({"g_target": tuple(KC), "mass": (0.134, 0.378, 0.421, 0.471), "length": LENGTHS,
+                  "kc_mode": kc_mode, "kc": (kc,)}, metrics, seeds=3)
+
+
+def test_scheduled_sweep_tunes_g_target_with_the_kc_criteria(damping):
+    band = (0.40, 0.45)
+    result = T.tune(scheduled_table(), mass_band=band)
+    same = T.tune(damping, mass_band=band)       # the same figures with k_c in G*'s place
+    assert result["values"] == {"g_target": same["values"]["kc"]}
+    g_star = result["g_target"]
+    assert g_star["largest_safe_kc"] == same["kc"]["largest_safe_kc"] and g_star["tuned"]
+    assert g_star["worst_ratio"] == pytest.approx(same["kc"]["worst_ratio"])
+    assert "G*" in g_star["criterion"]
+    assert result["kc"]["tuned"] is False and "G* is tuned instead" in result["kc"]["reason"]
+    assert "g_target" in result["source"]["swept"] and "kc" not in result["source"]["swept"]
+    # what export reads back: the sweep name g_target maps to the applet's SWNG_G_TGT
+    from swingjax import export as E
+    back = tomllib.loads(T.to_toml(result))
+    assert E.tuned_values(back["values"], "tuned.toml") == {"damper.g_target": result["values"]["g_target"]}
+
+
+def test_scheduled_sweep_refusals():
+    with pytest.raises(T.TuneError, match=r"passive only with the fallback k_c and kc_min at 0; the sweep ran "
+                                          r"k_c = 0.128, kc_min = 0: sweep again with --set kc=0"):
+        T.tune(scheduled_table(kc=0.128))
+    with pytest.raises(T.TuneError, match=r"kc_min = 0.02"):
+        T.tune(scheduled_table(), kc_min=0.02)
+    with pytest.raises(T.TuneError, match="mixes kc_mode 0 and 1"):
+        T.tune(scheduled_table(kc_mode=(0.0, 1.0)))
