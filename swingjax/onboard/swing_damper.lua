@@ -920,8 +920,11 @@ end
 -- (age_s <= MEST_STALE), at least MEST_THR and the tilt below MEST_TILT; an unused one discards
 -- the period being summed. A period of 2 pi / omega whose mean vertical acceleration is within
 -- MEST_ACC updates the first-order filter (the first one sets it).
+local get_quaternion = function() return nil end   -- firmware without the binding: no attitude
+if ahrs.get_quaternion ~= nil then get_quaternion = function() return ahrs:get_quaternion() end end
+
 local function mass_step(s, cfg, dt_ms, age_s, thr, ax, ay, az, omega)
-    local q = ahrs:get_quaternion()
+    local q = get_quaternion()
     local valid = q ~= nil and ax ~= nil and thr ~= nil
     local mass, a_down = 0.0, 0.0
     if valid then
