@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from swingjax import flight, metrics, rollout
+from swingjax import flight, metrics, plant, rollout
 from swingjax import params as P
 
 DT = rollout.DT_CTRL
@@ -150,4 +150,39 @@ def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s
     return {
         "pivot_damping_1_s": e["pivot_damping_1_s"],
         "pivot_work_per_cycle": -2.0 * e["pivot_damping_1_s"] / freq,
+    }
+
+
+MASS_FOLLOW_TOL = 0.1  # the estimate follows once within 10 % of the payload's mass of the new mass
+
+
+def payload_figures(trace: dict, params: P.SimParams, duration_s: float) -> dict:
+    """How the mass estimate and the scheduled gain follow a payload dropped or picked up in
+    flight (scenario.payload_change; issue 18). `duration_s` is static.
+
+      mest_settle_s          from the change until mass_est_kg stays within MASS_FOLLOW_TOL of
+                             payload.mass_kg around the new true mass (NaN: no change, or never)
+      mest_final_kg          the estimate at the end of the run
+      kc_peak                the largest k_c in use over the run (kc_mode 0: kc itself)
+      max_corr_after_change_deg  the largest correction angle after the change (NaN: no change)
+    """
+    n = rollout.n_ticks(duration_s)
+    sc, m = params.scenario, params.payload.mass_kg
+    idx = jnp.arange(n)
+    mode = jnp.round(sc.payload_change)
+    change = mode > 0.5
+    k_change = jnp.round(sc.payload_change_s / DT).astype(jnp.int32)
+    after = change & (idx + 1 > k_change)  # samples recorded after the change's physics step
+    m_new = jnp.where(mode == 1.0, plant.PAYLOAD_NONE_KG, m)
+    est = trace["mass_est_kg"]
+    off = after & ~(jnp.abs(est - m_new) <= MASS_FOLLOW_TOL * m)
+    first = jnp.min(jnp.where(after, idx, n))
+    settle = jnp.maximum(jnp.max(jnp.where(off, idx, -1)) + 1, first)
+    settle_s = jnp.where(change & (settle < n), (settle + 1) * DT - sc.payload_change_s, jnp.nan)
+    corr = jnp.max(jnp.abs(trace["corr_rad"]), axis=-1)
+    return {
+        "mest_settle_s": settle_s,
+        "mest_final_kg": est[-1],
+        "kc_peak": jnp.max(trace["kc"]),
+        "max_corr_after_change_deg": jnp.where(change, jnp.rad2deg(jnp.max(jnp.where(after, corr, 0.0))), jnp.nan),
     }

@@ -74,6 +74,11 @@ SWEEPABLE: dict[str, Sweepable] = {
     # Gain schedule (issue 18): k_c held at G* m_Q / (m_L g) with m_L estimated from hover thrust.
     "kc_mode": Sweepable("damper.kc_mode", "enum", "0,1", doc="0 fixed k_c, 1 scheduled from the mass estimate"),
     "g_target": Sweepable("damper.g_target", "-", "0.2:0.5:4", doc="lean feedback G* the schedule holds"),
+    # A payload dropped or picked up in flight (issue 18), and when; a kick timed to follow it.
+    "payload_change": Sweepable("scenario.payload_change", "enum", "0,1,2", doc="0 none, 1 drop, 2 pick-up"),
+    "payload_change_s": Sweepable("scenario.payload_change_s", "s", "10:20:3", doc="time of the drop or pick-up"),
+    "kick_time": Sweepable("scenario.kick_time_s", "s", "1:11:3", doc="start of the kick on the payload"),
+    "mest_tau": Sweepable("damper.mest_tau_s", "s", "0,2,4", doc="mass estimate filter time constant"),
     # The other EKF noises: the fork's code defaults are ~1e-11, its authors flew ~1e-2.
     "q_d": Sweepable("observer.q_d", "N^2", "log:1e-11:1e-2:4", doc="EKF process noise of d"),
     "q_dd": Sweepable("observer.q_dd", "N^2/s^2", "log:1e-11:1e-2:4", doc="EKF process noise of d_dot"),

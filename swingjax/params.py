@@ -340,6 +340,13 @@ class Scenario:
     pump_max_s: float = field(60.0, "s", "let go after this long whatever the swing", lo=0.0, lo_open=True)
     pump_force_n: float = field(0.0, "N", "0 = the vehicle pumps; > 0 a force on the payload does", lo=0.0, hi=20.0)
     pump_force_after_s: float = field(0.0, "s", "the force takes over from the vehicle this far into the pump", lo=0.0)
+    # A payload dropped or picked up in flight (issue 18): 1 = payload.mass_kg is released at
+    # payload_change_s; 2 = the cable end hangs at no weight until then and takes payload.mass_kg
+    # there, swinging however the empty cable was (a hook that takes the load, not a lift-off
+    # from the ground). "No payload" is plant.PAYLOAD_NONE_KG; the payload's drag, kick and push
+    # act only while it hangs. The flight stack's hover throttle is the one before the change.
+    payload_change: float = field(0.0, "enum", "issue 18: 0 none, 1 drop, 2 pick-up", lo=0.0, hi=2.0)
+    payload_change_s: float = field(15.0, "s", "-", lo=0.0)
 
 
 @pytree_dataclass

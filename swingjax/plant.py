@@ -11,7 +11,9 @@ Everything that a sweep changes (masses, inertias, cable length, hook offset, ro
 motor lag, yaw torque coefficient) is written into the `mjx.Model` with `tree_replace` from
 traced values, so vmapping over parameters batches just those fields and never recompiles.
 The payload is moved through its body's `body_pos` (a geom position would not change the
-dynamics after compilation). Contacts are off, so MJX skips the constraint solver.
+dynamics after compilation). A payload dropped or picked up in flight switches the payload
+body's mass inside the scan (`with_payload_mass`); "none" is a stand-in mass, not another
+topology. Contacts are off, so MJX skips the constraint solver.
 
 Frames: MuJoCo world NWU and body FLU (see frames.py).
 """
@@ -31,6 +33,9 @@ from swingjax import params as P
 TIMESTEP_S = 0.0025  # 400 Hz: ArduPilot Copter's main loop rate [AP]
 VEHICLE, CABLE, PAYLOAD = 1, 2, 3  # body ids, fixed by the MJCF below
 CABLE_MASS_KG = 1e-5  # stands in for "massless"; MuJoCo needs a mass on a jointed body
+# "No payload" (dropped, or not yet picked up): the cable end keeps the cable's stand-in mass, so
+# the topology (and the compile) stays; the pendulum then carries ~1e-4 N, nothing the vehicle feels.
+PAYLOAD_NONE_KG = CABLE_MASS_KG
 PAYLOAD_RADIUS_M = 0.02  # sets only the payload's (tiny) rotational inertia
 
 # ArduPilot quad-X motor order (AP_MotorsMatrix, MOTOR_FRAME_TYPE_X): angle from the nose
@@ -122,11 +127,9 @@ SENSOR_GYRO = slice(3, 6)
 def apply(model, airframe: P.Airframe, payload: P.Payload):
     """Write the per-rollout fields into an mjx.Model; all values may be traced arrays."""
     a, p = airframe, payload
-    ip = 0.4 * p.mass_kg * PAYLOAD_RADIUS_M ** 2
-    mass = model.body_mass.at[VEHICLE].set(a.mass_kg).at[PAYLOAD].set(p.mass_kg)
-    inertia = (model.body_inertia
-               .at[VEHICLE].set(jnp.stack([a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2]))
-               .at[PAYLOAD].set(jnp.stack([ip, ip, ip])))
+    mass = model.body_mass.at[VEHICLE].set(a.mass_kg)
+    inertia = model.body_inertia.at[VEHICLE].set(jnp.stack([a.ixx_kgm2, a.iyy_kgm2, a.izz_kgm2]))
+    model = with_payload_mass(model.tree_replace({"body_mass": mass, "body_inertia": inertia}), p.mass_kg)
     body_pos = (model.body_pos
                 .at[CABLE].set(jnp.stack([0.0, 0.0, -a.hook_below_cg_m]))
                 .at[PAYLOAD].set(jnp.stack([0.0, 0.0, -p.cable_length_m])))
@@ -135,13 +138,21 @@ def apply(model, airframe: P.Airframe, payload: P.Payload):
     dynprm = model.actuator_dynprm.at[:, 0].set(a.motor_tau_s)
     gear = _rotor_gear(a.rotor_torque_coef_m)
     return model.tree_replace({
-        "body_mass": mass,
-        "body_inertia": inertia,
         "body_pos": body_pos,
         "site_pos": site_pos,
         "actuator_dynprm": dynprm,
         "actuator_gear": gear,
     })
+
+
+def with_payload_mass(model, mass_kg, where=True):
+    """The model with the payload body's mass (and its sphere inertia) set to `mass_kg` where
+    `where` holds; both may be traced (a payload dropped or picked up in flight switches them
+    inside the scan). Selecting, not rewriting, leaves an unswitched model bit for bit."""
+    ip = 0.4 * mass_kg * PAYLOAD_RADIUS_M ** 2
+    mass = jnp.where(where, model.body_mass.at[PAYLOAD].set(mass_kg), model.body_mass)
+    inertia = jnp.where(where, model.body_inertia.at[PAYLOAD].set(jnp.stack([ip, ip, ip])), model.body_inertia)
+    return model.tree_replace({"body_mass": mass, "body_inertia": inertia})
 
 
 def classic_model(airframe: P.Airframe, payload: P.Payload) -> mujoco.MjModel:

@@ -234,6 +234,28 @@ def convergence(runs: list, path: Path) -> None:
     _save(fig, path)
 
 
+def mass_gain(runs: list, kc_max: float, path: Path) -> None:
+    """Mass estimate against the true payload mass, and the k_c in use: runs = [(label, trace)]."""
+    rows = (len(runs) + 1) // 2
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6.2 + 0.2 * rows), sharex=True)
+    for i, (label, tr) in enumerate(runs):
+        ax[0].plot(tr["t_s"], tr["mass_est_kg"], color=f"C{i}", lw=1, label=label)
+        ax[0].plot(tr["t_s"], tr["payload_kg"], color=f"C{i}", ls="--", lw=0.8)
+        ax[1].plot(tr["t_s"], tr["kc"], color=f"C{i}", lw=1)
+    ax[1].axhline(kc_max, color="k", ls=":", lw=1, label=f"kc_max = {kc_max:g}")
+    ax[0].set_ylabel("payload mass [kg] (dashed: true)")
+    ax[1].set_ylabel("k_c in use [rad/(m/s^2)]")
+    ax[1].set_xlabel("time [s]")
+    ax[1].legend(fontsize=8, loc="upper right")
+    for a in ax:
+        a.grid(alpha=0.3)
+    # The runs' legend below the axes: the traces fill every corner of both.
+    fig.legend(*ax[0].get_legend_handles_labels(), loc="lower center", ncol=2, fontsize=8)
+    fig.tight_layout(rect=(0, 0.02 + 0.03 * rows, 1, 1))
+    write_atomic(Path(path), lambda tmp: fig.savefig(tmp, dpi=110, format="png"))  # _save would re-lay it out
+    plt.close(fig)
+
+
 def paths_ne(runs: list, path: Path) -> None:
     """North-East trajectories of vehicle, payload and target: runs = [(label, trace)]."""
     fig, axes = plt.subplots(len(runs), 1, figsize=(7, 3.2 * len(runs)), squeeze=False)

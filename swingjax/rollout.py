@@ -54,9 +54,23 @@ def _point_velocity(d, body):
     return lin + jnp.cross(ang, d.xipos[body] - root_com)
 
 
+def _payload_change(step, params: P.SimParams):
+    """(changed, hangs) at physics step `step`: the scenario's payload change (drop or pick-up)
+    has happened; a payload hangs from the cable (else the no-payload stand-in does)."""
+    mode = jnp.round(params.scenario.payload_change)
+    k = jnp.round(params.scenario.payload_change_s * PHYSICS_HZ).astype(jnp.int32)
+    changed = (mode > 0.5) & (step >= k)
+    return changed, jnp.where(changed, mode != 1.0, mode != 2.0)
+
+
+def payload_kg(params: P.SimParams, hangs):
+    """The payload body's true mass [kg]: payload.mass_kg while it hangs, else the stand-in."""
+    return jnp.where(hangs, params.payload.mass_kg, plant.PAYLOAD_NONE_KG)
+
+
 def _external_forces(d, step, params: P.SimParams, pump_nwu):
     """Quadratic air drag on vehicle and payload, plus the scripted excitation on the payload
-    (the kick, and the pump's push when it pumps by force)."""
+    (the kick, and the pump's push when it pumps by force); none on a payload that is not there."""
     a, pl, sc = params.airframe, params.payload, params.scenario
     v_veh = _point_velocity(d, plant.VEHICLE)
     v_pay = _point_velocity(d, plant.PAYLOAD)
@@ -68,7 +82,9 @@ def _external_forces(d, step, params: P.SimParams, pump_nwu):
     # Heading from North towards East; world is NWU, so East is -y.
     kick = on * sc.kick_force_n * jnp.stack([jnp.cos(sc.kick_heading_rad), -jnp.sin(sc.kick_heading_rad), 0.0])
     xfrc = jnp.zeros((d.xfrc_applied.shape[0], 6))
-    xfrc = xfrc.at[plant.VEHICLE, :3].set(f_veh).at[plant.PAYLOAD, :3].set(f_pay + kick + pump_nwu)
+    hangs = _payload_change(step, params)[1]
+    xfrc = xfrc.at[plant.VEHICLE, :3].set(f_veh).at[plant.PAYLOAD, :3].set(
+        jnp.where(hangs, f_pay + kick + pump_nwu, 0.0))
     return xfrc
 
 
@@ -84,7 +100,8 @@ def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr
     fs, actuator, throttle = flight.step(fs, _measure(d, acc, gyr), command, params.flight, hover_thr, DT)
     thrust = flight.rotor_thrust_n(actuator, params.airframe, params.flight)
     d = d.replace(ctrl=thrust, xfrc_applied=_external_forces(d, step, params, pump_nwu))
-    d = plant.step(model, d)
+    changed, hangs = _payload_change(step, params)
+    d = plant.step(plant.with_payload_mass(model, payload_kg(params, hangs), changed), d)
     return (d, fs, imu, step + 1, key), (acc, throttle)
 
 
@@ -97,6 +114,12 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
     ticks = n_ticks(duration_s)
     model = plant.apply(plant.base_model(), params.airframe, params.payload)
     hover_thr = flight.hover_throttle(params.airframe, params.payload, params.flight)
+    # A payload to be picked up hangs at no weight from the start, and the flight stack's hover
+    # throttle is the one without it.
+    hangs0 = _payload_change(jnp.zeros((), jnp.int32), params)[1]
+    model = plant.with_payload_mass(model, plant.PAYLOAD_NONE_KG, ~hangs0)
+    empty = P.replace(params.payload, mass_kg=plant.PAYLOAD_NONE_KG)
+    hover_thr = jnp.where(hangs0, hover_thr, flight.hover_throttle(params.airframe, empty, params.flight))
     d0 = _initial_data(model, params, hover_thr)
     k_imu, k_run = jax.random.split(key)
     acc0 = frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL])
@@ -142,9 +165,10 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
+        out["kc"] = damper.gain(dmp, params.damper)
+        out["mass_est_kg"] = mest.m_est_kg
         if outputs == "trace":
-            out["kc"] = damper.gain(dmp, params.damper)
-            out["mass_est_kg"] = mest.m_est_kg
+            out["payload_kg"] = payload_kg(params, _payload_change(step - 1, params)[1])
             out["target_ned"] = target
             out["release_s"] = path.release_s
         return (d, fs, imu, obs, dmp, mest, path, step, key, acc, thr), out

@@ -76,7 +76,7 @@ def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None =
     if traces and st.report["representative"]:
         made += _trace_plots(st, out)
     elif st.report["representative"]:
-        made += [p for p in ("paths.png", "envelopes.png", "convergence.png") if (out / p).is_file()]
+        made += [p for p in ("mass_gain.png", "paths.png", "envelopes.png", "convergence.png") if (out / p).is_file()]
     cmd = command or "swingjax run " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     text = report.markdown(st, summary, checks, ref, cmd, made, len(df))
     write_atomic(out / "report.md", lambda tmp: Path(tmp).write_text(text))
@@ -84,13 +84,17 @@ def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None =
 
 
 def _trace_plots(st: S.Study, out: Path) -> list:
-    runs = []
+    runs, change = [], []
     for values in st.report["representative"]:
         p = condition_params(st, values)
         tr, figs = simulation.run_one(p, seed=0)
         runs.append((_label(values) + ", seed 0", tr, figs))
+        change.append(float(p.scenario.payload_change) > 0.5)
     on = float(P.with_values(P.SimParams(), dict(st.spec.fixed)).scenario.control_on_s)
     made = []
+    if any(change):  # a payload dropped or picked up: does the estimate follow, the gain stay down?
+        plots.mass_gain([(lab, tr) for lab, tr, _ in runs], float(p.damper.kc_max), out / "mass_gain.png")
+        made.append("mass_gain.png")
     if st.scenario == "zigzag":
         plots.paths_ne([(lab, tr) for lab, tr, _ in runs], out / "paths.png")
         made.append("paths.png")

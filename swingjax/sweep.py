@@ -104,6 +104,7 @@ def chunk_function(leaves: tuple, duration_s: float, window_s: float):
                                  outputs="metrics")
         figs = evaluate.figures(trace, params, duration_s, window_s)
         figs.update(evaluate.energy_figures(trace, params, duration_s, window_s))
+        figs.update(evaluate.payload_figures(trace, params, duration_s))
         return figs
 
     return jax.jit(jax.vmap(one, in_axes=(axes, 0)))
