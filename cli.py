@@ -823,7 +823,9 @@ def identify(
                                                "first log)"),
     payload_kg: Optional[float] = typer.Option(None, help="mass of the payload in the payload-on logs [kg] "
                                                "(default: the base profile's)"),
-    fit: str = typer.Option("thrust,shaping,rate,noise", help="what to fit, comma separated: thrust, shaping, rate, noise"),
+    fit: str = typer.Option("thrust,shaping,rate,noise", help="what to fit, comma separated: thrust, shaping, "
+                            "rate, noise, swing (hook and inertia from the attitude tracking of swinging logs "
+                            "with the damper off)"),
     mocap: list[Path] = typer.Option([], "--mocap", help="MoCap records (or folders of them): fit roll/pitch "
                                      "inertia [kg m^2] and motor lag [s] to their 1.0 m swing episodes"),
     name: Optional[str] = typer.Option(None, help="profile name (default the --out file's stem)"),

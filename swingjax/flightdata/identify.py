@@ -22,6 +22,9 @@ Parts (each a function; `identify` runs those asked for on top of a base profile
     their PARM: candidate inertias x motor lags are simulated in one batch with each flown gain
     set, and the profile keeps the base values if they fly them all, else moves to the stable
     candidate nearest the base. The bounds are printed; a value inside them is not a fit.
+  * swing (`swing_fit`): the hook below the CG and the roll/pitch inertia from how the attitude
+    follows its target while a pumped swing pulls (the swinging logs, each flown as logged); the
+    logs' free decays are reported beside it as a check.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ RATE_WINDOW_S = 8.0          # judged over its last this many seconds
 TILT_WOBBLE_MAX_DEG = 4.0
 INERTIA_FACTORS = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4)
 MOTOR_TAU_S = (0.02, 0.04, 0.06)
-PARTS = ("thrust", "shaping", "noise", "rate")
+PARTS = ("thrust", "shaping", "noise", "rate", "swing")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -546,6 +549,31 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
                      f"{' '.join(f'{v:.2f}' for v in raw)} m/s^2 RMS; the logs' VIBE (raw, above ~5 Hz) "
                      f"{' '.join(f'{v:.2f}' for v in vibe)}: where they differ, the logged broadband comes from "
                      f"below the rotor frequency, which the tones stand in for")
+
+    if "swing" in parts:
+        from swingjax.flightdata import swing_fit
+        sw = swing_fit.fit_swing(log_paths, settings, payload_kg, say)
+        results["swing"] = sw
+        c, d = sw["candidates"][sw["choice"]], sw["distances"][sw["choice"]]
+        names = [f for f, _, _ in swing_fit.TARGETS + swing_fit.CHECKS]
+        note = (f"fit: attitude tracking (ATT.DesPitch -> Pitch, 0.3-1.5 Hz) of the swinging logs "
+                f"{', '.join(r['file'] for r in sw['rows'])} under their own gains; best of {len(sw['candidates'])} "
+                f"hook x inertia candidates, distance in units of the targets: "
+                + ", ".join(f"{n} {v:.2f}" for n, v in zip(names, d)) + " (tau, freq: checks, not fitted)")
+        for k, v in c.items():
+            leaves[k] = (v, "fit", note)
+        settings.update(c)
+        lines.append(f"swing: {len(sw['candidates'])} candidates x {len(sw['rows'])} logs; the logs: "
+                     + "; ".join(f"{r['file']} pitch {r['pitch_gain']:.2f} at {r['pitch_phase_deg']:+.0f} deg, "
+                                 f"tau {r['tau_s']:.2f} s at {r['freq_hz']:.3f} Hz" for r in sw["rows"]))
+        order = np.argsort(np.sqrt(np.mean(np.square(sw["distances"][:, :len(swing_fit.TARGETS)]), axis=1)))
+        for i in order[:8]:
+            cc = sw["candidates"][i]
+            sims = sw["sims"][i]
+            lines.append(f" {'*' if i == sw['choice'] else ' '} hook {cc['airframe.hook_below_cg_m']:g} m, Ixx "
+                         f"{cc['airframe.ixx_kgm2']:.4f} kg m^2: " + ", ".join(f"{n} {v:.2f}" for n, v in
+                                                                              zip(names, sw["distances"][i]))
+                         + "; tau per log " + " ".join(f"{o.get('tau_s', float('nan')):.2f}" for o in sims) + " s")
 
     if mocap_paths:
         mc = fit_mocap([Path(p) for p in mocap_paths], settings, payload_kg, say)

@@ -252,3 +252,49 @@ def log_figures(log) -> dict:
         out[f"{axis}_tracking"] = attitude_tracking(att["t_s"], np.radians(att[des]), np.radians(att[act]),
                                                     windows=segments)
     return out
+
+
+# A swing the pilot pumped and let go: the horizontal specific force is the cable's pull over the
+# vehicle's mass (the thrust acts along body z), so its swing-band envelope is the swing's amplitude.
+DECAY_BAND_HZ = (0.3, 1.5)
+DECAY_MIN_M_S2 = 0.8          # envelope peak that counts as a pumped swing (~25 deg of 0.378 kg under 1.4 kg)
+DECAY_WINDOW_S = 20.0
+DECAY_REPUMP_RATIO = 0.6      # the window's second half stays below this share of its start: not pumped again
+DECAY_MIN_R2 = 0.8
+
+
+def swing_decays(t_s, accel, fs_hz: float | None = None, start_s: float | None = None) -> list[dict]:
+    """Free decays of the swing in one horizontal accelerometer axis (t_s (n,), accel (n,) as logged).
+
+    The series is interpolated onto a uniform grid (the median interval, or fs_hz), band-passed
+    (DECAY_BAND_HZ, zero phase) and its Hilbert envelope searched for peaks above DECAY_MIN_M_S2
+    (after start_s); from each peak a DECAY_WINDOW_S window that is not pumped again gets
+    `metrics.decay_fit` (the paper's tau), the FFT frequency and the starting envelope. Fits with
+    r^2 below DECAY_MIN_R2 are dropped.
+    """
+    from swingjax import metrics
+    t = np.asarray(t_s, float)
+    a = np.asarray(accel, float)
+    fs = float(fs_hz) if fs_hz else 1.0 / float(np.median(np.diff(t)))
+    tu = np.arange(t[0], t[-1], 1.0 / fs)
+    n = int(round(DECAY_WINDOW_S * fs))
+    if tu.size < 2 * n:
+        return []
+    y = np.interp(tu, t, a)
+    b, c = signal.butter(2, [DECAY_BAND_HZ[0] / (0.5 * fs), DECAY_BAND_HZ[1] / (0.5 * fs)], "band")
+    bp = signal.filtfilt(b, c, y - np.mean(y))
+    env = np.abs(signal.hilbert(bp))
+    half = int(round(2.0 * fs))                 # a peak is the largest within +-2 s
+    out, i = [], 0 if start_s is None else int(np.searchsorted(tu, start_s))
+    while i < tu.size - n:
+        if env[i] > DECAY_MIN_M_S2 and env[i] == env[max(0, i - half):i + half].max() \
+                and env[i + n // 2:i + n].max() < DECAY_REPUMP_RATIO * env[i]:
+            fit = metrics.decay_fit(bp[i:i + n], 1.0 / fs, 0, n)
+            tau, r2 = float(np.asarray(fit["tau_s"])), float(np.asarray(fit["r2"]))
+            if r2 >= DECAY_MIN_R2:
+                out.append({"start_s": float(tu[i]), "amplitude_m_s2": float(env[i]), "tau_s": tau, "r2": r2,
+                            "freq_hz": float(np.asarray(metrics.fft_peak_hz(bp[i:i + n], 1.0 / fs)))})
+            i += n
+            continue
+        i += 1
+    return out

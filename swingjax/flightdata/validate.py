@@ -104,9 +104,13 @@ def _drel_x(t, vehicle, payload, release_s, window_s, before_s=5.0):
 
 
 def episode_config(row: dict, settings: dict, mass_kg: float) -> P.SimParams:
+    """The episode as flown; the cable is the marker distance less the airframe's own hook below
+    the CG (the vehicle's markers sit about its CG), so the CG-to-payload length is the flight's."""
     where = f"{row['file']} episode at {row['release_s']:.1f} s"
+    hook = float(_with(settings, {}, where).airframe.hook_below_cg_m)
+    cable = float(row["marker_distance_m"]) - hook if "marker_distance_m" in row else float(row["cable_length_m"])
     return _with(settings, {
-        "payload.cable_length_m": float(row["cable_length_m"]), "payload.mass_kg": mass_kg,
+        "payload.cable_length_m": cable, "payload.mass_kg": mass_kg,
         "scenario.path": 2.0, "scenario.kick_force_n": 0.0, "scenario.duration_s": DURATION_S,
         "scenario.pump_start_s": PUMP_START_S, "scenario.pump_max_s": PUMP_MAX_S,
         "scenario.pump_force_n": PUMP_FORCE_N, "scenario.pump_force_after_s": PUMP_VEHICLE_S,

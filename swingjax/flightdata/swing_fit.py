@@ -1,0 +1,128 @@
+"""The vehicle under a swinging payload, from DataFlash logs whose gains are known (identify part "swing").
+
+The logs' swinging hovers (the s1_* logs: the pilot pumps the swing in Loiter, lets go, the older
+observer's correction off) show two things the hovers without a swing cannot:
+  * how the attitude follows its shaped target while the cable pulls (ATT.DesPitch -> Pitch in
+    0.3-1.5 Hz, `logfigures.attitude_tracking`): the cable's torque about the CG (hook below the
+    CG) against the attitude loop's stiffness (inertia, rotor authority);
+  * the free decay of the swing under those gains (`logfigures.swing_decays` on the logged
+    accelerometer): the pivot's damping, i.e. the whole loop's phase at the swing.
+Each log is flown as it was: its own PARM, the cable from the decay's frequency
+(g / (2 pi f)^2, hook to payload after the CG-to-hook part), the swing released at the amplitude
+its accelerometer shows (sin theta = m_Q a / (m_L g)), and its figures are taken from the
+simulated accelerometer and attitude sampled as the log samples them. Candidates hook x inertia
+run in one batch; the one nearest the logs' tracking, in units of each figure's target, is
+picked, and the decays are reported beside it.
+The candidates' motor lag stays the base's; roll flies the pitch gains (the model has one set).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from swingjax import params as P
+from swingjax.flightdata import FlightDataError, dataflash, logfigures
+
+HOOK_BELOW_CG_M = (0.0, 0.01, 0.02, 0.035, 0.05)
+INERTIA_KGM2 = (0.0045, 0.0063, 0.0089, 0.0126)
+# Fit: the attitude tracking, 10 % in gain and 10 deg in phase (about its spread over the logs);
+# two figures for the two unknowns. The decay and its frequency are checks, not fitted: the cable
+# of these logs is known only through the frequency, and the MoCap episodes validate the rest.
+TARGETS = (("pitch_gain", "ratio", 0.1), ("pitch_phase_deg", "diff", 10.0))
+CHECKS = (("tau_s", "ratio", 0.3), ("freq_hz", "ratio", 0.03))
+WINDOW_S = logfigures.DECAY_WINDOW_S
+
+
+def real_swings(paths, progress=None) -> list[dict]:
+    """Swinging logs with a free decay and the damper off: gains, decays and attitude tracking."""
+    from swingjax.flightdata import validate
+    say = progress or (lambda s: None)
+    rows = []
+    for row in validate.real_logs([Path(p) for p in paths]):
+        path = next(Path(p) for p in paths if Path(p).name == row["file"])
+        if not row["swinging"]:
+            continue
+        log = dataflash.read_dataflash(path, types=("PARM", "IMU"))
+        if float(log.params.get("OBS_CORR_GAIN", 0.0)) != 0.0:
+            say(f"swing: {row['file']}: OBS_CORR_GAIN {log.params['OBS_CORR_GAIN']:g}, the older damper may act; left out")
+            continue
+        imu = log.imu(0)
+        decays = [d for ax in ("AccX", "AccY")
+                  for d in logfigures.swing_decays(imu["t_s"].to_numpy(), imu[ax].to_numpy())]
+        if not decays:
+            say(f"swing: {row['file']}: no free decay of a pumped swing; left out")
+            continue
+        settings, _ = dataflash.sim_settings(log.params, where=str(path))
+        rows.append({"file": row["file"], "settings": settings, "imu_hz": row["imu_hz"],
+                     "tau_s": float(np.median([d["tau_s"] for d in decays])),
+                     "freq_hz": float(np.median([d["freq_hz"] for d in decays])),
+                     "amplitude_m_s2": float(np.median([d["amplitude_m_s2"] for d in decays])),
+                     "decays": len(decays), "pitch_gain": row.get("pitch_gain", np.nan),
+                     "pitch_phase_deg": row.get("pitch_phase_deg", np.nan)})
+    if not rows:
+        raise FlightDataError(f"{paths[0]}: swing: no log with a free decay of a pumped swing and the damper off; "
+                              f"this part needs such logs (the s1_* logs of ../shared/flightdata)")
+    return rows
+
+
+def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> P.SimParams:
+    """One swinging log as flown, on the candidate airframe."""
+    from swingjax.flightdata import validate
+    settings = {**base, **row["settings"], **candidate}
+    p = P.with_values(P.SimParams(), settings, where=row["file"])
+    g = 9.80665
+    length = g / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
+    m_q = float(p.airframe.mass_kg)
+    theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * g)))
+    ep = {"file": row["file"], "release_s": 0.0, "marker_distance_m": length,
+          "amplitude0_x_m": length * math.sin(theta), "window_s": WINDOW_S}
+    return validate.episode_config(ep, settings, mass_kg)
+
+
+def simulated_swing(trace: dict, imu_hz: float) -> dict:
+    """The log's figures on a simulated flight: the first free decay after the release, the tracking."""
+    from swingjax.flightdata import validate
+    release = float(trace["release_s"][-1])
+    if not (np.isfinite(trace["vehicle_ned"]).all() and np.nanmax(trace["tilt_rad"]) < math.radians(60.0)) \
+            or not np.isfinite(release):
+        return {"note": "diverged" if np.isfinite(release) else "not released"}
+    t = trace["t_s"]
+    k = slice(3, None, max(1, int(round(100.0 / imu_hz))))
+    decays = logfigures.swing_decays(t[k], trace["accel_frd"][k, 0], start_s=release - 1.0)
+    out = {f"pitch_{k2}": v for k2, v in
+           ((k.removeprefix("sim_pitch_"), v) for k, v in validate.simulated_tracking(trace, release, WINDOW_S).items())}
+    if decays:
+        out.update(tau_s=decays[0]["tau_s"], freq_hz=decays[0]["freq_hz"])
+    else:   # no free decay: the swing was kept up or grew
+        out.update(tau_s=float("inf"), freq_hz=float("nan"))
+    return out
+
+
+def candidates() -> list[dict]:
+    return [{"airframe.hook_below_cg_m": h, "airframe.ixx_kgm2": i, "airframe.iyy_kgm2": i}
+            for h in HOOK_BELOW_CG_M for i in INERTIA_KGM2]
+
+
+def fit_swing(paths, settings: dict, mass_kg: float, progress=None) -> dict:
+    """Every candidate x every swinging log in one batch; the candidate nearest the logs."""
+    from swingjax.flightdata import identify, simulate, validate
+    say = progress or (lambda s: None)
+    rows = real_swings(paths, say)
+    cands = candidates()
+    configs = [flight_config(r, settings, c, mass_kg) for c in cands for r in rows]
+    say(f"swing: {len(cands)} candidates x {len(rows)} logs = {len(configs)} rollouts of {validate.DURATION_S:g} s "
+        f"in one batch ...")
+    traces = simulate.run(configs, validate.DURATION_S)
+    sims, dist = [], []
+    for c in range(len(cands)):
+        outs = [simulated_swing(tr, r["imu_hz"]) for tr, r in zip(traces[c * len(rows):(c + 1) * len(rows)], rows)]
+        sims.append(outs)
+        per_log = np.array([[identify.figure_distance(r[f], o.get(f, float("nan")), how, tol)
+                             for f, how, tol in TARGETS + CHECKS] for r, o in zip(rows, outs)])
+        dist.append(np.median(per_log, axis=0))
+    dist = np.array(dist)          # (candidates, TARGETS + CHECKS): medians over the logs
+    choice = identify.pick_candidate(dist[:, :len(TARGETS)])
+    return dict(candidates=cands, rows=rows, sims=sims, distances=dist, choice=choice)
