@@ -36,12 +36,15 @@ CHECKS = (("tau_s", "ratio", 0.3), ("freq_hz", "ratio", 0.03))
 WINDOW_S = logfigures.DECAY_WINDOW_S
 
 
-def real_swings(paths, progress=None) -> list[dict]:
-    """Swinging logs with a free decay and the damper off: gains, decays and attitude tracking."""
+def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> list[dict]:
+    """Swinging logs with a free decay and the damper off: gains, decays and attitude tracking.
+
+    `log_rows`: `validate.real_logs` of these paths, if already read; `refuse`: no such log is an
+    error (the fit needs them) rather than an empty list (validate reports what there is)."""
     from swingjax.flightdata import validate
     say = progress or (lambda s: None)
     rows = []
-    for row in validate.real_logs([Path(p) for p in paths]):
+    for row in (log_rows if log_rows is not None else validate.real_logs([Path(p) for p in paths])):
         path = next(Path(p) for p in paths if Path(p).name == row["file"])
         if not row["swinging"]:
             continue
@@ -62,7 +65,7 @@ def real_swings(paths, progress=None) -> list[dict]:
                      "amplitude_m_s2": float(np.median([d["amplitude_m_s2"] for d in decays])),
                      "decays": len(decays), "pitch_gain": row.get("pitch_gain", np.nan),
                      "pitch_phase_deg": row.get("pitch_phase_deg", np.nan)})
-    if not rows:
+    if not rows and refuse:
         raise FlightDataError(f"{paths[0]}: swing: no log with a free decay of a pumped swing and the damper off; "
                               f"this part needs such logs (the s1_* logs of ../shared/flightdata)")
     return rows

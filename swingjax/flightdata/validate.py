@@ -52,7 +52,7 @@ EPISODE_FIGURES = (("freq_x_hz", "ratio"), ("freq_z_hz", "ratio"), ("amplitude0_
 LOG_FIGURES = (("hover_throttle", "ratio"), ("band_rms_x", "ratio"), ("band_rms_y", "ratio"),
                ("band_rms_z", "ratio"), ("broadband_rms_x", "ratio"), ("broadband_rms_y", "ratio"),
                ("broadband_rms_z", "ratio"), ("pitch_gain", "ratio"), ("pitch_phase_deg", "diff"),
-               ("pitch_coherence", "ratio"))
+               ("pitch_coherence", "ratio"), ("swing_tau_s", "ratio"), ("swing_freq_hz", "ratio"))
 
 
 def gain_sets(params_log: Path | None, airframe: dict | None = None) -> tuple[dict, list[str]]:
@@ -233,14 +233,23 @@ def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None 
     for name, settings in sets.items():
         jobs += [("episode", name, r, episode_config(r, settings, mass_kg)) for r in ep_rows]
         jobs += [("hover", name, r, hover_config(r, settings)) for r in log_rows if r["hover_s"] > 0]
+    # Swinging logs with a free decay fly their own PARM on the plant: one rollout each, shown
+    # under every gain set (the log's gains replace the set's).
+    from swingjax.flightdata import swing_fit
+    swings = swing_fit.real_swings(log_paths, say, log_rows=log_rows, refuse=False) if log_rows else []
+    plant = next(iter(sets.values()))
+    jobs += [("swing", None, r, swing_fit.flight_config(r, plant, {}, mass_kg)) for r in swings]
     say(f"simulating {len(jobs)} rollouts of {DURATION_S:g} s in one batch "
         f"({len(sets)} gain set(s); the first run compiles, ~30-60 s on CPU) ...")
     traces = simulate.run([j[3] for j in jobs], DURATION_S) if jobs else []
 
     episodes_out, logs_out = [], []
     tracking = {name: [] for name in sets}
+    swung = {}
     for (kind, name, real, _), tr in zip(jobs, traces):
-        if kind == "episode":
+        if kind == "swing":
+            swung[real["file"]] = (real, swing_fit.simulated_swing(tr, real["imu_hz"]))
+        elif kind == "episode":
             sim = simulated_episode(tr, real)
             if not sim.get("sim_note"):
                 tracking[name].append(simulated_tracking(tr, sim["sim_release_s"], real["window_s"]))
@@ -255,6 +264,14 @@ def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None 
         if row["swinging"]:   # the simulated hover does not swing: no noise figure to set beside it
             for key in [k for k in row if k.startswith(("sim_band_rms", "sim_broadband_rms"))]:
                 row[key] = np.nan
+        if row["file"] in swung:   # flown as logged: its own gains, cable and release, like with like
+            real, sim = swung[row["file"]]
+            row.update(swing_tau_s=real["tau_s"], swing_freq_hz=real["freq_hz"],
+                       sim_swing_tau_s=sim.get("tau_s", np.nan), sim_swing_freq_hz=sim.get("freq_hz", np.nan),
+                       sim_pitch_gain=sim.get("pitch_gain", np.nan),
+                       sim_pitch_phase_deg=sim.get("pitch_phase_deg", np.nan),
+                       sim_pitch_coherence=sim.get("pitch_coherence", np.nan),
+                       sim_pitch_rms_error_deg=sim.get("pitch_rms_error_deg", np.nan))
     ep = pd.DataFrame(episodes_out)
     lg = pd.DataFrame(logs_out)
     return {"episodes": ep, "logs": lg, "files": files, "param_notes": param_notes,

@@ -23,7 +23,8 @@ FILES = ("report.md", "summary.csv", "episodes.csv", "logs.csv", "overlay.png", 
 
 _UNITS = {"freq_x_hz": "Hz", "freq_z_hz": "Hz", "amplitude0_x_deg": "deg", "tau_s": "s", "tau_mag_s": "s",
           "pivot_ratio_x": "-", "pivot_phase_x_deg": "deg", "pivot_share": "-", "residual_rms_m": "m",
-          "hover_throttle": "-", "pitch_gain": "-", "pitch_phase_deg": "deg", "pitch_coherence": "-"}
+          "hover_throttle": "-", "pitch_gain": "-", "pitch_phase_deg": "deg", "pitch_coherence": "-",
+          "swing_tau_s": "s", "swing_freq_hz": "Hz"}
 
 
 def _num(v, fmt="{:.3g}"):
@@ -158,7 +159,12 @@ def render(result: dict, command: str, wall_s: float) -> str:
         f"state (on: hover throttle >= {validate.PAYLOAD_ON_RATIO:g} x the lightest hover at the same expo; "
         f"off: a {validate.PAYLOAD_OFF_KG * 1000:g} g mass). The accelerometer is sampled at "
         f"{validate.IMU_LOG_HZ:g} Hz and the attitude at {validate.ATT_LOG_HZ:g} Hz, as the logs sample them; "
-        "attitude tracking of the payload-on logs is compared with the simulated swinging episodes.",
+        "attitude tracking of the payload-on logs is compared with the simulated swinging episodes. "
+        "A swinging log with a free decay and the older damper off (`swing_fit.real_swings`) is flown as "
+        "logged instead: its own PARM on the airframe, the cable from its swing frequency, released at the "
+        "amplitude its accelerometer shows; its tracking and `swing_tau_s` / `swing_freq_hz` (the decay of "
+        "the accelerometer's swing band, `logfigures.swing_decays`) come from that rollout, the same under "
+        "every gain set.",
         "- Gain sets: " + "; ".join(
             f"`{n}` " + ("(ArduPilot's defaults, the model every study uses)" if n == "default" else
                          "(the profile's own flown gains)" if n == "profile" else
