@@ -436,6 +436,19 @@ def mark(ok, detail: str) -> str:
     return f"**{NOT_SIGNIFICANT}**" if detail.startswith(NOT_SIGNIFICANT) else "**does not appear**"
 
 
+def findings_lines(st: S.Study) -> list[str]:
+    """The study file's findings; flagged when this run flew another airframe than they were written on."""
+    if not st.findings:
+        return []
+    if st.airframe != st.findings_airframe:
+        return ["## What the study file says", "",
+                f"(Written by a person after reading the committed run on "
+                f"{st.findings_airframe or 'the default airframe'}; this run flew `{st.airframe or 'the default'}`, "
+                "so it may not hold here: the tables below are this run's.)", "", st.findings.strip(), ""]
+    return ["## What this shows", "", "(Written by a person after reading the committed run; the "
+            "tables below are generated.)", "", st.findings.strip(), ""]
+
+
 def markdown(st: S.Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame | None,
              command: str, plots: list, n_rows: int) -> str:
     sp = st.spec
@@ -447,9 +460,7 @@ def markdown(st: S.Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame
              f"Made by: `{command}`", ""]
     if st.notes:
         lines += [st.notes.strip(), ""]
-    if st.findings:
-        lines += ["## What this shows", "", "(Written by a person after reading the committed run; the "
-                  "tables below are generated.)", "", st.findings.strip(), ""]
+    lines += findings_lines(st)
     lines += ["## This project's results (per condition, over seeds)", "",
               "Statistics leave out diverged rollouts (`diverged.n`), and those of tau also the rollouts "
               "whose swing did not decay (`tau_s.no_decay`); `M.n` is the number a metric M is over.", ""]

@@ -76,6 +76,7 @@ class Study:
     variants: tuple = ()          # ((name, {swept name: value}), ...)
     findings: str = ""            # what a person concluded from the committed run
     airframe: str = ""            # the airframe profile the rollouts start from ("" = today's model)
+    findings_airframe: str = ""   # the one the findings were written on (the file's own study.airframe)
 
     @property
     def group_names(self) -> list:
@@ -164,7 +165,7 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     checks = _checks(path, raw.get("check", []), names)
     return Study(path, name, st.get("title", name), st.get("paper", ""), scenario, spec,
                  reference, report, checks, st.get("notes", ""), variants, st.get("findings", ""),
-                 "" if af is None else str(af))
+                 "" if af is None else str(af), str(st.get("airframe", "")))
 
 
 def _with_airframe(path, name, fixed, swept, given) -> dict:

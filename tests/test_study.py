@@ -120,3 +120,13 @@ def test_checks_evaluate_known_tables():
     assert ok is True
     ok, _ = report.evaluate_check({"kind": "argmin_in", "metric": "tau_s", "x": "kc", "lo": 0.4, "hi": 0.6}, runs, names)
     assert ok is False
+
+
+def test_findings_written_on_another_airframe_are_flagged_as_such(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text(GOOD.replace('seeds = 2', 'seeds = 2\nfindings = "k_c 0.3 damps."'))
+    own = "\n".join(report.findings_lines(study.load(path)))
+    other = "\n".join(report.findings_lines(study.load(path, airframe="umemoto-pixhawk6c")))
+    assert "## What this shows" in own and "may not hold" not in own
+    assert "## What this shows" not in other and "this run flew `umemoto-pixhawk6c`" in other
+    assert "k_c 0.3 damps." in other
