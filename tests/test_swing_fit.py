@@ -64,3 +64,40 @@ def test_logs_without_a_free_swing_are_refused(tmp_path):
         W.att_records(t_ctl, 0 * t_ctl, 0 * t_ctl, 0 * t_ctl, 0 * t_ctl)))
     with pytest.raises(FlightDataError, match="no log with a free decay"):
         swing_fit.real_swings([log])
+
+
+def test_round_trip_recovers_the_hook_from_logs_the_simulator_writes(tmp_path, monkeypatch):
+    """Simulate a pumped swing with a known hook and a payload-off hover, log them as ArduCopter
+    does (IMU 25 Hz, ATT and CTUN 10 Hz, PARM), fit: the known hook wins among three."""
+    from swingjax import airframe
+    from swingjax.flightdata import dataflash, simulate, validate
+    base = airframe.settings("umemoto-pixhawk6c")
+    parm = {"MOT_THST_EXPO": 0.0, "PSC_POSXY_P": 1.0, "PSC_VELXY_P": 2.0, "PSC_VELXY_D": 0.5, "LOIT_ACC_MAX": 50.0}
+    settings, _ = dataflash.sim_settings(parm, where="test")
+    true = {"airframe.hook_below_cg_m": 0.02, "airframe.ixx_kgm2": 0.0063, "airframe.iyy_kgm2": 0.0063}
+    row = {"file": "swing.BIN", "settings": settings, "freq_hz": 0.54, "amplitude_m_s2": 1.5}
+    swing = swing_fit.flight_config(row, base, true, 0.378)
+    hover = validate.hover_config({"file": "hover.BIN", "payload_on": False, "thst_expo": 0.0, "spin_min": 0.02,
+                                   "spin_max": 0.95}, {**base, **settings, **true})
+    traces = simulate.run([swing, hover], validate.DURATION_S)
+    paths = []
+    for name, tr in zip(("swing.BIN", "hover.BIN"), traces):
+        t0 = 100.0
+        t = tr["t_s"]
+        imu, ctl = slice(3, None, 4), slice(9, None, 10)
+        alt = -tr["vehicle_ned"][ctl, 2]
+        deg = np.degrees
+        paths.append(W.write_log(tmp_path / name, W.formats(), W.by_time(
+            W.parm_records(parm, time_us=int(t0 * 1e6) - 100),
+            W.imu_records(t0 + t[imu], tr["accel_frd"][imu]),
+            W.ctun_records(t0 + t[ctl], tr["throttle"][ctl], alt, np.full_like(alt, 1.0)),
+            W.att_records(t0 + t[ctl], deg(tr["att_target_euler_rad"][ctl, 0]), deg(tr["euler_rad"][ctl, 0]),
+                          deg(tr["att_target_euler_rad"][ctl, 1]), deg(tr["euler_rad"][ctl, 1])))))
+    monkeypatch.setattr(swing_fit, "HOOK_BELOW_CG_M", (0.0, 0.02, 0.05))
+    monkeypatch.setattr(swing_fit, "INERTIA_KGM2", (0.0063,))
+    fit = swing_fit.fit_swing(paths, base, 0.378)
+    (real,) = fit["rows"]
+    assert real["file"] == "swing.BIN" and real["decays"] >= 1
+    assert fit["candidates"][fit["choice"]]["airframe.hook_below_cg_m"] == 0.02
+    d = fit["distances"][:, :len(swing_fit.TARGETS)]
+    assert np.sqrt(np.mean(d[fit["choice"]] ** 2)) < 0.5 * np.sort(np.sqrt(np.mean(d ** 2, axis=1)))[1]
