@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
@@ -375,6 +376,12 @@ def sweep(
                    f"constants: swingjax tune {out}")
 
 
+def same_spec(manifest: dict, spec_json: dict) -> bool:
+    """A run's manifest records this spec; compared as JSON, so a profile's NaN ("fit the curve") equals itself."""
+    return all(json.dumps(manifest.get(k), sort_keys=True) == json.dumps(v, sort_keys=True)
+               for k, v in spec_json.items())
+
+
 @app.command("run")
 def run_study(
     study_file: Path = typer.Argument(..., help="a study file, e.g. studies/gain_damping.toml"),
@@ -419,10 +426,12 @@ def run_study(
     try:
         if report_only:
             manifest = SW.read_manifest(dest)
-            if any(manifest.get(k) != v for k, v in st.spec.to_json().items()):
+            if not same_spec(manifest, st.spec.to_json()):
                 fail(f"--report-only: {dest} holds runs of a different spec than {study_file}")
+            flags = "".join(f" {k} {v}" for k, v in (("--airframe", airframe), ("--seeds", seeds),
+                                                      ("--out", out)) if v is not None)
             res = runner.write_report(st, SW.load_table(dest), dest, traces=False,
-                                      command=f"swingjax run {study_file} --force; this report rewritten "
+                                      command=f"swingjax run {study_file}{flags} --force; this report rewritten "
                                               f"from those runs with --report-only")
         else:
             res = runner.run(st, dest, force=force, resume=resume, traces=not no_traces)

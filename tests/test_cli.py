@@ -346,3 +346,12 @@ def current_umask():
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_report_only_matches_a_spec_whose_profile_has_nan():
+    """umemoto-pixhawk6c's thrust line is NaN ("fit the true curve"); its runs must match their own spec."""
+    spec = {"fixed": [["observer.k_scale_kg", float("nan")], ["airframe.ixx_kgm2", 0.0045]], "seeds": 8}
+    manifest = json.loads(json.dumps(spec))
+    assert cli.same_spec(manifest, spec)
+    assert not cli.same_spec({**manifest, "seeds": 2}, spec)
+    assert not cli.same_spec({**manifest, "fixed": [["observer.k_scale_kg", 1.0], ["airframe.ixx_kgm2", 0.0045]]}, spec)
