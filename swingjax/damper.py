@@ -79,11 +79,23 @@ def scheduled_kc_target(m_est_kg, payload_present, p: params.Damper, m_q, g):
     return jnp.clip(target, _f32(p.kc_min), _f32(p.kc_max))
 
 
-def schedule_step(state: DamperState, m_est_kg, payload_present, p: params.Damper, m_q, g, dt) -> DamperState:
-    """Move the scheduled k_c towards its target at most kc_rate per second; never above kc_max."""
+def schedule_step(state: DamperState, m_est_kg, payload_present, m_heavy_kg, heavy_present, settled,
+                  p: params.Damper, m_q, g, dt) -> DamperState:
+    """Move the scheduled k_c at most kc_rate per second; never above kc_max.
+
+    Falling is the lean-feedback loop's safe direction, rising its risky one (G grows with k_c),
+    so the rule is asymmetric. While the estimate is settled the gain goes to the estimate's
+    target. While it is not (after a drop or a pick-up the filter walks for several periods, and
+    after a drop through light masses, whose target is high) the gain may only fall: towards the
+    lower of the targets of the estimate and of the heavier of the estimate and the latest period
+    (mass_estimate.heavier: a new heavy payload lowers the gain one period after it is lifted,
+    before the filter follows), else it holds. The first step takes the estimate's target.
+    """
     target = scheduled_kc_target(m_est_kg, payload_present, p, m_q, g)
+    lower = jnp.minimum(target, scheduled_kc_target(m_heavy_kg, heavy_present, p, m_q, g))
+    goal = jnp.where(settled, target, jnp.minimum(state.kc, lower))
     max_step = _f32(p.kc_rate) * _f32(dt)
-    kc = jnp.where(jnp.isfinite(state.kc), state.kc + jnp.clip(target - state.kc, -max_step, max_step), target)
+    kc = jnp.where(jnp.isfinite(state.kc), state.kc + jnp.clip(goal - state.kc, -max_step, max_step), target)
     kc = jnp.clip(kc, _f32(p.kc_min), _f32(p.kc_max))
     return DamperState(fade_timer_s=state.fade_timer_s, fade_gain=state.fade_gain, kc=kc)
 

@@ -323,8 +323,9 @@ PARAMETERS: tuple[Exported, ...] = (
     Exported("damper.kc_mode", 41, "KC_MODE", "Swing gain mode",
              "0: the gain is KC. 1: the gain is scheduled to hold the lean feedback G = k_c m_L g / MASS "
              "at G_TGT, with the payload mass m_L estimated from the hover thrust (THR_SCALE, THR_OFS "
-             "must fit this vehicle), clipped to [KC_MIN, KC_MAX] and rate limited by KC_RATE; until a "
-             "payload is detected the gain is KC clipped the same way.",
+             "must fit this vehicle), clipped to [KC_MIN, KC_MAX] and rate limited by KC_RATE, rising only "
+             "once the estimate has settled (MEST_SETTLE); until a payload is detected the gain is KC "
+             "clipped the same way.",
              values=((0, "Fixed KC"), (1, "Scheduled from payload mass")),
              fork_fixed=0.0, fork_note=_NO_SCHEDULE),
     Exported("damper.g_target", 42, "G_TGT", "Swing lean feedback target",
@@ -359,6 +360,19 @@ PARAMETERS: tuple[Exported, ...] = (
              "throttle each call, so its age is how late the call is beyond the 10 ms schedule (the "
              "time without a throttle sample); a nil or non-finite throttle is never used.",
              user="Advanced", applet_units="s", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_settle_kg", 52, "MEST_BAND", "Payload mass settled band",
+             "A swing period agrees when its mass differs from the estimate before it by at most "
+             "MEST_BAND + MEST_BAND_R * that estimate. The scheduled gain may rise only after "
+             "MEST_SETTLE such periods in a row (it may always fall).", user="Advanced",
+             applet_units="kg", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_settle_rel", 53, "MEST_BAND_R", "Payload mass settled band, relative",
+             "The part of the settled band proportional to the estimate (see MEST_BAND).",
+             user="Advanced", fork_note=_NO_SCHEDULE),
+    Exported("damper.mest_settle_n", 54, "MEST_SETTLE", "Payload mass settled periods",
+             "Agreeing swing periods in a row after which the estimate is settled and the scheduled "
+             "gain may rise towards its target; until then it holds or falls (after a drop the "
+             "filtered estimate passes through light masses). 0: it may always rise.",
+             user="Advanced", fork_note=_NO_SCHEDULE),
 )
 BY_KEY = {row.key: row for row in PARAMETERS}
 # The fork's names that exist only in its gated version (research notes A.2 "gated-version extras").

@@ -79,6 +79,8 @@ SWEEPABLE: dict[str, Sweepable] = {
     "payload_change_s": Sweepable("scenario.payload_change_s", "s", "10:20:3", doc="time of the drop or pick-up"),
     "kick_time": Sweepable("scenario.kick_time_s", "s", "1:11:3", doc="start of the kick on the payload"),
     "mest_tau": Sweepable("damper.mest_tau_s", "s", "0,2,4", doc="mass estimate filter time constant"),
+    "mest_settle": Sweepable("damper.mest_settle_n", "periods", "0,2,4",
+                             doc="agreeing periods before the scheduled gain may rise (0: any time)"),
     # The other EKF noises: the fork's code defaults are ~1e-11, its authors flew ~1e-2.
     "q_d": Sweepable("observer.q_d", "N^2", "log:1e-11:1e-2:4", doc="EKF process noise of d"),
     "q_dd": Sweepable("observer.q_dd", "N^2/s^2", "log:1e-11:1e-2:4", doc="EKF process noise of d_dot"),

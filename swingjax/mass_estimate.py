@@ -16,6 +16,10 @@ weight; the IMU term removes the vehicle's own vertical acceleration to first or
     filter     m_est += a (m_period - m_est), a = T_p / (T_p + mest_tau_s); the first accepted
                period sets m_est directly
     present    m_est >= mest_lift_kg: a payload resting on the ground reads ~0 and is not lifted
+    settled    the last mest_settle_n accepted periods each agreed with the estimate before them
+               (|m_period - m_est| <= mest_settle_kg + mest_settle_rel m_est): the filter has
+               caught up with what the periods say (after a drop or pick-up it walks for several
+               periods). The first accepted period has nothing to agree with.
 
 Rejected samples and periods leave the estimate where it was (hold the last good value).
 """
@@ -42,11 +46,13 @@ class MassState:
     elapsed_s: jax.Array    # time summed in the current period
     m_est_kg: jax.Array     # filtered payload mass
     periods: jax.Array      # accepted periods so far
+    m_period_kg: jax.Array  # mean mass of the latest accepted period
+    agree: jax.Array        # accepted periods in a row that agreed with the estimate before them
 
 
 def init() -> MassState:
     z = jnp.zeros((), jnp.float32)
-    return MassState(sum_kg=z, sum_az_m_s2=z, n=z, elapsed_s=z, m_est_kg=z, periods=z)
+    return MassState(sum_kg=z, sum_az_m_s2=z, n=z, elapsed_s=z, m_est_kg=z, periods=z, m_period_kg=z, agree=z)
 
 
 def sample(throttle, accel_frd, quat, k_scale_kg, k_offset_kg, m_q_kg, g_m_s2):
@@ -85,15 +91,31 @@ def step(s: MassState, throttle, thr_age_s, accel_frd, quat, omega_rad_s, k_scal
     accept = done & (jnp.abs(sum_az / n_safe) <= _f32(p.mest_acc_max_m_s2))
     alpha = jnp.where(s.periods > 0.0, elapsed / (elapsed + _f32(p.mest_tau_s)), 1.0)
     m_est = jnp.where(accept, s.m_est_kg + alpha * (m_period - s.m_est_kg), s.m_est_kg)
+    band = _f32(p.mest_settle_kg) + _f32(p.mest_settle_rel) * jnp.abs(s.m_est_kg)
+    agrees = (s.periods > 0.0) & (jnp.abs(m_period - s.m_est_kg) <= band)
+    agree = jnp.where(accept, jnp.where(agrees, s.agree + 1.0, 0.0), s.agree)
     return MassState(
         sum_kg=jnp.where(done, 0.0, sum_kg), sum_az_m_s2=jnp.where(done, 0.0, sum_az),
         n=jnp.where(done, 0.0, n), elapsed_s=jnp.where(done, 0.0, elapsed),
-        m_est_kg=m_est, periods=s.periods + accept.astype(jnp.float32))
+        m_est_kg=m_est, periods=s.periods + accept.astype(jnp.float32),
+        m_period_kg=jnp.where(accept, m_period, s.m_period_kg), agree=agree)
 
 
 def present(s: MassState, p: P.Damper):
     """A payload is hanging from the vehicle (estimated, at least mest_lift_kg)."""
     return (s.periods > 0.0) & (s.m_est_kg >= _f32(p.mest_lift_kg))
+
+
+def settled(s: MassState, p: P.Damper):
+    """The estimate has caught up with the period masses (module docstring)."""
+    return s.agree >= _f32(p.mest_settle_n)
+
+
+def heavier(s: MassState, p: P.Damper):
+    """(mass, present) of the heavier of the estimate and the latest accepted period: the one
+    that asks for the lower gain, which the schedule may follow before the estimate settles."""
+    m = jnp.maximum(s.m_est_kg, s.m_period_kg)
+    return m, (s.periods > 0.0) & (m >= _f32(p.mest_lift_kg))
 
 
 def replay(throttle, thr_age_s, accel_frd, quat, omega_rad_s, k_scale_kg, k_offset_kg, m_q_kg, g_m_s2,

@@ -287,7 +287,8 @@ class Damper:
     # Gain schedule (issue 18, beyond the paper): hold the lean feedback G = k_c m_L g / m_Q at
     # g_target with m_L estimated from hover thrust (swingjax/mass_estimate.py). 0 = fixed k_c
     # (the paper, bit for bit); 1 = k_c = clip(g_target m_Q / (m_L g), kc_min, kc_max), rate
-    # limited; until a payload is detected the gain is clip(kc, kc_min, kc_max).
+    # limited, rising only once the estimate has settled; until a payload is detected the gain
+    # is clip(kc, kc_min, kc_max).
     kc_mode: float = field(0.0, "enum", "issue 18: 0 fixed, 1 scheduled", lo=0.0, hi=1.0)
     # studies/lean_feedback: damping best at G 0.26-0.42 (correction before input shaping); 0.34 its middle.
     g_target: float = field(0.34, "-", "studies/lean_feedback optimum G 0.26-0.42", lo=0.0, hi=2.0)
@@ -304,6 +305,15 @@ class Damper:
                                      hi=20.0)
     mest_lift_kg: float = field(0.05, "kg", "[est] below: no payload hanging (resting or none)", lo=0.0, hi=20.0)
     mest_stale_s: float = field(0.05, "s", "[est] five 100 Hz samples", lo=0.0, hi=10.0)
+    # Settled estimate (damper.schedule_step): an accepted period agrees when its mass is within
+    # mest_settle_kg + mest_settle_rel m_est of the estimate before it; after mest_settle_n such
+    # periods in a row the estimate is settled and the scheduled gain goes to its target; until then
+    # it may only fall (0: always settled).
+    mest_settle_kg: float = field(0.02, "kg", "[est] 4x the logs' payload-off spread between flights 0.005 kg",
+                                  lo=0.0, hi=20.0)
+    mest_settle_rel: float = field(0.1, "-", "[est] the 10 % the estimate's settling is measured in",
+                                   lo=0.0, hi=10.0)
+    mest_settle_n: float = field(2.0, "periods", "[est] two swing periods, ~3 s at L ~ 1 m", lo=0.0, hi=100.0)
 
 
 @pytree_dataclass

@@ -150,7 +150,9 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         omega = jnp.clip(jnp.mean(obs.x[..., observer.W]), params.observer.w_min_rad_s, params.observer.w_max_rad_s)
         mest = mass_estimate.step(mest, thr, 0.0, acc, q_ap, omega, k_scale, k_offset, params.observer.mass_kg,
                                   params.observer.g_m_s2, params.damper, DT_CTRL)
-        dmp = damper.schedule_step(dmp, mest.m_est_kg, mass_estimate.present(mest, params.damper), params.damper,
+        dmp = damper.schedule_step(dmp, mest.m_est_kg, mass_estimate.present(mest, params.damper),
+                                   *mass_estimate.heavier(mest, params.damper),
+                                   mass_estimate.settled(mest, params.damper), params.damper,
                                    params.observer.mass_kg, params.observer.g_m_s2, DT_CTRL)
         dmp, (dphi, dtheta) = damper.step(dmp, f_est, observer.amplitude(obs), enabled,
                                           params.damper, params.observer.mass_kg, DT_CTRL)

@@ -3,7 +3,8 @@
 The applet and its stand-in bindings are tests/test_applet.py's. The reference is that file's
 observer and damper scan with the rollout's schedule in it, in swingjax.rollout's order per step:
 observer.step (or predict), mass_estimate.step on the same IMU sample, throttle and attitude with
-omega = clip(mean of the two axes' omega), damper.schedule_step, damper.step with damper.gain.
+omega = clip(mean of the two axes' omega), damper.schedule_step (with mass_estimate.heavier and
+.settled), damper.step with damper.gain.
 
 Inputs the schedule adds: the attitude quaternion (ahrs:get_quaternion(); nil = no attitude, the
 reference gets NaN) and the throttle (motors:get_throttle(); nil or NaN, the reference gets NaN
@@ -13,11 +14,12 @@ throttle sample); the reference gets max(gap - 10 ms, 0) as mass_estimate's thr_
 rollout the age is 0, which is what the applet sees on schedule.
 
 Traces: a closed-loop rollout with kc_mode 1 (the reference also reproduces the rollout's own
-mass estimate and gain), and a synthetic 40 s trace on which every part acts: spool-up below
+mass estimate and gain), and a synthetic 70 s trace on which every part acts: spool-up below
 MEST_THR, a hovering 0.378 kg payload, NaN and nil throttle, a tilt beyond MEST_TILT and one
 within it, a climb, a payload picked up (0.6 kg), scheduler gaps beyond and within MEST_STALE,
 missing IMU samples and attitude, the payload dropped, a light payload for which the gain sits at
-KC_MAX.
+KC_MAX, a heavier one picked up (the gain falls from the period's mass, before the estimate
+follows) and part of it dropped (the gain holds until the estimate has settled, then rises).
 
 Tolerance (test_applet's reasoning, extended): the mass sample cancels the vehicle's weight in
 the thrust, so its rounding is that of ~(m_L + MASS); we allow TOL_UNITS u32 sqrt(N) (max m_est
@@ -108,7 +110,8 @@ def _reference(inputs, p: P.SimParams):
         omega = jnp.clip(jnp.mean(obs.x[..., observer.W]), po.w_min_rad_s, po.w_max_rad_s)
         mest = mass_estimate.step(mest, thr, age, acc, quat, omega, k_scale, k_offset, m_q, g, p.damper, dt)
         present = mass_estimate.present(mest, p.damper)
-        dmp = damper.schedule_step(dmp, mest.m_est_kg, present, p.damper, m_q, g, dt)
+        dmp = damper.schedule_step(dmp, mest.m_est_kg, present, *mass_estimate.heavier(mest, p.damper),
+                                   mass_estimate.settled(mest, p.damper), p.damper, m_q, g, dt)
         force = observer.force_estimate(obs, p.damper.pred_time_s)
         dmp, (dphi, dtheta) = damper.step(dmp, force, observer.amplitude(obs), enabled, p.damper, m_q, dt)
         acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, flight.GRAVITY_M_S2)
@@ -208,17 +211,18 @@ def closed_loop():
 
 
 def schedule_trace():
-    """50 s at 100 Hz on which every part of the schedule acts (module docstring). The payload's
+    """70 s at 100 Hz on which every part of the schedule acts (module docstring). The payload's
     mass m(t) sets the throttle through the thrust line; the swing is a 0.5 Hz horizontal force.
       0-2 s    throttle 0.1 (spool-up)        2-20 s  0.378 kg; 10 s NaN throttle, 11 s none
       12-14 s  25 deg roll (beyond MEST_TILT)  14-17 s 10 deg (within)   17-20 s climb at 1 m/s^2
       20-30 s  0.6 kg (picked up); 26 s the script runs 70 ms then 40 ms late; 27 s no IMU, 28 s
                no attitude
-      30-40 s  0.02 kg (dropped: below MEST_LIFT)   40-50 s 0.2 kg (its gain is above KC_MAX)"""
-    n, dt = 5000, 0.01
+      30-40 s  0.02 kg (dropped: below MEST_LIFT)   40-50 s 0.2 kg (its gain is above KC_MAX)
+      50-60.5 s 0.5 kg (picked up)                 60.5-70 s 0.35 kg (dropped to a lighter one)"""
+    n, dt = 7000, 0.01
     rng = np.random.default_rng(5)
     t = np.arange(n) * dt
-    m_l = np.select([t < 20.0, t < 30.0, t < 40.0], [0.378, 0.6, 0.02], 0.2)
+    m_l = np.select([t < 20.0, t < 30.0, t < 40.0, t < 50.0, t < 60.5], [0.378, 0.6, 0.02, 0.2, 0.5], 0.35)
     roll = np.where((t >= 12.0) & (t < 14.0), np.radians(25.0), 0.0)
     roll = np.where((t >= 14.0) & (t < 17.0), np.radians(10.0), roll)
     pitch = 0.05 * np.sin(2 * np.pi * 0.5 * t)
@@ -291,6 +295,13 @@ def test_parity_synthetic_trace(synth, reference):
     assert abs(m_est[at(29.9)] - 0.6) < 0.025                         # picked up: followed
     assert not ref["present"][at(39.9)]                               # dropped: no payload
     assert kc.max() <= np.float32(SYNTH["damper.kc_max"]) and kc[at(49.9)] == np.float32(SYNTH["damper.kc_max"])
+    p = P.with_values(P.SimParams(), SYNTH)
+    target = lambda m: float(p.damper.g_target * p.observer.mass_kg / (m * p.observer.g_m_s2))  # noqa: E731
+    # 0.5 kg picked up: the gain falls from the first period's mass, below the lagging estimate's target
+    assert m_est[at(53.0)] < 0.9 * 0.5 and kc[at(53.0)] < 0.95 * target(m_est[at(53.0)])
+    # part dropped (0.35 kg): the gain holds while the estimate walks down, then rises to its target
+    assert (kc[at(60.5):at(66.0)] == kc[at(60.5)]).all() and m_est[at(64.0)] > 0.38
+    assert kc[at(69.9)] == pytest.approx(target(m_est[at(69.9)]), rel=1e-4) and kc[at(69.9)] > kc[at(60.5)] + 0.03
     assert np.abs(np.diff(kc)).max() <= SYNTH["damper.kc_rate"] * 0.05 * (1 + 1e-5)  # rate limited (a 50 ms step)
     assert np.abs(ref["corr"]).max() > 0.02
     assert_parity(run_applet(SYNTH, synth), ref, SYNTH)
@@ -324,7 +335,7 @@ def test_fixed_mode_ignores_the_schedule(synth):
     schedule = ("damper.kc_mode", "damper.kc_max", "damper.kc_min", "damper.kc_rate", "damper.mest_tau_s")
     plain = run_applet({k: v for k, v in SYNTH.items() if k not in schedule}, synth)
     moved = run_applet({**SYNTH, "damper.kc_mode": 0.0, "damper.g_target": 0.8, "damper.mest_lift_kg": 0.3,
-                        "damper.mest_thr_min": 0.3}, synth)
+                        "damper.mest_thr_min": 0.3, "damper.mest_settle_n": 5.0}, synth)
     np.testing.assert_array_equal(plain["table"][:, :10], moved["table"][:, :10])
     assert (moved["table"][:, COLUMNS.index("KC")] == np.float32(SYNTH["damper.kc"])).all()
     assert moved["periods"][-1] > 5   # the estimate ran

@@ -383,7 +383,8 @@ mass = [0.2, 0.4]
 def test_schedule_rows_are_applet_parameters_with_params_py_ranges(tmp_path):
     keys = ("damper.kc_mode", "damper.g_target", "damper.kc_min", "damper.kc_max", "damper.kc_rate",
             "damper.mest_tau_s", "damper.mest_thr_min", "damper.mest_tilt_max_rad", "damper.mest_acc_max_m_s2",
-            "damper.mest_lift_kg", "damper.mest_stale_s")
+            "damper.mest_lift_kg", "damper.mest_stale_s", "damper.mest_settle_kg", "damper.mest_settle_rel",
+            "damper.mest_settle_n")
     for key in keys:
         row = E.BY_KEY[key]
         meta = P.field_meta(*key.split("."))

@@ -149,11 +149,11 @@ def test_scheduled_gain_holds_g_target_and_never_exceeds_kc_max():
 def test_rate_limit_and_first_step():
     p = P.replace(DAMP, kc_mode=1.0, kc_rate=0.1, kc_max=0.6, kc=0.128)
     s = damper.init()
-    s = damper.schedule_step(s, 0.378, False, p, M_Q, G, DT)
+    s = damper.schedule_step(s, 0.378, False, 0.378, False, False, p, M_Q, G, DT)
     assert float(s.kc) == pytest.approx(0.128)  # starts at its target, no ramp from NaN
     ks = []
     for _ in range(300):
-        s = damper.schedule_step(s, 0.134, True, p, M_Q, G, DT)
+        s = damper.schedule_step(s, 0.134, True, 0.134, True, True, p, M_Q, G, DT)
         ks.append(float(s.kc))
     ks = np.array(ks)
     assert np.max(np.diff(np.r_[0.128, ks])) <= 0.1 * DT + 1e-6
@@ -164,6 +164,78 @@ def test_rate_limit_and_first_step():
     assert float(damper.gain(s, P.replace(p, kc_mode=0.0))) == pytest.approx(0.128)
 
 
+def _schedule(u, p, acc, q):
+    """The estimator and the schedule over a throttle series: (m_est, kc, settled) per sample."""
+    def body(carry, x):
+        mest, dmp = carry
+        ui, ai, qi = x
+        mest = M.step(mest, ui, 0.0, ai, qi, OMEGA, K_SCALE, K_OFFSET, M_Q, G, p, DT)
+        dmp = damper.schedule_step(dmp, mest.m_est_kg, M.present(mest, p), *M.heavier(mest, p),
+                                   M.settled(mest, p), p, M_Q, G, DT)
+        return (mest, dmp), (mest.m_est_kg, dmp.kc, M.settled(mest, p))
+    return jax.lax.scan(body, (M.init(), damper.init()), (u, acc, q))[1]
+
+
+@pytest.fixture(scope="module")
+def payload_change():
+    """30 s of hover at 100 Hz, the payload changing at 12.5 s (mid-period: the period holding the
+    change reads a mass between the two); returns run(m_before, m_after, p) -> numpy outputs."""
+    run = jax.jit(_schedule)
+    n, k = 3000, 1250
+
+    def change(m0, m1, p):
+        u, acc, q = _hover_series(n, 0.0)
+        u[:k] = (m0 + M_Q - K_OFFSET) / K_SCALE
+        u[k:] = (m1 + M_Q - K_OFFSET) / K_SCALE
+        return tuple(np.asarray(a) for a in run(jnp.asarray(u), p, jnp.asarray(acc), jnp.asarray(q)))
+    return change, k
+
+
+SCHED = P.replace(DAMP, kc_mode=1.0, kc=0.128, g_target=0.34, kc_min=0.0, kc_max=0.6, kc_rate=0.1)
+
+
+def _kc_of(m):
+    return 0.34 * M_Q / (m * G)
+
+
+def test_gain_does_not_rise_while_the_estimate_moves_after_a_drop(payload_change):
+    """0.378 kg dropped: the 2 s filter walks the estimate through light masses (target up to
+    kc_max); the gain holds until the estimate has settled, then goes to the fallback kc. The
+    same with mest_settle_n 0 (rises allowed at any time) spikes: the test can fail."""
+    change, k = payload_change
+    m, kc, settled = change(0.378, 0.0, SCHED)
+    before = kc[k - 1]
+    assert before == pytest.approx(_kc_of(0.378), abs=1e-4) and settled[k - 1]
+    walk = (m[k:] > 0.01) & (m[k:] < 0.3)
+    assert walk.sum() > 200 and not settled[k:][walk].any()   # light masses, never settled
+    assert kc[k:].max() <= before + 1e-6                        # no rise while it moves
+    assert kc[-1] == pytest.approx(0.128, abs=1e-6)            # the fallback once no payload is seen
+    _, kc_free, _ = change(0.378, 0.0, P.replace(SCHED, mest_settle_n=0.0))
+    assert kc_free[k:].max() > 2.0 * before
+
+
+def test_gain_falls_promptly_after_a_pick_up(payload_change):
+    """0.756 kg picked up by an empty vehicle: the gain falls to the heavy payload's target one
+    full period after the change (from the period's mass, before the filtered estimate is
+    there) and never rises on the way, though the estimate passes through light masses."""
+    change, k = payload_change
+    m, kc, settled = change(0.0, 0.756, SCHED)
+    want = _kc_of(0.756)
+    n_per = int(PERIOD_S / DT)
+    first_full = (k // n_per + 2) * n_per                        # end of the first whole period after k
+    at = first_full + int((0.128 - want) / 0.1 / DT) + 2         # plus the ramp at kc_rate
+    assert kc[at] == pytest.approx(want, abs=1e-3)
+    assert m[at] < 0.9 * 0.756                                   # the estimate is not there yet
+    assert kc[k:].max() <= 0.128 + 1e-6 and kc[-1] == pytest.approx(want, rel=0.01)
+    # the tuned mass picked up: the estimate passes 0.1-0.3 kg (targets 0.16-0.49), the gain stays
+    # within 2 % of the tuned mass's target (it rises to the settled estimate's, 0.4 % short here)
+    m, kc, _ = change(0.0, 0.378, SCHED)
+    assert ((m[k:] > 0.1) & (m[k:] < 0.3)).any()
+    assert kc[k:].max() <= 1.02 * _kc_of(0.378)
+    _, kc_free, _ = change(0.0, 0.378, P.replace(SCHED, mest_settle_n=0.0))
+    assert kc_free[k:].max() > 1.25 * _kc_of(0.378)
+
+
 def test_kc_min_above_kc_max_is_refused():
     with pytest.raises(P.ParamError, match="kc_min"):
         P.with_values(P.SimParams(), {"damper.kc_min": 0.5, "damper.kc_max": 0.4})
@@ -172,11 +244,11 @@ def test_kc_min_above_kc_max_is_refused():
 def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_mass():
     from swingjax import rollout
     base = P.with_values(P.SimParams(), {"damper.kc": 0.1, "flight.corr_mode": 2.0, "scenario.control_on_s": 1.0,
-                                          "scenario.kick_force_n": 0.0, "scenario.duration_s": 4.0})
+                                          "scenario.kick_force_n": 0.0, "scenario.duration_s": 8.0})
     other = P.replace(base, damper=P.replace(base.damper, g_target=1.5, kc_min=0.3, kc_max=0.4, kc_rate=5.0,
-                                             mest_tau_s=0.0, mest_lift_kg=0.0))
+                                             mest_tau_s=0.0, mest_lift_kg=0.0, mest_settle_n=0.0))
     sched = P.replace(base, damper=P.replace(base.damper, kc_mode=1.0))
-    sim = jax.jit(lambda p, k: rollout.simulate(p, k, 4.0))
+    sim = jax.jit(lambda p, k: rollout.simulate(p, k, 8.0))
     key = jax.random.PRNGKey(0)
     a, b, c = (jax.tree.map(np.asarray, sim(p, key)) for p in (base, other, sched))
     for name in a:  # everything but the estimate itself (its own tau changed) is bit-identical
@@ -184,7 +256,7 @@ def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_
             np.testing.assert_array_equal(a[name], b[name], err_msg=name)
     assert not np.array_equal(a["mass_est_kg"], b["mass_est_kg"])  # the schedule did run
     assert np.all(a["kc"] == np.float32(0.1))
-    # kc_mode 1: the gain is the fallback until a period is in, then G* m_Q / (m_L g) within +-10% of truth
+    # kc_mode 1: the gain is the fallback until the estimate has settled, then G* m_Q / (m_L g) within +-10% of truth
     kc = c["kc"]
     assert np.all(kc <= base.damper.kc_max) and kc[0] == pytest.approx(0.1)
     m_end = c["mass_est_kg"][-1]

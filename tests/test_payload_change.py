@@ -100,12 +100,16 @@ def test_the_scheduled_gain_stays_within_kc_max_and_its_rate(result):
     assert np.all(kc <= d.kc_max) and np.all(kc >= d.kc_min)
     assert np.all(np.abs(np.diff(kc, axis=1)) <= d.kc_rate * rollout.DT_CTRL * (1 + 1e-4) + 1e-7)
     np.testing.assert_array_equal(figs["kc_peak"], kc.max(axis=1))
-    # After the drop the estimate passes through light masses (a high k_c: the study's spike) and
-    # falls below mest_lift_kg, where the target is the fallback kc: the gain comes down at the
-    # rate limit. After the pick-up it ends at G* for the heavier payload.
-    assert kc[DROP].max() > 1.5 * d.kc
-    assert tr["mass_est_kg"][DROP, -1] < d.mest_lift_kg and kc[DROP, -1] > d.kc
-    assert np.diff(kc[DROP, -3:]) == pytest.approx(-d.kc_rate * rollout.DT_CTRL, rel=1e-3)
+    # After the drop the estimate passes through light masses (targets up to kc_max) and falls
+    # below mest_lift_kg, where the target is the fallback kc: the gain, which may rise only on a
+    # settled estimate, never leaves the tuned mass's gain and ends at the fallback. After the
+    # pick-up it ends at G* for the heavier payload.
+    t = tr["t_s"][0]
+    walk = (t > CHANGE_S) & (tr["mass_est_kg"][DROP] > 0.06) & (tr["mass_est_kg"][DROP] < 0.3)
+    assert walk.sum() > 50
+    at_change = kc[DROP][np.searchsorted(t, CHANGE_S)]
+    assert kc[DROP][t > CHANGE_S].max() <= at_change + 1e-6 and at_change < 1.1 * d.kc
+    assert tr["mass_est_kg"][DROP, -1] < d.mest_lift_kg and kc[DROP, -1] == pytest.approx(d.kc, rel=1e-6)
     m_q, g = CASES[PICK].observer.mass_kg, CASES[PICK].observer.g_m_s2
     assert kc[PICK, -1] == pytest.approx(d.g_target * m_q / (HEAVY_KG * g), rel=0.05)
 

@@ -60,7 +60,7 @@ local SWITCH_HIGH = 2                   -- RC_Channel:get_aux_switch_pos() of th
 -- BEGIN GENERATED PARAMETERS (swingjax.export.sync_applet_docs; do not edit by hand)
 local PARAM_TABLE_KEY = 167
 local PARAM_TABLE_PREFIX = "SWNG_"
-assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 51), "could not add param table")
+assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 54), "could not add param table")
 
 -- P.NAME: the Parameter object; P_RANGE.NAME: {lo, hi, lo_open} of its documented range
 local P = {}
@@ -456,7 +456,7 @@ P.FRQ_SHARED = bind_add_param("FRQ_SHARED", 40, 0, 0, 1, false)
 --[[
   // @Param: SWNG_KC_MODE
   // @DisplayName: Swing gain mode
-  // @Description: 0: the gain is KC. 1: the gain is scheduled to hold the lean feedback G = k_c m_L g / MASS at G_TGT, with the payload mass m_L estimated from the hover thrust (THR_SCALE, THR_OFS must fit this vehicle), clipped to [KC_MIN, KC_MAX] and rate limited by KC_RATE; until a payload is detected the gain is KC clipped the same way. Default from issue 18: 0 fixed, 1 scheduled.
+  // @Description: 0: the gain is KC. 1: the gain is scheduled to hold the lean feedback G = k_c m_L g / MASS at G_TGT, with the payload mass m_L estimated from the hover thrust (THR_SCALE, THR_OFS must fit this vehicle), clipped to [KC_MIN, KC_MAX] and rate limited by KC_RATE, rising only once the estimate has settled (MEST_SETTLE); until a payload is detected the gain is KC clipped the same way. Default from issue 18: 0 fixed, 1 scheduled.
   // @Values: 0:Fixed KC,1:Scheduled from payload mass
   // @User: Standard
 --]]
@@ -556,6 +556,34 @@ P.MEST_LIFT = bind_add_param("MEST_LIFT", 50, 0.05, 0, 20, false)
   // @User: Advanced
 --]]
 P.MEST_STALE = bind_add_param("MEST_STALE", 51, 0.05, 0, 10, false)
+
+--[[
+  // @Param: SWNG_MEST_BAND
+  // @DisplayName: Payload mass settled band
+  // @Description: A swing period agrees when its mass differs from the estimate before it by at most MEST_BAND + MEST_BAND_R * that estimate. The scheduled gain may rise only after MEST_SETTLE such periods in a row (it may always fall). Default from [est] 4x the logs' payload-off spread between flights 0.005 kg.
+  // @Range: 0 20
+  // @Units: kg
+  // @User: Advanced
+--]]
+P.MEST_BAND = bind_add_param("MEST_BAND", 52, 0.02, 0, 20, false)
+
+--[[
+  // @Param: SWNG_MEST_BAND_R
+  // @DisplayName: Payload mass settled band, relative
+  // @Description: The part of the settled band proportional to the estimate (see MEST_BAND). Default from [est] the 10 % the estimate's settling is measured in.
+  // @Range: 0 10
+  // @User: Advanced
+--]]
+P.MEST_BAND_R = bind_add_param("MEST_BAND_R", 53, 0.1, 0, 10, false)
+
+--[[
+  // @Param: SWNG_MEST_SETTLE
+  // @DisplayName: Payload mass settled periods
+  // @Description: Agreeing swing periods in a row after which the estimate is settled and the scheduled gain may rise towards its target; until then it holds or falls (after a drop the filtered estimate passes through light masses). 0: it may always rise. Unit: periods. Default from [est] two swing periods, ~3 s at L ~ 1 m.
+  // @Range: 0 100
+  // @User: Advanced
+--]]
+P.MEST_SETTLE = bind_add_param("MEST_SETTLE", 54, 2, 0, 100, false)
 -- END GENERATED PARAMETERS
 
 -- ---------------------------------------------------------------------------------------------
@@ -627,6 +655,7 @@ local function read_config()
         kc_min = P.KC_MIN:get(), kc_max = P.KC_MAX:get(), kc_rate = P.KC_RATE:get(),
         mest_tau = P.MEST_TAU:get(), mest_thr = P.MEST_THR:get(), mest_cos_tilt = math.cos(P.MEST_TILT:get()),
         mest_acc = P.MEST_ACC:get(), mest_lift = P.MEST_LIFT:get(), mest_stale = P.MEST_STALE:get(),
+        mest_band = P.MEST_BAND:get(), mest_band_r = P.MEST_BAND_R:get(), mest_settle = P.MEST_SETTLE:get(),
     }
     if not (cfg.w_min < cfg.w_max) then
         return nil, PARAM_TABLE_PREFIX .. "FRQ_MIN must be below " .. PARAM_TABLE_PREFIX .. "FRQ_MAX"
@@ -911,15 +940,18 @@ end
 
 local function new_schedule()
     -- period sums of mass and vertical acceleration, samples, time [ms]; filtered mass [kg],
-    -- accepted periods; k_c (nil until the first step)
-    return {sum_kg = 0.0, sum_az = 0.0, n = 0, elapsed_ms = 0, m_est = 0.0, periods = 0, kc = nil}
+    -- accepted periods, the latest one's mass [kg], those in a row that agreed with the estimate;
+    -- k_c (nil until the first step)
+    return {sum_kg = 0.0, sum_az = 0.0, n = 0, elapsed_ms = 0, m_est = 0.0, periods = 0,
+            m_period = 0.0, agree = 0, kc = nil}
 end
 
 -- One sample of the payload mass: the disturbance force m f_IMU + T e_z projected on earth-down
 -- (the attitude's third row), over g. A sample is used if it is finite, the throttle is fresh
 -- (age_s <= MEST_STALE), at least MEST_THR and the tilt below MEST_TILT; an unused one discards
 -- the period being summed. A period of 2 pi / omega whose mean vertical acceleration is within
--- MEST_ACC updates the first-order filter (the first one sets it).
+-- MEST_ACC updates the first-order filter (the first one sets it); it agrees if its mass is within
+-- MEST_BAND + MEST_BAND_R * m_est of the estimate before it (the first has nothing to agree with).
 local get_quaternion = function() return nil end   -- firmware without the binding: no attitude
 if ahrs.get_quaternion ~= nil then get_quaternion = function() return ahrs:get_quaternion() end end
 
@@ -946,11 +978,18 @@ local function mass_step(s, cfg, dt_ms, age_s, thr, ax, ay, az, omega)
         if math.abs(sum_az / n) <= cfg.mest_acc then
             local m_period = sum_kg / n
             if s.periods > 0 then
+                if math.abs(m_period - s.m_est) <= cfg.mest_band + cfg.mest_band_r * math.abs(s.m_est) then
+                    s.agree = s.agree + 1
+                else
+                    s.agree = 0
+                end
                 local elapsed = elapsed_ms * 0.001
                 s.m_est = s.m_est + elapsed / (elapsed + cfg.mest_tau) * (m_period - s.m_est)
             else
+                s.agree = 0
                 s.m_est = m_period
             end
+            s.m_period = m_period
             s.periods = s.periods + 1
         end
         n, elapsed_ms, sum_kg, sum_az = 0, 0, 0.0, 0.0
@@ -958,19 +997,31 @@ local function mass_step(s, cfg, dt_ms, age_s, thr, ax, ay, az, omega)
     s.sum_kg, s.sum_az, s.n, s.elapsed_ms = sum_kg, sum_az, n, elapsed_ms
 end
 
--- k_c towards G_TGT MASS / (m_L g) (KC until a payload of at least MEST_LIFT is estimated),
--- clipped to [KC_MIN, KC_MAX], at most KC_RATE per second.
-local function schedule_step(s, cfg, dt)
+-- The k_c G_TGT MASS / (m_L g) of a mass (KC unless a payload of at least MEST_LIFT is
+-- estimated), clipped to [KC_MIN, KC_MAX].
+local function kc_target(cfg, m, periods)
     local target = cfg.kc
-    if s.periods > 0 and s.m_est >= cfg.mest_lift then
-        local t = cfg.g_target * cfg.mass / (math.max(s.m_est, 1e-3) * THRUST_G)
+    if periods > 0 and m >= cfg.mest_lift then
+        local t = cfg.g_target * cfg.mass / (math.max(m, 1e-3) * THRUST_G)
         if finite(t) then target = t end
     end
-    target = clamp(target, cfg.kc_min, cfg.kc_max)
+    return clamp(target, cfg.kc_min, cfg.kc_max)
+end
+
+-- k_c at most KC_RATE per second: towards the estimate's target once MEST_SETTLE periods in a
+-- row agreed with it; until then it may only fall (the safe direction; after a drop the filter
+-- walks through light masses, whose gain is high), towards the lower of the targets of the
+-- estimate and of the heavier of the estimate and the latest period.
+local function schedule_step(s, cfg, dt)
+    local target = kc_target(cfg, s.m_est, s.periods)
     local kc = target
     if s.kc ~= nil then
+        local goal = target
+        if s.agree < cfg.mest_settle then
+            goal = math.min(s.kc, target, kc_target(cfg, math.max(s.m_est, s.m_period), s.periods))
+        end
         local max_step = cfg.kc_rate * dt
-        kc = s.kc + clamp(target - s.kc, -max_step, max_step)
+        kc = s.kc + clamp(goal - s.kc, -max_step, max_step)
     end
     s.kc = clamp(kc, cfg.kc_min, cfg.kc_max)
 end
