@@ -20,7 +20,8 @@ k_c (judged at the picked Q_W when Q_W is swept too, else on all rows)
    boundary between it and the first unsafe one, which makes the margin conservative.
 3. Margin: candidates are the swept k_c with 0 < k_c <= margin * largest_safe_kc (margin in (0, 1];
    0.7 by default, i.e. at least 30 % below the last k_c that was safe everywhere in the band).
-4. The pick is the candidate of smallest worst-case ratio (ties: the smaller k_c). It must help:
+4. The pick is the candidate of smallest worst-case ratio (ties, e.g. all 0 when the passive swing
+   does not decay: the shorter tau_on, then the smaller k_c). It must help:
    a worst-case ratio >= 1 is refused, since k_c = 0 would then do as well.
 
 G* instead of k_c (a sweep that ran the gain schedule, kc_mode 1 in every row)
@@ -286,7 +287,8 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float, name: str
         smallest = curve.loc[curve["kc"] > 0, "kc"].min()
         raise TuneError(f"no swept {sym} within the margin for {band_text}: {sym} <= {margin:g} x {largest_safe:g} "
                         f"= {limit:.3g}, smallest swept {sym} > 0 is {smallest:g}; sweep finer {sym} values")
-    best = candidates.sort_values(["ratio", "kc"], kind="stable").iloc[0]
+    # A passive swing that does not decay makes every ratio 0: then the shorter decay decides.
+    best = candidates.sort_values(["ratio", "tau_on_s", "kc"], kind="stable").iloc[0]
     where = R.describe(best, others) if others else "every condition"
     if not best["ratio"] < 1.0:
         raise TuneError(f"no {sym} shortens the decay across {band_text}: the best worst-case tau ratio within "

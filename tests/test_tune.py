@@ -219,3 +219,14 @@ def test_scheduled_sweep_refusals():
         T.tune(scheduled_table(), kc_min=0.02)
     with pytest.raises(T.TuneError, match="mixes kc_mode 0 and 1"):
         T.tune(scheduled_table(kc_mode=(0.0, 1.0)))
+
+
+def test_a_passive_swing_that_does_not_decay_picks_the_shortest_decay_not_the_smallest_kc():
+    """tau_off = inf makes every ratio 0 (on the identified vehicle the kicked swing barely decays):
+    the tie goes to the shorter tau_on, so the pick is the strongest safe gain within the margin."""
+    def metrics(row, seed):
+        return {"tau_s": float("inf") if row["kc"] == 0 else 8.0 - 20.0 * row["kc"]}
+    df = table({"kc": (0.0, 0.02, 0.04, 0.06, 0.08), "mass": (0.2, 0.3)}, metrics, seeds=2)
+    result = T.tune(df, margin=0.7)
+    assert result["kc"]["worst_ratio"] == 0.0 and result["kc"]["largest_safe_kc"] == pytest.approx(0.08)
+    assert result["values"]["kc"] == pytest.approx(0.04)          # <= 0.7 x 0.08, the shortest tau_on
