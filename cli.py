@@ -50,7 +50,7 @@ def fail(message: str) -> None:
 def _check_out(path: Optional[Path], force: bool, what: str, suffix: Optional[str] = None,
                folder: bool = False) -> None:
     """Refuse an output that cannot be written, or exists without --force, before any compute."""
-    from swingjax.files import OutputError, check_writable
+    from swingjax.engine.files import OutputError, check_writable
     if path is None:
         return
     try:
@@ -61,7 +61,7 @@ def _check_out(path: Optional[Path], force: bool, what: str, suffix: Optional[st
 
 def _json(value) -> str:
     """Standard JSON (NaN and infinities as null)."""
-    from swingjax.files import dumps
+    from swingjax.engine.files import dumps
     return dumps(value)
 
 
@@ -74,7 +74,7 @@ CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multip
 
 def _path_settings(inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
     """The settings of the injection path the flags name ({} when neither is given)."""
-    from swingjax import spec as SP
+    from swingjax.engine import spec as SP
     if corr_mode is not None and inject == Inject.accel:
         fail(f"--corr-mode {corr_mode.value} is where an attitude correction enters; it contradicts --inject accel")
     if corr_mode is not None:
@@ -85,7 +85,7 @@ def _path_settings(inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> d
 
 
 def _check_duration(duration: float, flag: str = "--duration") -> None:
-    from swingjax.spec import DURATION_RANGE_S
+    from swingjax.engine.spec import DURATION_RANGE_S
     lo, hi = DURATION_RANGE_S
     if not (math.isfinite(duration) and lo <= duration <= hi):
         fail(f"{flag} {duration:g} s must be between {lo:g} and {hi:g}")
@@ -93,7 +93,7 @@ def _check_duration(duration: float, flag: str = "--duration") -> None:
 
 def _confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:
     """Refuse a run estimated at over spec.CONFIRM_ABOVE_S unless --yes; say how long it would take."""
-    from swingjax import spec as SP
+    from swingjax.engine import spec as SP
     import jax  # the arguments are checked; the estimate needs the device kind
     devices = jax.local_devices()
     platform = devices[0].platform
@@ -139,8 +139,8 @@ def simulate(
 
     The correction enters as the Lua applet's acceleration offset unless --inject attitude or
     --corr-mode choose the fork's (or another) attitude injection."""
-    from swingjax import params as P
-    from swingjax import spec as SP
+    from swingjax.sim import params as P
+    from swingjax.engine import spec as SP
 
     _check_out(out, force, "--out", suffix=".parquet")
     _check_out(plot, force, "--plot", suffix=".png")
@@ -179,12 +179,12 @@ def simulate(
         typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {float(params.payload.mass_kg):g} kg, k_c = {kc:g} "
                    f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
                    f"it from the compile cache) ...", err=True)
-    from swingjax import simulation
+    from swingjax.engine import simulation
     trace, figures = simulation.run_one(params, seed)
     if out is not None:
         simulation.write_trace(trace, out)
     if plot is not None:
-        from swingjax import plots
+        from swingjax.study import plots
         plots.rollout(trace, figures, params, plot)
     if as_json:
         typer.echo(_json({**figures, "injection_path": path}))
@@ -212,7 +212,7 @@ def track(
     """How closely the observer's estimate follows a swing that decays (no simulation: its
     steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
     and the fastest decay it can follow."""
-    from swingjax import params as P
+    from swingjax.sim import params as P
 
     if length is not None and freq_hz is not None:
         fail(f"--length {length:g} and --freq-hz {freq_hz:g} both set the swing frequency; give one")
@@ -237,7 +237,7 @@ def track(
         if not t > 0.0:
             fail(f"--tau {tau!r}: {part.strip()} s must be > 0 (inf = an undamped swing)")
         taus.append(t)
-    from swingjax import evaluate, tracking
+    from swingjax.analysis import evaluate, tracking
     f = float(evaluate.pendulum_freq_hz(length)) if freq_hz is None else freq_hz
     rows = []
     for t in taus:
@@ -272,7 +272,7 @@ class Sample(str, Enum):
 
 
 def _mode_settings(freq_mode: Optional[FreqMode], inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
-    from swingjax import spec as S
+    from swingjax.engine import spec as S
     given = {"freq_mode": freq_mode, "inject": inject, "corr_mode": corr_mode}
     return dict(S.mode_setting(k, v.value) for k, v in given.items() if v is not None)
 
@@ -312,8 +312,8 @@ def sweep(
 
     The correction enters as the Lua applet's acceleration offset unless --inject, --corr-mode,
     --set or a swept inject_accel / corr_mode choose another path."""
-    from swingjax import grid
-    from swingjax import spec as SP
+    from swingjax.engine import grid
+    from swingjax.engine import spec as SP
 
     if not param:
         fail(f"--param: give at least one parameter to sweep; valid names: {grid.valid_names()}")
@@ -335,7 +335,7 @@ def sweep(
         fixed.update(_path_settings(inject, corr_mode))
         fixed = SP.with_default_path(fixed, tuple(a.name for a in axes))
         if airframe is not None:
-            from swingjax import airframe as A
+            from swingjax.vehicle import airframe as A
             fixed = A.beneath(_airframe_settings(airframe), fixed, [a.name for a in axes])
         if window is None and scenario.value in SP.SCENARIO_WINDOW_S:
             window = SP.SCENARIO_WINDOW_S[scenario.value]
@@ -346,13 +346,13 @@ def sweep(
     paths = SP.spec_paths(spec)
     if cluster is None and not resume:
         _confirm_size(spec.n_rollouts, spec.duration_s, yes)
-    from swingjax import sweep as S
+    from swingjax.engine import sweep as S
     typer.echo(f"injection path: {'; '.join(SP.path_text(p) for p in paths)}", err=True)
     try:
         if cluster is None:
             df = S.run(spec, out, resume=resume, force=force, chunk_size=chunk)
         else:
-            from swingjax import cluster as C
+            from swingjax.engine import cluster as C
             df = C.run_ray(spec, out, resume=resume, force=force, chunk_size=chunk,
                            address=C.parse_cluster(cluster), num_workers=workers,
                            cpus_per_task=cpus_per_task, gpus_per_task=gpus_per_task)
@@ -399,8 +399,8 @@ def run_study(
 
     A committed study's folder (results/<study>: sweep.json and the report, no runs) is computed
     again from scratch and its report rewritten."""
-    from swingjax import spec as SP
-    from swingjax import study as S
+    from swingjax.engine import spec as SP
+    from swingjax.study import study as S
 
     if seeds is not None and seeds < 1:
         fail(f"--seeds {seeds}: must be a positive integer")
@@ -415,14 +415,15 @@ def run_study(
     dest = out if out is not None else Path("results") / st.name
     _check_out(dest, True, "--out", folder=True)
     if report_only:
-        from swingjax import sweep as SW
+        from swingjax.engine import sweep as SW
         if not SW.done_chunks(dest):
             fail(f"--report-only: {dest} holds no runs ({SW.TABLE} is not committed with a study's results); "
                  f"run 'swingjax run {study_file}' to compute them ({st.spec.n_rollouts} rollouts)")
     elif not resume:
         _confirm_size(st.spec.n_rollouts, st.spec.duration_s, yes)
     typer.echo(f"study {st.name}: {st.title}; injection path: {', '.join(SP.spec_paths(st.spec))}", err=True)
-    from swingjax import runner, sweep as SW
+    from swingjax.study import runner
+    from swingjax.engine import sweep as SW
     try:
         if report_only:
             manifest = SW.read_manifest(dest)
@@ -454,7 +455,7 @@ def regions(
     force: bool = typer.Option(False, help="overwrite the maps already in DIR/regions"),
 ):
     """Turn a sweep into region maps: helps / hurts / diverged over k_c, convergence over Q_W x L."""
-    from swingjax import regions as R
+    from swingjax.study import regions as R
 
     if not sweep_dir.is_dir():
         fail(f"{sweep_dir}: no such sweep folder")
@@ -481,7 +482,7 @@ def tune(
 ):
     """Pick k_c and Q_W for a payload-mass and cable-length band; write DIR/tuned.toml with the
     sweep's whole configuration (what swingjax export writes)."""
-    from swingjax import regions as R, tune as T
+    from swingjax.study import regions as R, tune as T
 
     if not (0.0 < margin <= 1.0):
         fail(f"--margin {margin:g}: must be in (0, 1]")
@@ -489,7 +490,7 @@ def tune(
         fail(f"{sweep_dir}: no such sweep folder")
     dest = out if out is not None else sweep_dir / "tuned.toml"
     _check_out(dest, force, "--out" if out is not None else "tuned file")
-    from swingjax.spec import SweepError
+    from swingjax.engine.spec import SweepError
     try:
         mb = T.parse_band(mass, "--mass") if mass else None
         lb = T.parse_band(length, "--length") if length else None
@@ -526,8 +527,8 @@ class Target(str, Enum):
 
 def _export_settings(items: list[str]) -> dict:
     """--set NAME=VALUE for export: a sweepable name, group.field, or applet.NAME (vehicle-only rows)."""
-    from swingjax import export as E
-    from swingjax import spec as SP
+    from swingjax.vehicle import export as E
+    from swingjax.engine import spec as SP
     out, rest = {}, []
     for text in items:
         name, eq, value = text.partition("=")
@@ -572,7 +573,7 @@ def export(
     tuned constants on top; refused (unless --force) when the target flies another injection path
     than the one simulated, or when a --set moves k_c out of the safe region or changes a simulated
     setting. From --kc: refused (unless --force) past the model's lean-feedback boundary."""
-    from swingjax import export as E
+    from swingjax.vehicle import export as E
 
     if from_ is not None and (kc is not None or qw is not None):
         fail("--from and --kc/--qw exclude each other (change a tuned value with --set NAME=VALUE)")
@@ -619,7 +620,7 @@ def bench(
     as_json: bool = typer.Option(False, "--json", help="print the measurements as one JSON object"),
 ):
     """Closed-loop rollout-steps/s against the serial mj_step baseline and raw batched mjx.step."""
-    from swingjax import bench as B
+    from swingjax.engine import bench as B
 
     try:
         batches = [int(b) for b in batch.split(",")]
@@ -654,7 +655,7 @@ def replay(
 ):
     """Run this project's observer on a flight log's own accelerometer (at the log's IMU rate);
     print its frequency over time beside the FFT peak of the measured force, and its convergence."""
-    from swingjax import params as P
+    from swingjax.sim import params as P
     from swingjax.flightdata import FlightDataError
 
     _check_out(plot, force, "--plot", suffix=".png")
@@ -668,7 +669,7 @@ def replay(
         fail(str(e))
     figs = out["figures"]
     if plot is not None:
-        from swingjax import plots
+        from swingjax.study import plots
         plots.replay(out["traces"], figs, plot)
     if as_json:
         typer.echo(_json(figs))
@@ -716,7 +717,7 @@ def episodes(
         existing = [str(p) for *_, p in jobs if p.exists()]
         if existing and not force:
             fail(f"--plot {existing[0]} exists; pass --force to overwrite it")
-        from swingjax import plots
+        from swingjax.study import plots
         plot.mkdir(parents=True, exist_ok=True)
         for rec, res, r, p in jobs:
             hv = res["hovers"][r["hover"]]
@@ -776,7 +777,7 @@ def validate(
     existing = [out / f for f in VR.FILES if (out / f).exists()]
     if existing and not force:
         fail(f"--out {existing[0]} exists; pass --force to overwrite it")
-    from swingjax import params as P
+    from swingjax.sim import params as P
     from swingjax.flightdata import FlightDataError
     from swingjax.flightdata import validate as V
 
@@ -810,7 +811,7 @@ def _version(value: bool) -> None:
 
 
 def _airframe_settings(airframe: str) -> dict:
-    from swingjax import airframe as A
+    from swingjax.vehicle import airframe as A
     try:
         return A.settings(airframe)
     except A.AirframeError as e:
@@ -818,7 +819,7 @@ def _airframe_settings(airframe: str) -> dict:
 
 
 def _airframe_params(airframe: Optional[str]):
-    from swingjax import params as P
+    from swingjax.sim import params as P
     return P.SimParams() if airframe is None else P.with_values(P.SimParams(), _airframe_settings(airframe),
                                                                  where=f"--airframe {airframe}")
 
@@ -871,8 +872,8 @@ def identify(
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     parts = [s.strip() for s in fit.split(",") if s.strip()]
-    from swingjax import airframe as A
-    from swingjax import params as P
+    from swingjax.vehicle import airframe as A
+    from swingjax.sim import params as P
     from swingjax.flightdata import FlightDataError
     from swingjax.flightdata import identify as ID
     bad = [s for s in parts if s not in ID.PARTS]
@@ -892,7 +893,7 @@ def identify(
     text = ID.profile_text(result, name or out.stem, title, base_profile,
                            notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}"
                            + "".join(f" --mocap {p}" for p in mocap))
-    from swingjax.files import write_atomic
+    from swingjax.engine.files import write_atomic
     write_atomic(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     A.load(out)  # what was written loads back
     for line in result.lines:
@@ -924,8 +925,8 @@ def main(argv: Optional[list] = None) -> None:
         from typer._click import exceptions as click_exc
     except ImportError:
         from click import exceptions as click_exc
-    from swingjax import compile_cache
-    from swingjax.files import OutputError
+    from swingjax.engine import compile_cache
+    from swingjax.engine.files import OutputError
 
     compile_cache.configure()
     hard = argv is None   # the real command (not a test calling main in-process)

@@ -4,8 +4,8 @@ flight stack's response to a correction: a nearly massless payload, a clean IMU,
 import jax
 import jax.numpy as jnp
 
-from swingjax import flight, frames, plant, rollout, sensors
-from swingjax import params as P
+from swingjax.sim import flight, frames, plant, rollout, sensors
+from swingjax.sim import params as P
 
 
 def quiet_params(**flight_changes) -> P.SimParams:

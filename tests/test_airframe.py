@@ -1,13 +1,13 @@
-"""Airframe profiles (swingjax/airframe.py): the shipped ones load and validate, bad files are refused."""
+"""Airframe profiles (swingjax/vehicle/airframe.py): the shipped ones load and validate, bad files are refused."""
 
 import math
 from pathlib import Path
 
 import pytest
 
-from swingjax import airframe as A
-from swingjax import params as P
-from swingjax import study as S
+from swingjax.vehicle import airframe as A
+from swingjax.sim import params as P
+from swingjax.study import study as S
 
 ROOT = Path(__file__).resolve().parents[1]
 

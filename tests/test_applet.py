@@ -1,7 +1,7 @@
-"""The onboard applet swingjax/onboard/swing_damper.lua in a real Lua 5.3 (lupa.lua53), against JAX.
+"""The onboard applet swingjax/vehicle/onboard/swing_damper.lua in a real Lua 5.3 (lupa.lua53), against JAX.
 
 Stand-ins for the ArduPilot bindings are in tests/lua_bindings.lua. The reference is the JAX
-observer and damper (swingjax.observer.step / predict, swingjax.damper.step, accel_offset_ne)
+observer and damper (swingjax.sim.observer.step / predict, swingjax.sim.damper.step, accel_offset_ne)
 scanned over the same inputs the applet reads; a first test shows that this scan reproduces the
 closed-loop rollout's own observer state and correction bit for bit, so "the JAX side" below is
 the simulator.
@@ -21,7 +21,7 @@ Dropouts (trace 2), as they reach a script on the vehicle:
 plus single-sample spikes of 20-40 m/s^2 on the accelerometer (clipped innovations).
 
 Gates (trace 3, `gate_trace`): the observer's robustness gates (energy gate, amplitude
-hold/reject, NIS gate, NaN guard, shared frequency; swingjax/observer.py), each alone, all
+hold/reject, NIS gate, NaN guard, shared frequency; swingjax/sim/observer.py), each alone, all
 together, with other thresholds and the flight-script Q, on a synthetic 30 s trace where each of
 them acts (quiet start and end, a two-axis swing, spikes, an axis stuck beyond the clip, a zero
 dropout, a NaN burst, missing samples, scheduler gaps), and all of them on traces 1 and 2. Every
@@ -59,8 +59,10 @@ import lupa.lua53 as lua53
 import numpy as np
 import pytest
 
-from swingjax import damper, export, flight, observer, sensors, simulation
-from swingjax import params as P
+from swingjax.sim import damper, flight, observer, sensors
+from swingjax.vehicle import export
+from swingjax.engine import simulation
+from swingjax.sim import params as P
 
 ROOT = Path(__file__).resolve().parents[1]
 BINDINGS = (ROOT / "tests" / "lua_bindings.lua").read_text()

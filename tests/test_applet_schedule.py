@@ -1,7 +1,7 @@
 """The applet's gain schedule (SWNG_KC_MODE 1) in Lua 5.3 against JAX.
 
 The applet and its stand-in bindings are tests/test_applet.py's. The reference is that file's
-observer and damper scan with the rollout's schedule in it, in swingjax.rollout's order per step:
+observer and damper scan with the rollout's schedule in it, in swingjax.sim.rollout's order per step:
 observer.step (or predict), mass_estimate.step on the same IMU sample, throttle and attitude with
 omega = clip(mean of the two axes' omega), damper.schedule_step (with mass_estimate.heavier and
 .settled), damper.step with damper.gain.
@@ -38,8 +38,9 @@ import numpy as np
 import pytest
 
 import test_applet as A
-from swingjax import damper, flight, mass_estimate, observer, sensors, simulation
-from swingjax import params as P
+from swingjax.sim import damper, flight, mass_estimate, observer, sensors
+from swingjax.engine import simulation
+from swingjax.sim import params as P
 
 # The closed loop's thrust line is the simulated rotors' own fit (what `swingjax identify` gives a
 # user for theirs): with the fork's line the estimate would be off by the vehicles' difference.

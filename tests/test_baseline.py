@@ -18,8 +18,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from swingjax import baseline, evaluate, rollout, sensors
-from swingjax import params as P
+from swingjax.engine import baseline
+from swingjax.analysis import evaluate
+from swingjax.sim import rollout, sensors
+from swingjax.sim import params as P
 
 DURATION_S = 10.0
 CONTROL_ON_S = 3.0

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 import cli
-from swingjax import grid
-from swingjax import spec as SP
+from swingjax.engine import grid
+from swingjax.engine import spec as SP
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -166,7 +166,7 @@ def test_arguments_are_checked_before_jax_loads():
 
 
 def test_an_io_failure_is_one_line_and_exit_1(capsys, tmp_path, monkeypatch):
-    from swingjax import export as E
+    from swingjax.vehicle import export as E
 
     def full_disk(path, write):
         raise OSError(28, "No space left on device", str(path))
@@ -260,7 +260,7 @@ def test_tune_and_export_a_scheduled_sweep(capsys, tmp_path):
 
 
 def E_format(value):
-    from swingjax import export as E
+    from swingjax.vehicle import export as E
     return E.format_value(value)
 
 
@@ -280,7 +280,7 @@ CHAIN = ["--duration", "15", "--window", "10", "--chunk", "1", *CHAIN_SET]
 
 def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     from pymavlink import mavparm
-    from swingjax import export as E
+    from swingjax.vehicle import export as E
     sw = tmp_path / "sw"
     r = swingjax("sweep", "--param", "kc=0,0.02,0.04", "--seeds", "2", "--out", str(sw), *CHAIN, timeout=600)
     assert r.returncode == 0, r.stderr

@@ -10,7 +10,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from swingjax import cluster, grid, sweep
+from swingjax.engine import cluster, grid, sweep
 
 # The small sweep of tests/test_sweep.py: 3 conditions x 2 seeds, 10 s rollouts, chunks of 2.
 FIXED = {"scenario.control_on_s": 3.0}

@@ -1,4 +1,4 @@
-"""Tests of swingjax/damper.py: signs, clipping, k_c = 0, the authors' fade, the correction
+"""Tests of swingjax/sim/damper.py: signs, clipping, k_c = 0, the authors' fade, the correction
 quaternion against scipy and the feed-forward acceleration of the Lua-applet variant."""
 
 import jax
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from swingjax import damper as dm
-from swingjax import params
+from swingjax.sim import damper as dm
+from swingjax.sim import params
 
 M_Q = 1.4
 DT = 0.01

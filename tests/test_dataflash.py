@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import dataflash_writer as W
-from swingjax import params as P
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata.dataflash import AP_PARAMS, read_dataflash, sim_settings
 

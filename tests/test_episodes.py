@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import mocap_writer as MW
-from swingjax import metrics
+from swingjax.analysis import metrics
 from swingjax.flightdata import episodes as EP
 from swingjax.flightdata.mocap import read_mocap
 

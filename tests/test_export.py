@@ -1,4 +1,4 @@
-"""swingjax/export.py: parameter files for the applet and the authors' fork, the reader, the docs."""
+"""swingjax/vehicle/export.py: parameter files for the applet and the authors' fork, the reader, the docs."""
 
 import dataclasses
 import math
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from pymavlink import mavparm
 
-from swingjax import export as E
-from swingjax import params as P
+from swingjax.vehicle import export as E
+from swingjax.sim import params as P
 
 # The fork's OBS_ names as DESIGN.md / docs/research-notes.md A.2 list them (independent of the table).
 FORK_NAMES = {
@@ -28,7 +28,7 @@ FORK_NAMES = {
     "observer.gate_nis": "OBS_EKF_RB_EN", "observer.nis_max": "OBS_EKF_NIS_MAX",
     "observer.rb_nis": "OBS_EKF_RB_NIS",
 }
-# The observer's robustness gates: switches and thresholds (swingjax/observer.py, issue 9).
+# The observer's robustness gates: switches and thresholds (swingjax/sim/observer.py, issue 9).
 GATE_KEYS = ("observer.gate_energy", "observer.en_on_n", "observer.en_off_n", "observer.en_tau_s",
              "observer.en_fast_hz", "observer.en_slow_hz", "observer.gate_amp", "observer.f_hold_n",
              "observer.f_rej_n", "observer.gate_nis", "observer.nis_max", "observer.rb_nis",
@@ -317,7 +317,7 @@ def test_reader_refuses_duplicates_and_missing_files(tmp_path):
 
 
 def test_applet_parameter_section_is_in_sync():
-    """If this fails: python -c 'from swingjax import export; export.sync_applet_docs()'."""
+    """If this fails: python -c 'from swingjax.vehicle import export; export.sync_applet_docs()'."""
     assert E.applet_docs_in_sync()
 
 

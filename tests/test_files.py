@@ -1,4 +1,4 @@
-"""swingjax/files.py and compile_cache.py: file modes, output checks, standard JSON, the cache's folder."""
+"""swingjax/engine/files.py and compile_cache.py: file modes, output checks, standard JSON, the cache's folder."""
 
 import json
 import os
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from swingjax import compile_cache, files
+from swingjax.engine import compile_cache, files
 
 
 @pytest.mark.parametrize("mask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])

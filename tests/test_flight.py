@@ -6,8 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate, flight, frames, rollout
-from swingjax import params as P
+from swingjax.analysis import evaluate
+from swingjax.sim import flight, frames, rollout
+from swingjax.sim import params as P
 
 import open_loop
 

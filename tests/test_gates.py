@@ -1,4 +1,4 @@
-"""Tests of the observer's robustness gates (swingjax/observer.py, issue 9), each on a synthetic
+"""Tests of the observer's robustness gates (swingjax/sim/observer.py, issue 9), each on a synthetic
 signal where its effect is known, plus: all flags off is the paper's EKF bit for bit, and the
 float32 gated observer agrees with the float64 reference (tests/reference_observer.py).
 
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from reference_observer import ReferenceObserver
-from swingjax import observer as ob
-from swingjax import params
+from swingjax.sim import observer as ob
+from swingjax.sim import params
 
 DT = 0.01
 N = 2500                  # 25 s at 100 Hz, the trace length of most tests

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from swingjax import grid
+from swingjax.engine import grid
 
 
 def test_linear_log_and_list_ranges():

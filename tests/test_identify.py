@@ -10,7 +10,7 @@ import pytest
 from scipy import signal
 
 import dataflash_writer as W
-from swingjax import params as P
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata import identify as ID
 
@@ -59,7 +59,7 @@ def flights(tmp_path_factory):
             ({**zigzag, "flight.shaping_rate_stage": 0.0}, 0.0),
             ({**zigzag, "flight.shaping_rate_stage": 1.0}, 0.0)]
     import jax
-    from swingjax import rollout
+    from swingjax.sim import rollout
     configs = [P.with_values(P.SimParams(), {**base, **extra}) for extra, _ in runs]
     run = jax.jit(jax.vmap(lambda p, k: rollout.simulate(p, k, duration_s=DURATION_S)))
     out = run(simulate.stack(configs), jax.random.split(jax.random.PRNGKey(0), len(configs)))
@@ -92,7 +92,7 @@ def test_shaping_order_round_trip(flights):
 
 
 def test_identify_writes_a_profile_that_loads(flights, tmp_path):
-    from swingjax import airframe as A
+    from swingjax.vehicle import airframe as A
     res = ID.identify(flights[:3], A.load("ardupilot-default"), parts=("thrust", "shaping"))
     text = ID.profile_text(res, "sim", "round trip", A.load("ardupilot-default"))
     (tmp_path / "sim.toml").write_text(text)

@@ -1,4 +1,4 @@
-"""The planar linear model of the lean feedback loop (swingjax/lean_loop.py): its analytic limits,
+"""The planar linear model of the lean feedback loop (swingjax/analysis/lean_loop.py): its analytic limits,
 the properties the MJX studies found (one boundary G across masses, lowered by the attitude lag,
 a faster mode than the swing that crosses), and its attitude response against the MJX vehicle's."""
 
@@ -7,9 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate, flight, frames, rollout
-from swingjax import lean_loop as LL
-from swingjax import params as P
+from swingjax.analysis import evaluate
+from swingjax.sim import flight, frames, rollout
+from swingjax.analysis import lean_loop as LL
+from swingjax.sim import params as P
 
 import open_loop
 

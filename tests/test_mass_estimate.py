@@ -1,4 +1,4 @@
-"""Payload mass from hover thrust (swingjax/mass_estimate.py) and the gain schedule (damper.py).
+"""Payload mass from hover thrust (swingjax/sim/mass_estimate.py) and the gain schedule (damper.py).
 
 References are analytic: a level or tilted vehicle at rest gives m = (K_scale u + K_offset) cos(tilt) - m_Q;
 the filter updates once per swing period with a = T_p / (T_p + tau).
@@ -11,9 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import damper, frames
-from swingjax import mass_estimate as M
-from swingjax import params as P
+from swingjax.sim import damper, frames
+from swingjax.sim import mass_estimate as M
+from swingjax.sim import params as P
 
 G = 9.7985
 M_Q = 1.4
@@ -242,7 +242,7 @@ def test_kc_min_above_kc_max_is_refused():
 
 
 def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_mass():
-    from swingjax import rollout
+    from swingjax.sim import rollout
     base = P.with_values(P.SimParams(), {"damper.kc": 0.1, "flight.corr_mode": 2.0, "scenario.control_on_s": 1.0,
                                           "scenario.kick_force_n": 0.0, "scenario.duration_s": 8.0})
     other = P.replace(base, damper=P.replace(base.damper, g_target=1.5, kc_min=0.3, kc_max=0.4, kc_rate=5.0,

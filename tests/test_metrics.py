@@ -1,4 +1,4 @@
-"""Tests of swingjax.metrics against scipy/numpy and synthetic traces with known answers.
+"""Tests of swingjax.analysis.metrics against scipy/numpy and synthetic traces with known answers.
 
 Accuracy bounds below are the measured errors of the paper's estimator plus a margin, with
 the reason for each bound; see the `decay_fit` docstring for the limits themselves.
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from swingjax import metrics as M
+from swingjax.analysis import metrics as M
 
 DT = 0.01                      # 100 Hz, as the rollout's metric traces
 WIN = 3000                     # 30 s analysis window

@@ -118,7 +118,7 @@ def test_missing_file_is_a_flight_data_error(tmp_path):
 
 
 def test_ned_to_mocap_axes_and_handedness():
-    from swingjax.frames import ned_to_mocap
+    from swingjax.sim.frames import ned_to_mocap
 
     n, e, d = np.eye(3)
     np.testing.assert_array_equal(ned_to_mocap(n), [1.0, 0.0, 0.0])    # North -> x

@@ -1,4 +1,4 @@
-"""Tests of the periodic-disturbance EKF (swingjax/observer.py).
+"""Tests of the periodic-disturbance EKF (swingjax/sim/observer.py).
 
 Every jitted function is built once per module (fixtures); shapes are kept to a few
 (batch, 1500 steps) and one 180000-step run.
@@ -30,8 +30,8 @@ import numpy as np
 import pytest
 
 from reference_observer import ReferenceObserver
-from swingjax import observer as ob
-from swingjax import params
+from swingjax.sim import observer as ob
+from swingjax.sim import params
 
 T = 1500          # 15 s at 100 Hz, the one trace length used by most tests
 DT = 0.01

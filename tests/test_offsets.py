@@ -23,8 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import flight, rollout
-from swingjax import params as P
+from swingjax.sim import flight, rollout
+from swingjax.sim import params as P
 
 DT = rollout.DT  # 400 Hz loop
 SCRIPT_LOOPS = 4  # the applet's 10 ms update: one set_posvelaccel_offset call per 4 loops
@@ -308,17 +308,17 @@ BEFORE_OFFSETS = "1baffcb"  # the last commit whose flight.py added the accel of
 def _flight_before_offsets():
     root = Path(__file__).resolve().parents[1]
     try:
-        src = subprocess.run(["git", "show", f"{BEFORE_OFFSETS}:swingjax/flight.py"], cwd=root,
+        src = subprocess.run(["git", "show", f"{BEFORE_OFFSETS}:swingjax/sim/flight.py"], cwd=root,
                              capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         pytest.skip(f"git history with commit {BEFORE_OFFSETS} not available")
     spec = importlib.util.spec_from_loader("swingjax_flight_before_offsets", loader=None)
     old = importlib.util.module_from_spec(spec)
-    exec(compile(src, f"{BEFORE_OFFSETS}:swingjax/flight.py", "exec"), old.__dict__)
+    exec(compile(src, f"{BEFORE_OFFSETS}:swingjax/sim/flight.py", "exec"), old.__dict__)
     # The rollout passes the new set_posvelaccel_offset fields; the old Command lacks them, so
     # the old module gets a Command that carries them (and ignores them, as the old code did).
     import dataclasses
-    from swingjax.params import pytree_dataclass
+    from swingjax.sim.params import pytree_dataclass
 
     @pytree_dataclass
     class Command(old.Command):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from swingjax import params as P
+from swingjax.sim import params as P
 
 
 @pytest.mark.parametrize("dotted, value, needle", [
@@ -43,7 +43,7 @@ def test_params_import_no_jax_and_become_pytrees_when_jax_loads():
     """The command line checks values before JAX is imported; JAX still sees every leaf after."""
     import subprocess
     import sys
-    code = ("import sys; from swingjax import params as P; assert 'jax' not in sys.modules; "
+    code = ("import sys; from swingjax.sim import params as P; assert 'jax' not in sys.modules; "
             "p = P.with_values(P.SimParams(), {'damper.kc': 0.1}); import jax; "
             "n = len(jax.tree.leaves(p)); assert n == len(list(P.iter_leaves(p))), n; "
             "print(float(jax.jit(lambda q: q.damper.kc * 2)(p)))")

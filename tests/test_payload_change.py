@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate, flight, plant, rollout
-from swingjax import params as P
+from swingjax.analysis import evaluate
+from swingjax.sim import flight, plant, rollout
+from swingjax.sim import params as P
 
 DURATION_S = 14.0
 CHANGE_S = 3.0

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import mocap_writer as MW
-from swingjax import metrics
-from swingjax.frames import ned_to_mocap
+from swingjax.analysis import metrics
+from swingjax.sim.frames import ned_to_mocap
 
 G = metrics.STANDARD_GRAVITY_M_S2
 

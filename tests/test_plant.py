@@ -6,8 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from swingjax import flight, plant
-from swingjax import params as P
+from swingjax.sim import flight, plant
+from swingjax.sim import params as P
 
 STEPS = 800  # 2 s at 400 Hz
 

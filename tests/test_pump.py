@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import params as P
-from swingjax import rollout
+from swingjax.sim import params as P
+from swingjax.sim import rollout
 
 DURATION_S = 20.0
 

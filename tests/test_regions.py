@@ -1,4 +1,4 @@
-"""Tests of swingjax.regions on synthetic sweep tables whose boundaries are known analytically.
+"""Tests of swingjax.study.regions on synthetic sweep tables whose boundaries are known analytically.
 
 Damping table: tau_off(m) = 3 + 2 m, ratio(k_c, m, L) = 1 - A k_c + B k_c^2 m (L / L_MAX), so at the
 longest cable (the worst case over L) the ratio exceeds 1 + neutral above the positive root of
@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swingjax import regions as R
+from swingjax.study import regions as R
 
 DEFAULTS = {"kc": 0.0, "qw": 0.0005, "length": 1.04, "mass": 0.378, "rmeas": 46.0, "inn_max": 0.7,
             "w_init": 0.6, "theta_max": 0.5, "pred_time": 0.0, "vehicle_mass": 1.4, "vibration": 3.2,

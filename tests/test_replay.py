@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import dataflash_writer as W
-from swingjax import params as P
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError, dataflash
 from swingjax.flightdata import replay as R
 
@@ -77,7 +77,7 @@ def test_replay_input_is_the_forks_disturbance_force(swing):
 
 
 def test_fork_constants_are_the_exported_ones():
-    from swingjax import export
+    from swingjax.vehicle import export
     assert (R.FORK_MASS_KG, R.FORK_THRUST_SCALE_KG, R.FORK_THRUST_OFFSET_KG) == \
         (export.FORK_MASS_KG, export.FORK_THRUST_SCALE_KG, export.FORK_THRUST_OFFSET_KG)
 

@@ -1,11 +1,11 @@
-"""Verdicts, statistics and trend checks of swingjax.report on synthetic runs tables, one test per
+"""Verdicts, statistics and trend checks of swingjax.study.report on synthetic runs tables, one test per
 way a report used to claim more than its numbers (issue 16), and the plot's off-axis notes."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from swingjax import plots, report
+from swingjax.study import plots, report
 
 RNG = np.random.default_rng(16)
 

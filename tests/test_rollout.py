@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import evaluate, rollout
-from swingjax import params as P
+from swingjax.analysis import evaluate
+from swingjax.sim import rollout
+from swingjax.sim import params as P
 
 DURATION_S = 20.0
 TRACES = 0  # incremented each time the batched function is traced (i.e. compiled)

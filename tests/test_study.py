@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swingjax import report, runner, study, sweep
+from swingjax.study import report, runner, study
+from swingjax.engine import sweep
 
 REPO = Path(__file__).resolve().parents[1]
 STUDIES = sorted((REPO / "studies").glob("*.toml"))

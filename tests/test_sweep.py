@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swingjax import grid, sweep
+from swingjax.engine import grid, sweep
 
 # Short rollouts keep this file fast; every run below shares one compiled chunk function.
 FIXED = {"scenario.control_on_s": 3.0}
@@ -103,7 +103,7 @@ def test_sharded_over_two_cpu_devices_gives_the_same_metrics(reference, tmp_path
         sys.path.insert(0, {str(REPO)!r})
         import jax
         assert len(jax.devices()) == 2, jax.devices()
-        from swingjax import grid, sweep
+        from swingjax.engine import grid, sweep
         s = sweep.make_spec([grid.parse_axis("kc=0,0.3,0.6")], seeds=2, fixed={FIXED!r},
                             duration_s={DURATION_S}, window_s={WINDOW_S})
         sweep.run(s, {str(tmp_path)!r}, chunk_size={2 * CHUNK})

@@ -69,7 +69,7 @@ def test_logs_without_a_free_swing_are_refused(tmp_path):
 def test_round_trip_recovers_the_hook_from_logs_the_simulator_writes(tmp_path, monkeypatch):
     """Simulate a pumped swing with a known hook and a payload-off hover, log them as ArduCopter
     does (IMU 25 Hz, ATT and CTUN 10 Hz, PARM), fit: the known hook wins among three."""
-    from swingjax import airframe
+    from swingjax.vehicle import airframe
     from swingjax.flightdata import dataflash, simulate, validate
     base = airframe.settings("umemoto-pixhawk6c")
     parm = {"MOT_THST_EXPO": 0.0, "PSC_POSXY_P": 1.0, "PSC_VELXY_P": 2.0, "PSC_VELXY_D": 0.5, "LOIT_ACC_MAX": 50.0}

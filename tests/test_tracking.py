@@ -1,4 +1,4 @@
-"""The observer's small-signal response to a decaying swing (swingjax/tracking.py), against the
+"""The observer's small-signal response to a decaying swing (swingjax/analysis/tracking.py), against the
 float32 EKF of observer.py run on synthetic swings."""
 
 import jax
@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from swingjax import observer as ob
-from swingjax import params as P
-from swingjax import tracking
+from swingjax.sim import observer as ob
+from swingjax.sim import params as P
+from swingjax.analysis import tracking
 
 DT = 0.01
 F_HZ = 0.5

@@ -1,11 +1,11 @@
-"""Tests of swingjax.tune on the synthetic sweeps of test_regions (known ratios, known convergence)."""
+"""Tests of swingjax.study.tune on the synthetic sweeps of test_regions (known ratios, known convergence)."""
 
 import tomllib
 
 import numpy as np
 import pytest
 
-from swingjax import tune as T
+from swingjax.study import tune as T
 from test_regions import (CONV_LENGTHS, KC, LENGTHS, convergence_table, damping_metrics, damping_table,
                           known_error_pct,
                           known_largest_safe_kc, known_ratio, known_time, table)
@@ -206,7 +206,7 @@ def test_scheduled_sweep_tunes_g_target_with_the_kc_criteria(damping):
     assert result["kc"]["tuned"] is False and "G* is tuned instead" in result["kc"]["reason"]
     assert "g_target" in result["source"]["swept"] and "kc" not in result["source"]["swept"]
     # what export reads back: the sweep name g_target maps to the applet's SWNG_G_TGT
-    from swingjax import export as E
+    from swingjax.vehicle import export as E
     back = tomllib.loads(T.to_toml(result))
     assert E.tuned_values(back["values"], "tuned.toml") == {"damper.g_target": result["values"]["g_target"]}
 

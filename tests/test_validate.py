@@ -37,7 +37,7 @@ def own_flight():
 
 
 def flight_with_vehicle_pump(config):
-    from swingjax import params as P
+    from swingjax.sim import params as P
     return P.with_values(config, {"scenario.pump_force_n": 0.0})
 
 
@@ -63,7 +63,7 @@ def test_simulated_hover_figures_are_sampled_as_the_logs_are(own_flight):
     assert not figs["sim_diverged"]
     # Hover throttle of a 1.4 kg vehicle (1 g payload) with MOT_THST_EXPO 0: the model's own
     # hover point, T = m g, through its rotor curve (flight.hover_throttle).
-    from swingjax import flight, params as P
+    from swingjax.sim import flight, params as P
     p = P.with_values(P.SimParams(), {"flight.thst_expo": 0.0, "payload.mass_kg": validate.PAYLOAD_OFF_KG})
     assert figs["sim_hover_throttle"] == pytest.approx(float(flight.hover_throttle(p.airframe, p.payload, p.flight)),
                                                        rel=0.02)

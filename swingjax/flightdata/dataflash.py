@@ -405,7 +405,7 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
     gain that differs from the pitch gain the model uses, or an unrepresented parameter whose
     value differs from what the model assumes. The settings pass `params.with_values`.
     """
-    from swingjax import params as P
+    from swingjax.sim import params as P
 
     settings, notes, by_leaf = {}, [], {}
     for p in AP_TABLE:

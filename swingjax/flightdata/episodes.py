@@ -3,7 +3,7 @@
 `swing_figures` is the one function that turns positions into the simulator's figures, for
 real and simulated traces alike (the simulator's after `frames.ned_to_mocap`, decimated to the
 record's rate so that every sample count below means the same time): it calls the estimators
-of `swingjax.metrics` (`decay_fit`, `fft_peak_hz`, `hilbert_envelope`, `pivot_energy`), never a
+of `swingjax.analysis.metrics` (`decay_fit`, `fft_peak_hz`, `hilbert_envelope`, `pivot_energy`), never a
 second implementation. Positions are in MoCap axes (x North, y up, z East) at a uniform rate;
 d_rel = payload - vehicle (the flightdata README's convention; the paper's caption and
 `metrics.relative_displacement` write vehicle - payload, which changes no figure but the pivot
@@ -251,7 +251,7 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
                           time and longest hole (decay_fit zeroes a hole before the Hilbert
                           transform, which bends the envelope for about a period around it).
     """
-    from swingjax import metrics   # JAX only when figures are computed
+    from swingjax.analysis import metrics   # JAX only when figures are computed
 
     t = np.asarray(t_s, float)
     veh = np.asarray(vehicle, float)

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swingjax import params as P
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
 
 LOG_TYPES = ("PARM", "CTUN", "IMU", "VIBE")
@@ -77,7 +77,7 @@ class Hover:
 
 
 def _command(throttle, expo) -> float:
-    from swingjax import flight
+    from swingjax.sim import flight
     return float(flight.thrust_curve_inverse(np.float32(throttle), np.float32(expo)))
 
 
@@ -129,7 +129,7 @@ def fit_thrust(hovers: list[Hover], vehicle_kg: float, payload_kg: float) -> dic
     every log flew the same MOT_SPIN_MIN/MAX (the model's r is relative to them) and e lands in
     [0, 1] (outside, the masses given do not fit the hovers).
     """
-    from swingjax import flight
+    from swingjax.sim import flight
     off = [h for h in hovers if not h.payload_on]
     on = [h for h in hovers if h.payload_on]
     if not on or not off:
@@ -258,7 +258,7 @@ def sensor_chain_figures(sensor_values: dict, log_hz: float, duration_s: float, 
     at log_hz), through the same estimator as the logs: what a noise part adds per unit level."""
     import jax
     import jax.numpy as jnp
-    from swingjax import rollout, sensors
+    from swingjax.sim import rollout, sensors
 
     sn = P.with_values(P.SimParams(), sensor_values, where="identify noise").sensors
     step_hz = rollout.PHYSICS_HZ
@@ -433,7 +433,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
              parts=PARTS, progress=None, mocap_paths=()) -> Result:
     """Fit `parts` from the logs on top of `base_profile` (an airframe.Profile or None = today's model);
     with `mocap_paths`, then the roll/pitch inertia and motor lag from their swing episodes (`fit_mocap`)."""
-    from swingjax import airframe as A
+    from swingjax.vehicle import airframe as A
 
     say = progress or (lambda s: None)
     log_paths = [Path(p) for p in log_paths]
@@ -610,7 +610,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
 
 def profile_text(result: Result, name: str, title: str, base_profile=None, notes: str = "") -> str:
     """The identified profile: the base profile's leaves, those identified replacing them."""
-    from swingjax import airframe as A
+    from swingjax.vehicle import airframe as A
     leaves = {}
     if base_profile is not None:
         for dotted, value in base_profile.settings.items():

@@ -272,7 +272,7 @@ def swing_decays(t_s, accel, fs_hz: float | None = None, start_s: float | None =
     `metrics.decay_fit` (the paper's tau), the FFT frequency and the starting envelope. Fits with
     r^2 below DECAY_MIN_R2 are dropped.
     """
-    from swingjax import metrics
+    from swingjax.analysis import metrics
     t = np.asarray(t_s, float)
     a = np.asarray(accel, float)
     fs = float(fs_hz) if fs_hz else 1.0 / float(np.median(np.diff(t)))

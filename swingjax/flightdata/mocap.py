@@ -2,7 +2,7 @@
 
 Axes are MoCap's own, never converted here: OptiTrack Motive is right-handed and **Y-up**, so
 column 0 is x (the paper's "North", its d_rel,x), column 1 is y (up, height above the floor) and
-column 2 is z (the paper's "East"; x cross y = z). `swingjax.frames.ned_to_mocap` brings the
+column 2 is z (the paper's "East"; x cross y = z). `swingjax.sim.frames.ned_to_mocap` brings the
 simulator's NED positions into the same axes.
 
 The file: columns `timestamp` (ns), `rigid_body_id` (1 vehicle, 2 payload; others ignored),

@@ -1,4 +1,4 @@
-"""Replay: this project's observer (swingjax/observer.py) run on a DataFlash log's own accelerometer.
+"""Replay: this project's observer (swingjax/sim/observer.py) run on a DataFlash log's own accelerometer.
 
 The observer's input is built as the authors' fork builds it (sensors.disturbance_force: F =
 m_Q f_IMU - T in the body frame, thrust T = (6.3157 u - 0.9995) g with u = CTUN.ThO); the
@@ -31,8 +31,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from swingjax import grid, metrics, observer, sensors
-from swingjax import params as P
+from swingjax.engine import grid
+from swingjax.analysis import metrics
+from swingjax.sim import observer, sensors
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
 
 # The fork's constants (AP_Observer; DESIGN.md "Reference numbers"; export.FORK_* carry the same).

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from swingjax import frames, rollout
-from swingjax import params as P
+from swingjax.sim import frames, rollout
+from swingjax.sim import params as P
 
 # Traces kept per rollout (the rest of rollout.simulate's trace is dropped on device).
 KEEP = ("t_s", "vehicle_ned", "payload_ned", "accel_frd", "throttle", "euler_rad",

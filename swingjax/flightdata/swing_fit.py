@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swingjax import params as P
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
 
 HOOK_BELOW_CG_M = (0.0, 0.01, 0.02, 0.035, 0.05)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from swingjax import params as P
+from swingjax.sim import params as P
 from swingjax.flightdata import FlightDataError, dataflash, episodes, logfigures, mocap
 
 DURATION_S = 45.0          # static rollout length: pump start + pump + a 20 s window, with room

@@ -1,0 +1,239 @@
+"""Sweep axes and grids: the names a user sweeps, their default ranges, and how points are drawn.
+
+A sweepable name is a short, user-facing alias of one parameter leaf (`kc` -> `damper.kc`),
+with the unit the user types (`w_init` in Hz, stored in rad/s) and a documented default range
+that `--param NAME` alone sweeps. Range syntax (one `--param` flag each):
+
+    kc                      the default range of kc
+    kc=0:0.6:13             13 values from 0 to 0.6, evenly spaced
+    qw=log:1e-4:1e-1:10     10 values from 1e-4 to 1e-1, evenly spaced in log10
+    mass=0.134,0.378        exactly these values
+
+Several axes form a full grid (first axis slowest); `sample="random"|"sobol"` draws n points
+in the box of the axes' ranges instead (log axes sampled in log10).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+
+import numpy as np
+
+from swingjax.sim import params as P
+
+
+class GridError(ValueError):
+    """A malformed sweep name or range; the message names it and where it came from."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweepable:
+    dotted: str            # the parameter leaf it sets
+    unit: str              # the unit the user types
+    default: str           # the default range, in the range syntax above
+    scale: float = 1.0     # leaf value = user value * scale (w_init: Hz -> rad/s)
+    also: tuple = ()       # other leaves that must carry the same value
+    doc: str = ""
+
+
+TWO_PI = 2.0 * math.pi
+
+# Default ranges: where the paper's findings live, a little beyond (sources in params.py).
+SWEEPABLE: dict[str, Sweepable] = {
+    "kc": Sweepable("damper.kc", "rad/(m/s^2)", "0:0.6:7", doc="damper gain k_c"),
+    "qw": Sweepable("observer.q_w", "rad^2/s^2", "log:1e-4:1e-1:7", doc="EKF process noise of omega"),
+    "length": Sweepable("payload.cable_length_m", "m", "0.28,0.40,0.74,1.04,1.5",
+                        doc="cable length L"),
+    "mass": Sweepable("payload.mass_kg", "kg", "0.134,0.378,0.421,0.471,0.6", doc="payload mass m_L"),
+    "rmeas": Sweepable("observer.r_meas", "N^2", "log:1:1000:7", doc="EKF measurement noise R_MEAS"),
+    "inn_max": Sweepable("observer.inn_max_n", "N", "0.2:3.0:8", doc="EKF innovation clip INN_MAX"),
+    "w_init": Sweepable("observer.w_init_rad_s", "Hz", "0.40:0.90:6", scale=TWO_PI,
+                        doc="initial (or frozen) EKF frequency W_INIT"),
+    "theta_max": Sweepable("damper.theta_max_rad", "rad", "0.05:0.5:6", doc="correction clip MAX_CORR_ANG"),
+    "pred_time": Sweepable("damper.pred_time_s", "s", "0:0.5:6", doc="prediction lead PRED_TIME"),
+    # The observer's m_Q is the vehicle mass the user configures: it follows the true mass.
+    "vehicle_mass": Sweepable("airframe.mass_kg", "kg", "1.0:3.0:5", also=("observer.mass_kg",),
+                              doc="vehicle mass m_Q (plant and observer)"),
+    "vibration": Sweepable("sensors.vibration_rms_m_s2", "m/s^2", "0:8:5",
+                           doc="broadband vibration level (raw RMS)"),
+    "thrust_mismatch": Sweepable("sensors.thrust_mismatch", "-", "-0.2:0.2:5",
+                                 doc="scale error of the observer's thrust model"),
+    "input_tc": Sweepable("flight.input_tc_s", "s", "0.05:0.40:8", doc="ATC_INPUT_TC"),
+    "ang_p": Sweepable("flight.ang_p", "1/s", "2:9:8", doc="ATC_ANG_RLL_P/PIT_P"),
+    "pos_p": Sweepable("flight.pos_p", "1/s", "0.5:3.0:6", doc="PSC_POSXY_P"),
+    "vel_p": Sweepable("flight.vel_p", "1/s", "1:6:6", doc="PSC_VELXY_P"),
+    "fade_th": Sweepable("damper.fade_th_n", "N", "0,0.3,1.0", doc="fade threshold FADE_TH"),
+    # Modes are traced numbers too, so one batch can compare them without recompiling.
+    "corr_mode": Sweepable("flight.corr_mode", "enum", "0,1,2", doc="0 fork, 1 shaped, 2 desired"),
+    "inject_accel": Sweepable("damper.inject_accel", "flag", "0,1", doc="1 = accel offset (Lua applet)"),
+    "freq_online": Sweepable("observer.freq_online", "flag", "0,1", doc="0 = omega frozen at W_INIT"),
+    "measured_force": Sweepable("damper.measured_force", "flag", "0,1",
+                                doc="diagnostic: damper fed the measured F_dist, no EKF"),
+    # Gain schedule (issue 18): k_c held at G* m_Q / (m_L g) with m_L estimated from hover thrust.
+    "kc_mode": Sweepable("damper.kc_mode", "enum", "0,1", doc="0 fixed k_c, 1 scheduled from the mass estimate"),
+    "g_target": Sweepable("damper.g_target", "-", "0.2:0.5:4", doc="lean feedback G* the schedule holds"),
+    # A payload dropped or picked up in flight (issue 18), and when; a kick timed to follow it.
+    "payload_change": Sweepable("scenario.payload_change", "enum", "0,1,2", doc="0 none, 1 drop, 2 pick-up"),
+    "payload_change_s": Sweepable("scenario.payload_change_s", "s", "10:20:3", doc="time of the drop or pick-up"),
+    "kick_time": Sweepable("scenario.kick_time_s", "s", "1:11:3", doc="start of the kick on the payload"),
+    "mest_tau": Sweepable("damper.mest_tau_s", "s", "0,2,4", doc="mass estimate filter time constant"),
+    "mest_settle": Sweepable("damper.mest_settle_n", "periods", "0,2,4",
+                             doc="agreeing periods before the scheduled gain may rise (0: any time)"),
+    # The other EKF noises: the fork's code defaults are ~1e-11, its authors flew ~1e-2.
+    "q_d": Sweepable("observer.q_d", "N^2", "log:1e-11:1e-2:4", doc="EKF process noise of d"),
+    "q_dd": Sweepable("observer.q_dd", "N^2/s^2", "log:1e-11:1e-2:4", doc="EKF process noise of d_dot"),
+    "q_c": Sweepable("observer.q_c", "N^2", "log:1e-13:1e-2:4", doc="EKF process noise of c"),
+    # Robustness gates of the fork's later versions (issue 9; observer.py), off by default.
+    "gate_energy": Sweepable("observer.gate_energy", "flag", "0,1", doc="energy reliability gate"),
+    "en_on": Sweepable("observer.en_on_n", "N", "0.1:0.5:5", doc="energy gate ON threshold"),
+    "en_off": Sweepable("observer.en_off_n", "N", "0.08:0.4:5", doc="energy gate OFF threshold"),
+    "en_tau": Sweepable("observer.en_tau_s", "s", "1:8:4", doc="energy gate EMA time constant"),
+    "gate_amp": Sweepable("observer.gate_amp", "flag", "0,1", doc="amplitude hold/reject"),
+    "f_hold": Sweepable("observer.f_hold_n", "N", "0:0.5:6", doc="amplitude hold threshold F_HOLD"),
+    "f_rej": Sweepable("observer.f_rej_n", "N", "2:10:5", doc="amplitude reject threshold F_REJ"),
+    "gate_nis": Sweepable("observer.gate_nis", "flag", "0,1", doc="NIS-adaptive R and NIS reject"),
+    "nis_max": Sweepable("observer.nis_max", "-", "1:16:5", doc="NIS above which R is scaled"),
+    "rb_nis": Sweepable("observer.rb_nis", "-", "1.5:6:4", doc="NIS multiple above which the update is skipped"),
+    "gate_nan": Sweepable("observer.gate_nan", "flag", "0,1", doc="NaN/Inf guard"),
+    "shared_w": Sweepable("observer.shared_w", "flag", "0,1", doc="one omega for X and Y"),
+}
+
+
+def register(name: str, sweepable: Sweepable) -> None:
+    """Add a sweepable name (e.g. the observer gates' thresholds) from the module that owns it."""
+    SWEEPABLE[name] = sweepable
+
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    name: str
+    values: tuple          # user units
+    log: bool = False      # sampled in log10 by random/sobol
+    spec: str = ""         # the text it came from
+
+    @property
+    def lo(self) -> float:
+        return min(self.values)
+
+    @property
+    def hi(self) -> float:
+        return max(self.values)
+
+
+def valid_names() -> str:
+    return ", ".join(sorted(SWEEPABLE))
+
+
+def _number(text: str, name: str, where: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise GridError(f"{where} {name}: {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise GridError(f"{where} {name}: {text!r} is not a finite number")
+    return v
+
+
+def _count(text: str, name: str, where: str) -> int:
+    if not re.fullmatch(r"\d+", text.strip()) or int(text) < 1:
+        raise GridError(f"{where} {name}: count {text!r} must be a positive integer")
+    return int(text)
+
+
+def parse_values(name: str, text: str, where: str) -> tuple[tuple, bool]:
+    """Range text -> (values, log)."""
+    text = text.strip()
+    parts = text.split(":")
+    if parts[0] == "log":
+        if len(parts) != 4:
+            raise GridError(f"{where} {name}={text}: expected log:START:STOP:COUNT")
+        a, b = (_number(p, name, where) for p in parts[1:3])
+        n = _count(parts[3], name, where)
+        if a <= 0 or b <= 0:
+            raise GridError(f"{where} {name}={text}: log range needs positive ends")
+        return tuple(float(v) for v in np.logspace(math.log10(a), math.log10(b), n)), True
+    if len(parts) == 3:
+        a, b = (_number(p, name, where) for p in parts[:2])
+        n = _count(parts[2], name, where)
+        return tuple(float(v) for v in np.linspace(a, b, n)), False
+    if len(parts) == 1:
+        items = [s for s in text.split(",")]
+        if any(not s.strip() for s in items):
+            raise GridError(f"{where} {name}={text}: empty value in the list")
+        return tuple(_number(s, name, where) for s in items), False
+    raise GridError(f"{where} {name}={text}: expected START:STOP:COUNT, log:START:STOP:COUNT or V1,V2,...")
+
+
+def parse_axis(text: str, where: str = "--param") -> Axis:
+    """`NAME` or `NAME=RANGE` -> Axis, values checked against the parameter's valid range."""
+    name, eq, rng = text.partition("=")
+    name = name.strip()
+    if name not in SWEEPABLE:
+        raise GridError(f"{where} {text}: unknown name {name!r}; valid names: {valid_names()}")
+    sw = SWEEPABLE[name]
+    values, log = parse_values(name, rng if eq else sw.default, where)
+    if len(set(values)) != len(values):
+        raise GridError(f"{where} {text}: repeated values")
+    check_values(name, values, f"{where} {text}")
+    return Axis(name, values, log, text)
+
+
+def check_values(name: str, values, where: str) -> None:
+    """Refuse values outside the parameter's documented range, before anything compiles."""
+    sw = SWEEPABLE[name]
+    for dotted in (sw.dotted,) + sw.also:
+        group, _, leaf = dotted.partition(".")
+        try:
+            P._validate_leaf(group, leaf, np.asarray(values, dtype=np.float64) * sw.scale,
+                             P.field_meta(group, leaf), where)
+        except P.ParamError as e:
+            raise GridError(str(e)) from None
+
+
+def full_grid(axes: list[Axis]) -> np.ndarray:
+    """(n_points, n_axes) in user units; the first axis varies slowest."""
+    if not axes:
+        return np.zeros((1, 0))
+    mesh = np.meshgrid(*[np.asarray(a.values, dtype=np.float64) for a in axes], indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=1)
+
+
+def sampled(axes: list[Axis], method: str, n: int, seed: int = 0) -> np.ndarray:
+    """n points drawn in the axes' box (uniform, or Sobol' low-discrepancy), log axes in log10."""
+    if not axes:
+        raise GridError("--sample needs at least one --param to sample")
+    if n < 1:
+        raise GridError(f"--n {n}: must be a positive integer")
+    d = len(axes)
+    if method == "random":
+        u = np.random.default_rng(seed).random((n, d))
+    elif method == "sobol":
+        from scipy.stats import qmc
+        u = qmc.Sobol(d, scramble=True, seed=seed).random(n)
+    else:
+        raise GridError(f"--sample {method!r}: expected grid, random or sobol")
+    cols = []
+    for j, a in enumerate(axes):
+        if a.lo == a.hi:
+            raise GridError(f"--param {a.spec}: sampling needs a range with two different ends")
+        if a.log:
+            cols.append(10.0 ** (math.log10(a.lo) + u[:, j] * (math.log10(a.hi) - math.log10(a.lo))))
+        else:
+            cols.append(a.lo + u[:, j] * (a.hi - a.lo))
+    return np.stack(cols, axis=1)
+
+
+def leaf_values(name: str, user_values) -> dict:
+    """User values of one name -> {dotted leaf: leaf values} (unit scaling, tied leaves)."""
+    sw = SWEEPABLE[name]
+    v = np.asarray(user_values, dtype=np.float64) * sw.scale
+    return {d: v for d in (sw.dotted,) + sw.also}
+
+
+def user_value(name: str, params: P.SimParams):
+    """The value of a sweepable name in a parameter pytree, in the user's unit."""
+    sw = SWEEPABLE[name]
+    group, _, leaf = sw.dotted.partition(".")
+    return np.asarray(getattr(getattr(params, group), leaf), dtype=np.float64) / sw.scale

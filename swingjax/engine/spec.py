@@ -1,0 +1,327 @@
+"""What a sweep runs: its spec (axes, seeds, fixed settings, scenario, the injection path), validated
+before anything compiles. Imports no JAX, so the command line checks a whole sweep in milliseconds;
+sweep.py runs it.
+
+The injection path (where the damper's correction enters the flight stack) is named in every
+report, table and parameter file, because a k_c tuned on one path means something else on another
+(the fork's per-loop attitude injection settles the vehicle at about -29 times the correction at
+ArduPilot's default attitude loop, evaluate.fork_amplification):
+
+    applet    acceleration offset through ArduPilot's position controller (the Lua applet,
+              swingjax/vehicle/onboard/swing_damper.lua; the `applet` export target). The command line's default.
+    fork      the authors' C++ fork: the correction rotation multiplied into the attitude target
+              every 400 Hz loop, before input shaping (the `obs-fork` export target; params.py's default)
+    shaped    the correction added once to the shaped attitude target (seen by the angle P only)
+    desired   the correction added to the euler target before input shaping
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from swingjax.engine import grid
+from swingjax.sim import params as P
+
+SCHEMA = 1
+MANIFEST = "sweep.json"   # DIR/sweep.json: the spec and chunk size of the sweep in DIR
+TABLE = "runs.parquet"    # DIR/runs.parquet/part-NNNNN.parquet: one row per rollout
+# Simulated time of one rollout: long enough for control ON at 5 s; an hour at most.
+DURATION_RANGE_S = (5.0, 3600.0)
+
+
+class SweepError(ValueError):
+    """A sweep that cannot run as asked (bad spec, manifest mismatch); one line."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSpec:
+    axes: tuple                    # grid.Axis, in the order given
+    points: tuple                  # tuple of tuples: (n_points, n_axes) in user units
+    seeds: int = 8
+    fixed: tuple = ()              # ((dotted, value), ...) applied to every rollout
+    duration_s: float = 30.0
+    window_s: float = 20.0
+    sample: str = "grid"
+
+    @property
+    def names(self) -> tuple:
+        return tuple(a.name for a in self.axes)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_rollouts(self) -> int:
+        return self.n_points * self.seeds
+
+    def to_json(self) -> dict:
+        """The manifest's spec. A full grid's points follow from its axes and are not written
+        (a 1000 x 1000 grid would be 54 MB of JSON); drawn or explicit points are."""
+        out = {"schema": SCHEMA, "names": list(self.names),
+               "axes": [{"name": a.name, "values": list(a.values), "log": a.log, "spec": a.spec}
+                        for a in self.axes],
+               "points": [list(p) for p in self.points], "seeds": self.seeds,
+               "fixed": [[k, v] for k, v in self.fixed], "duration_s": self.duration_s,
+               "window_s": self.window_s, "sample": self.sample}
+        if self.sample == "grid":
+            del out["points"]
+        return out
+
+
+def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s: float = 30.0,
+              window_s: float | None = None, sample: str = "grid", n: int = 0, sample_seed: int = 0,
+              where: str = "sweep", points=None) -> SweepSpec:
+    """Validate everything a sweep needs, before any compile. `points` (n, len(axes)) replaces the
+    grid with explicit conditions (a study's variants)."""
+    if seeds < 1:
+        raise SweepError(f"{where}: --seeds {seeds}: must be a positive integer")
+    names = [a.name for a in axes]
+    if len(set(names)) != len(names):
+        raise SweepError(f"{where}: parameter {next(x for x in names if names.count(x) > 1)!r} given twice")
+    fixed = dict(fixed or {})
+    for a in axes:
+        for dotted in grid.leaf_values(a.name, a.values):
+            if dotted in fixed:
+                raise SweepError(f"{where}: {dotted} is both swept ({a.name}) and fixed")
+    fixed["scenario.duration_s"] = float(duration_s)
+    base = base_params(tuple(fixed.items()), where)
+    sc = base.scenario
+    if window_s is None:
+        window_s = min(20.0, float(sc.duration_s) - float(sc.control_on_s))
+    if not (0.0 < window_s <= float(sc.duration_s) - float(sc.control_on_s) + 1e-9):
+        raise SweepError(f"{where}: window {window_s:g} s must fit between control ON "
+                         f"({float(sc.control_on_s):g} s) and the end of the run ({float(sc.duration_s):g} s)")
+    if points is not None:
+        pts, sample = np.asarray(points, dtype=np.float64).reshape(-1, len(axes)), "points"
+    else:
+        pts = grid.full_grid(axes) if sample == "grid" else grid.sampled(axes, sample, n, sample_seed)
+    return SweepSpec(tuple(axes), tuple(tuple(float(v) for v in p) for p in pts), int(seeds),
+                     tuple(sorted(fixed.items())), float(duration_s), float(window_s), sample)
+
+
+@functools.lru_cache(maxsize=16)
+def base_params(fixed: tuple, where: str = "sweep") -> P.SimParams:
+    return P.with_values(P.SimParams(), dict(fixed), where=where)
+
+
+
+
+# ---------------------------------------------------------------- fixed settings and scenarios
+
+# Named modes -> the traced leaf and its value (a study file's and the command line's words).
+MODES = {
+    "freq_mode": ("observer.freq_online", {"online": 1.0, "frozen": 0.0}),
+    "inject": ("damper.inject_accel", {"attitude": 0.0, "accel": 1.0}),
+    "corr_mode": ("flight.corr_mode", {"fork": 0.0, "shaped": 1.0, "desired": 2.0}),
+}
+
+
+def mode_setting(mode: str, choice: str) -> tuple[str, float]:
+    dotted, choices = MODES[mode]
+    return dotted, choices[choice]
+
+
+SCENARIOS = {
+    # The paper's hover experiments: a kick on the payload at 1 s, control ON at 5 s.
+    "hover-kick": {"scenario.path": 0.0},
+    # III-F: the triangular-wave path from control ON on, no kick; the paper's 8 s window.
+    "zigzag": {"scenario.path": 1.0, "scenario.kick_force_n": 0.0},
+    # The MoCap flights' excitation: the vehicle pumps the swing up to release_amp_m, then holds.
+    "pump-release": {"scenario.path": 2.0, "scenario.kick_force_n": 0.0},
+}
+SCENARIO_WINDOW_S = {"zigzag": 8.0}
+
+
+def scenario_settings(name: str, control_on_s: float | None = None, where: str = "--scenario") -> dict:
+    if name not in SCENARIOS:
+        raise SweepError(f"{where} {name!r}: expected one of {', '.join(SCENARIOS)}")
+    out = dict(SCENARIOS[name])
+    if name == "zigzag":
+        on = float(P.Scenario().control_on_s if control_on_s is None else control_on_s)
+        out["scenario.zigzag_start_s"] = on
+    return out
+
+
+def parse_setting(text: str, where: str = "--set") -> tuple[str, float]:
+    """`NAME=VALUE` with NAME a sweepable short name or a dotted leaf ("damper.fade_th_n")."""
+    name, eq, value = text.partition("=")
+    name = name.strip()
+    if not eq:
+        raise SweepError(f"{where} {text}: expected NAME=VALUE")
+    try:
+        v = float(value)
+    except ValueError:
+        raise SweepError(f"{where} {text}: {value!r} is not a number") from None
+    if name in grid.SWEEPABLE:
+        return next(iter(grid.leaf_values(name, [v]).items()))[0], v * grid.SWEEPABLE[name].scale
+    group, _, leaf = name.partition(".")
+    if group not in P.GROUPS:
+        raise SweepError(f"{where} {text}: unknown name {name!r}; use a sweepable name "
+                         f"({grid.valid_names()}) or group.field with group in {', '.join(P.GROUPS)}")
+    return name, v
+
+
+def fixed_settings(settings: list, where: str = "--set") -> dict:
+    """Several NAME=VALUE settings -> {dotted: value}, tied leaves included (vehicle_mass)."""
+    out = {}
+    for text in settings:
+        dotted, v = parse_setting(text, where)
+        out[dotted] = v
+        for short, sw in grid.SWEEPABLE.items():
+            if sw.dotted == dotted:
+                out.update({d: v for d in sw.also})
+    return out
+
+
+# ---------------------------------------------------------------- injection paths
+
+PATHS = {
+    "applet": "acceleration offset through the position controller (the Lua applet)",
+    "fork": "attitude target, multiplied in every 400 Hz loop before input shaping (the authors' fork)",
+    "shaped": "attitude target, added once after input shaping",
+    "desired": "attitude target, added to the euler target before input shaping",
+}
+# The settings that select each path (params.py's leaves).
+PATH_SETTINGS = {
+    "applet": {"damper.inject_accel": 1.0},
+    "fork": {"damper.inject_accel": 0.0, "flight.corr_mode": 0.0},
+    "shaped": {"damper.inject_accel": 0.0, "flight.corr_mode": 1.0},
+    "desired": {"damper.inject_accel": 0.0, "flight.corr_mode": 2.0},
+}
+# The path each export target flies.
+TARGET_PATH = {"applet": "applet", "obs-fork": "fork"}
+# The command line's default: the path the default export target (the applet) flies.
+DEFAULT_PATH_SETTINGS = PATH_SETTINGS["applet"]
+_CORR_NAMES = {0.0: "fork", 1.0: "shaped", 2.0: "desired"}
+
+
+def injection_path(settings: dict) -> str:
+    """The path name of a configuration given by dotted settings (params.py's defaults for the
+    rest: the fork's attitude injection)."""
+    base = P.SimParams()
+    accel = float(settings.get("damper.inject_accel", base.damper.inject_accel))
+    if accel >= 0.5:
+        return "applet"
+    corr = float(settings.get("flight.corr_mode", base.flight.corr_mode))
+    return _CORR_NAMES.get(corr, f"corr_mode {corr:g}")
+
+
+def path_text(name: str) -> str:
+    """'applet (acceleration offset ...)' for reports and headers."""
+    return f"{name} ({PATHS[name]})" if name in PATHS else name
+
+
+def spec_paths(spec: SweepSpec) -> list[str]:
+    """The injection paths a sweep simulates, in order (several when it sweeps inject_accel,
+    corr_mode or varies them by variant)."""
+    fixed = dict(spec.fixed)
+    names = spec.names
+    if "inject_accel" not in names and "corr_mode" not in names:
+        return [injection_path(fixed)]
+    pts = np.asarray(spec.points, dtype=np.float64).reshape(spec.n_points, len(names))
+    out = []
+    for p in pts:
+        settings = dict(fixed)
+        for j, name in enumerate(names):
+            settings.update({k: float(v[0]) for k, v in grid.leaf_values(name, [p[j]]).items()})
+        path = injection_path(settings)
+        if path not in out:
+            out.append(path)
+    return out
+
+
+def with_default_path(fixed: dict, swept: tuple = ()) -> dict:
+    """The command line's fixed settings with the default path (the applet's) where neither the
+    flags, --set nor the swept names chose one."""
+    chosen = {"damper.inject_accel", "flight.corr_mode"} & set(fixed)
+    if chosen or {"inject_accel", "corr_mode"} & set(swept):
+        return dict(fixed)
+    return {**fixed, **DEFAULT_PATH_SETTINGS}
+
+
+# ---------------------------------------------------------------- identity and size
+
+def read_manifest(out_dir) -> dict:
+    path = Path(out_dir) / MANIFEST
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SweepError(f"{out_dir}: no {MANIFEST}; not a sweep folder") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise SweepError(f"{path}: not valid JSON ({getattr(e, 'msg', e)})") from None
+    except OSError as e:
+        raise SweepError(f"{path}: cannot read ({e.strerror or e})") from None
+    if not isinstance(doc, dict):
+        raise SweepError(f"{path}: not a sweep manifest (a JSON object)")
+    return doc
+
+
+SCENARIO_NAMES = {0.0: "hover-kick", 1.0: "zigzag", 2.0: "pump-release"}
+
+
+def scenario_name(settings: dict) -> str:
+    path = float(settings.get("scenario.path", P.SimParams().scenario.path))
+    return SCENARIO_NAMES.get(path, f"scenario.path {path:g}")
+
+
+def spec_from_manifest(manifest: dict, where: str = "sweep.json") -> SweepSpec:
+    """The SweepSpec a manifest (DIR/sweep.json) describes."""
+    try:
+        axes = tuple(grid.Axis(a["name"], tuple(float(v) for v in a["values"]), bool(a.get("log", False)),
+                               str(a.get("spec", ""))) for a in manifest["axes"])
+        sample = str(manifest.get("sample", "grid"))
+        if "points" in manifest:
+            pts = manifest["points"]
+        elif sample == "grid":
+            pts = grid.full_grid(list(axes)).tolist()
+        else:
+            raise KeyError("points")
+        return SweepSpec(axes, tuple(tuple(float(v) for v in p) for p in pts), int(manifest["seeds"]),
+                         tuple((str(k), float(v)) for k, v in manifest["fixed"]), float(manifest["duration_s"]),
+                         float(manifest["window_s"]), sample)
+    except (KeyError, TypeError, ValueError) as e:
+        raise SweepError(f"{where}: not a sweep manifest of this swingjax ({e!r} missing or malformed)") from None
+
+
+def spec_hash(manifest: dict) -> str:
+    """A short SHA-256 of a sweep's spec as its manifest (DIR/sweep.json) holds it, so a tuned.toml
+    and a .param file name the exact sweep they came from. Chunking and a grid's written-out
+    points (older manifests) do not change it."""
+    spec = {k: v for k, v in manifest.items() if k != "chunk_size"}
+    if spec.get("sample") == "grid":
+        spec.pop("points", None)
+    text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# Closed-loop rollout-steps per second (one step: 400 Hz physics + flight stack + sensing, the
+# 100 Hz observer and damper), README benchmark: 1.2-1.35e5 on the 2-core CPU; an H100 1.7e7 at
+# batch 4096 (4.5e7 from 32768 on). The lower figures, so the estimate errs long.
+STEPS_PER_S = {"cpu": 1.2e5, "gpu": 1.7e7}
+PHYSICS_HZ = 400.0
+# Larger runs need --yes: an hour of compute is not started by a typo.
+CONFIRM_ABOVE_S = 3600.0
+
+
+def estimate_s(n_rollouts: int, duration_s: float, platform: str) -> float:
+    """Seconds a sweep of n rollouts of duration_s takes on `platform` ("cpu" or "gpu"; any other
+    accelerator counts as a GPU), compile excluded."""
+    rate = STEPS_PER_S["cpu" if platform == "cpu" else "gpu"]
+    return n_rollouts * duration_s * PHYSICS_HZ / rate
+
+
+def duration_text(seconds: float) -> str:
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 48 * 3600:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.0f} days"

@@ -1,0 +1,1 @@
+"""The simulator: parameter pytrees, frames, the MJCF plant, flight stack, sensors, observer, damper, scenarios and the closed-loop rollout."""

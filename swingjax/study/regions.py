@@ -1,0 +1,697 @@
+"""Region maps of a sweep: where the damper helps, hurts or diverges, and where the EKF converges.
+
+Input is the sweep table (DIR/runs.parquet, one row per rollout, schema in sweep.py). Everything
+here is a pure function of that DataFrame except `write`, which draws the maps and writes
+DIR/regions/. tune.py builds on the same definitions, so a map and a tuned constant never disagree.
+
+Definitions
+-----------
+condition     one combination of values of the swept columns (a sweep column, see sweep_names(), is
+              "swept" when the table holds more than one value of it). A condition's figures are
+              medians over its seeds.
+tau ratio     median(tau_on) / median(tau_off). tau_off is the median tau of the k_c = 0 rows that
+              share the condition's other columns (the table contract's passive reference). A tau of
+              +inf (no decay in the window) stays +inf in the medians; a NaN tau (a non-finite trace)
+              counts as +inf. So: on +inf, off finite -> ratio +inf ("hurts"); on finite, off +inf ->
+              0 ("helps"); both +inf -> NaN ("no decay": nothing shows the damper helps). The k_c = 0
+              condition itself has ratio 1 by definition.
+region        "diverged" when the diverged fraction exceeds DIVERGED_FRACTION_MAX = 0: one flipped
+              vehicle in 32 seeds is not something to fly. Otherwise "no decay" (ratio NaN), "helps"
+              (ratio < 1 - NEUTRAL_BAND), "hurts" (ratio > 1 + NEUTRAL_BAND), else "neutral".
+              NEUTRAL_BAND = 0.05: single-trial tau scatters by 10-30 % in the paper's tables, so the
+              median of ~8 seeds is uncertain by ~4-10 %; a change of less than 5 % is not a finding.
+              "Safe" means helps or neutral.
+safe k_c      for one value of the map's axis (a mass, a length): the largest swept k_c such that
+              every swept k_c from 0 up to it is safe. The "best" k_c is the one of minimum ratio
+              within that safe range.
+convergence   per condition: the fraction of seeds whose EKF converged (a diverged rollout counts as
+              not converged: its estimate is of a crashed vehicle), the median convergence time
+              (a seed that never converged counts as +inf, as in the README's calibration) and the
+              median |final EKF-FFT error| in %. The convergence boundary of a Q_W is the shortest
+              swept length such that every swept length from it up to the longest converges in at
+              least CONVERGED_RATE_MIN = 50 % of the seeds (NaN when even the longest fails).
+
+Aggregation over the other swept columns: a map has two axes; every other swept column (e.g. the
+length on a k_c x mass map, or vibration) is aggregated by the WORST CASE over its values, the
+question a user asks of a map ("is this k_c safe for all the lengths I swept?"). For the tau maps
+the worst condition of a cell is taken whole (highest region severity, then highest ratio); for the
+convergence maps each figure takes its own worst (lowest rate, longest time, largest error). The
+condition that produced the worst case is recorded. Convergence is judged on the k_c = 0 rows when
+k_c is swept: the paper measured it with the control OFF, and a pumping damper would otherwise
+spoil the observer's figures with the damper's.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from swingjax.engine import grid
+from swingjax.engine.files import write_atomic
+
+
+class RegionError(ValueError):
+    """The sweep table lacks a column or a value the region maps need; one line says which."""
+
+
+# The sweep engine's short names (TABLE SCHEMA, sweep.py): always present as columns.
+SWEEP_COLUMNS = ("kc", "qw", "length", "mass", "rmeas", "inn_max", "w_init", "theta_max", "pred_time",
+                 "vehicle_mass", "vibration", "thrust_mismatch", "input_tc", "ang_p", "pos_p", "vel_p")
+# How people write them (symbol, unit), for plots and the summary.
+LABELS = {"kc": ("k_c", "rad/(m/s^2)"), "qw": ("Q_W", "rad^2/s^2"), "length": ("L", "m"), "mass": ("m_L", "kg"),
+          "rmeas": ("R_MEAS", ""), "inn_max": ("INN_MAX", "N"), "w_init": ("W_INIT", "Hz"),
+          "theta_max": ("theta_max", "rad"), "pred_time": ("PRED_TIME", "s"),
+          "vehicle_mass": ("m_Q", "kg"), "vibration": ("vibration", "m/s^2"),
+          "thrust_mismatch": ("thrust mismatch", ""), "input_tc": ("ATC_INPUT_TC", "s"),
+          "ang_p": ("ATC_ANG_P", ""), "pos_p": ("PSC_POSXY_P", ""), "vel_p": ("PSC_VELXY_P", "")}
+
+NEUTRAL_BAND = 0.05
+DIVERGED_FRACTION_MAX = 0.0
+CONVERGED_RATE_MIN = 0.5
+KC_ZERO_ATOL = 1e-12          # k_c values written by the sweep are exact; this only absorbs -0.0
+REGIONS = ("helps", "neutral", "hurts", "no decay", "diverged")   # in order of severity
+SAFE_REGIONS = ("helps", "neutral")
+PAPER_QW = 0.0005             # the paper's Q_W of the variable-length experiment (Table 5)
+
+_SEVERITY = {name: i for i, name in enumerate(REGIONS)}
+_REGION_COLORS = {"helps": "#2166ac", "neutral": "#f7f7f7", "hurts": "#b2182b",
+                  "no decay": "#bdbdbd", "diverged": "#252525"}
+
+
+# ------------------------------------------------------------------------------------------
+# table access
+# ------------------------------------------------------------------------------------------
+
+def read_table(run_dir) -> pd.DataFrame:
+    path = Path(run_dir) / "runs.parquet"
+    if not path.exists():
+        raise RegionError(f"no sweep table at {path} (run `swingjax sweep --out {run_dir}` first)")
+    try:
+        return pd.read_parquet(path)
+    except (OSError, ValueError) as error:
+        raise RegionError(f"cannot read the sweep table {path}: {error}") from None
+
+
+def sweep_names() -> tuple[str, ...]:
+    """The contract's columns, then any other name the sweep engine can sweep (fade_th, corr_mode,
+    gate thresholds...): a swept column missing here would be pooled silently instead of being
+    aggregated by its worst case."""
+    return SWEEP_COLUMNS + tuple(n for n in grid.SWEEPABLE if n not in SWEEP_COLUMNS)
+
+
+def swept_columns(df: pd.DataFrame) -> list[str]:
+    """Sweep columns holding more than one distinct value, in sweep_names() order."""
+    return [c for c in sweep_names() if c in df.columns and df[c].nunique(dropna=False) > 1]
+
+
+def label(name: str, value=None) -> str:
+    fallback = grid.SWEEPABLE.get(name)
+    symbol, unit = LABELS.get(name, (name, fallback.unit if fallback else ""))
+    unit = "" if unit in ("-", "enum", "flag") else unit
+    if value is None:
+        return f"{symbol} [{unit}]" if unit else symbol
+    return f"{symbol} = {value:g}" + (f" {unit}" if unit else "")
+
+
+def require_columns(df: pd.DataFrame, columns, purpose: str) -> None:
+    missing = [c for c in columns if c not in df.columns]
+    if missing:
+        raise RegionError(f"sweep table lacks column(s) {', '.join(map(repr, missing))} needed for {purpose}")
+    if len(df) == 0:
+        raise RegionError(f"sweep table has no rows; {purpose} needs some")
+
+
+def _condition_columns(df: pd.DataFrame, by, first: str | None) -> list[str]:
+    """`by` (default: every swept column) with `first` in front when given."""
+    cols = list(swept_columns(df) if by is None else by)
+    if first is not None:
+        cols = [first] + [c for c in cols if c != first]
+    return cols
+
+
+def describe(row, columns) -> str:
+    """'m_L = 0.471 kg, L = 1.04 m' for the given columns of one condition."""
+    return ", ".join(label(c, float(row[c])) for c in columns)
+
+
+def _no_decay_as_inf(values: pd.Series) -> np.ndarray:
+    v = values.to_numpy(dtype=float)
+    return np.where(np.isnan(v), np.inf, v)
+
+
+# ------------------------------------------------------------------------------------------
+# damping: tau ratio, regions, safe k_c
+# ------------------------------------------------------------------------------------------
+
+def classify(ratio, diverged_frac, neutral: float = NEUTRAL_BAND) -> np.ndarray:
+    """Region names (see the module docstring) for arrays of ratios and diverged fractions."""
+    ratio = np.asarray(ratio, dtype=float)
+    div = np.asarray(diverged_frac, dtype=float) > DIVERGED_FRACTION_MAX
+    return np.select([div, np.isnan(ratio), ratio < 1.0 - neutral, ratio > 1.0 + neutral],
+                     ["diverged", "no decay", "helps", "hurts"], "neutral")
+
+
+def tau_ratio(df: pd.DataFrame, by=None, neutral: float = NEUTRAL_BAND) -> pd.DataFrame:
+    """Per condition (unique values of the `by` columns; "kc" is always one of them): the tau ratio.
+
+    `by` defaults to every swept column, which gives the table contract's per-condition ratio;
+    rows of columns left out of `by` are pooled into the same medians. Returns one row per
+    condition with the `by` columns, tau_on_s, tau_off_s, ratio, diverged_frac, n_rollouts,
+    n_seeds, region.
+    """
+    by = _condition_columns(df, by, first="kc")
+    require_columns(df, [*by, "tau_s", "diverged"], "the tau ratio")
+    rest = by[1:]
+    kc = df["kc"].to_numpy(dtype=float)
+    off = np.isclose(kc, 0.0, rtol=0.0, atol=KC_ZERO_ATOL)
+    if not off.any():
+        values = ", ".join(f"{v:g}" for v in np.unique(kc)[:8])
+        raise RegionError(f"sweep table has no k_c = 0 rows, the passive reference of the tau ratio "
+                          f"(k_c values: {values}); sweep kc from 0")
+    work = df[by].copy()
+    work["kc"] = np.where(off, 0.0, kc)
+    work["tau"] = _no_decay_as_inf(df["tau_s"])
+    work["div"] = df["diverged"].to_numpy(dtype=float)
+    work["seed"] = df["seed"].to_numpy() if "seed" in df.columns else 0
+    cond = (work.groupby(by, sort=True)
+            .agg(tau_on_s=("tau", "median"), diverged_frac=("div", "mean"),
+                 n_rollouts=("tau", "size"), n_seeds=("seed", "nunique"))
+            .reset_index())
+    passive = cond.loc[cond["kc"] == 0.0, [*rest, "tau_on_s"]].rename(columns={"tau_on_s": "tau_off_s"})
+    if rest:
+        cond = cond.merge(passive, on=rest, how="left", validate="many_to_one")
+    else:
+        cond["tau_off_s"] = float(passive["tau_off_s"].iloc[0])
+    orphan = cond["tau_off_s"].isna()
+    if orphan.any():
+        where = describe(cond.loc[orphan].iloc[0], rest)
+        raise RegionError(f"no k_c = 0 rows share {where}: that condition has no passive reference "
+                          f"({int(orphan.sum())} condition(s) lack one; a random/sobol sample has no "
+                          f"passive twins, sweep kc on a grid)")
+    on, off_tau = cond["tau_on_s"].to_numpy(), cond["tau_off_s"].to_numpy()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = on / off_tau            # finite/inf = 0, inf/finite = inf, inf/inf = NaN
+    ratio = np.where(cond["kc"].to_numpy() == 0.0, 1.0, ratio)
+    cond["ratio"] = ratio
+    cond["region"] = classify(ratio, cond["diverged_frac"], neutral)
+    return cond[[*by, "tau_on_s", "tau_off_s", "ratio", "diverged_frac", "n_rollouts", "n_seeds", "region"]]
+
+
+def worst_case(ratios: pd.DataFrame, keep) -> pd.DataFrame:
+    """One row per unique `keep` values: the condition of highest severity, then highest ratio.
+
+    The other condition columns of the returned row say where the worst case was found; a column
+    `aggregated` lists the columns that were aggregated over.
+    """
+    keep = list(keep)
+    others = [c for c in ratios.columns if c not in keep and c in sweep_names()]
+    key = ratios.assign(_sev=ratios["region"].map(_SEVERITY),
+                        _r=np.where(np.isnan(ratios["ratio"]), np.inf, ratios["ratio"]))
+    worst = (key.sort_values(["_sev", "_r"], ascending=False, kind="stable")
+             .groupby(keep, sort=True).head(1)
+             .sort_values(keep).drop(columns=["_sev", "_r"]).reset_index(drop=True))
+    worst["aggregated"] = ",".join(others)
+    return worst
+
+
+def kc_boundary(ratios: pd.DataFrame, along: str | None = None) -> pd.DataFrame:
+    """Largest safe k_c and best k_c per value of `along` (worst case over the other columns).
+
+    `ratios` is a `tau_ratio` table; `along=None` gives one row for the whole table. Columns:
+    `along` (when given), largest_safe_kc (NaN when k_c = 0 itself is not safe), best_kc,
+    best_ratio, first_unsafe_kc (NaN when the sweep never leaves the safe region),
+    first_unsafe_region, limited_by (one line of words), aggregated.
+    """
+    keep = ["kc"] + ([along] if along else [])
+    require_columns(ratios, [*keep, "ratio", "region"], "the k_c boundary")
+    cells = worst_case(ratios, keep)
+    others = [c for c in cells.columns if c in sweep_names() and c not in keep
+              and ratios[c].nunique() > 1]
+    rows = []
+    groups = cells.groupby(along, sort=True) if along else [(None, cells)]
+    for value, curve in groups:
+        curve = curve.sort_values("kc").reset_index(drop=True)
+        safe = curve["region"].isin(SAFE_REGIONS).to_numpy()
+        n_safe = len(safe) if safe.all() else int(np.argmin(safe))
+        prefix = curve.iloc[:n_safe]
+        row = {} if along is None else {along: float(value)}
+        row["largest_safe_kc"] = float(prefix["kc"].iloc[-1]) if n_safe else np.nan
+        if n_safe:
+            best = prefix.sort_values(["ratio", "kc"], kind="stable").iloc[0]
+            row["best_kc"], row["best_ratio"] = float(best["kc"]), float(best["ratio"])
+        else:
+            row["best_kc"], row["best_ratio"] = np.nan, np.nan
+        if n_safe < len(curve):
+            bad = curve.iloc[n_safe]
+            row["first_unsafe_kc"], row["first_unsafe_region"] = float(bad["kc"]), bad["region"]
+            where = f" at {describe(bad, others)}" if others else ""
+            row["limited_by"] = f"{bad['region']} from k_c = {bad['kc']:g}{where}"
+        else:
+            row["first_unsafe_kc"], row["first_unsafe_region"] = np.nan, ""
+            row["limited_by"] = f"no boundary inside the sweep: safe up to its largest k_c, {curve['kc'].max():g}"
+        row["aggregated"] = ",".join(others)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------------------------------------
+# convergence
+# ------------------------------------------------------------------------------------------
+
+def convergence(df: pd.DataFrame, by=None) -> pd.DataFrame:
+    """Per condition (default: every swept column): convergence_rate, median_convergence_time_s,
+    median_abs_error_pct, n_rollouts, n_seeds (definitions in the module docstring)."""
+    by = _condition_columns(df, by, first=None)
+    require_columns(df, [*by, "converged", "convergence_time_s", "ekf_fft_diff_pct"], "the convergence map")
+    converged = df["converged"].to_numpy(dtype=bool)
+    if "diverged" in df.columns:
+        converged = converged & ~df["diverged"].to_numpy(dtype=bool)
+    time = np.where(converged, _no_decay_as_inf(df["convergence_time_s"]), np.inf)
+    work = df[by].copy() if by else pd.DataFrame(index=df.index)
+    work["_all"] = 0
+    work["conv"] = converged.astype(float)
+    work["time"] = time
+    work["err"] = np.abs(_no_decay_as_inf(df["ekf_fft_diff_pct"]))
+    work["seed"] = df["seed"].to_numpy() if "seed" in df.columns else 0
+    out = (work.groupby(by or ["_all"], sort=True)
+           .agg(convergence_rate=("conv", "mean"), median_convergence_time_s=("time", "median"),
+                median_abs_error_pct=("err", "median"), n_rollouts=("conv", "size"),
+                n_seeds=("seed", "nunique"))
+           .reset_index())
+    return out.drop(columns=["_all"], errors="ignore")
+
+
+def convergence_worst(conv: pd.DataFrame, keep) -> pd.DataFrame:
+    """Worst case per `keep` cell: lowest rate, longest median time, largest median error."""
+    keep = list(keep)
+    return (conv.groupby(keep, sort=True)
+            .agg(convergence_rate=("convergence_rate", "min"),
+                 median_convergence_time_s=("median_convergence_time_s", "max"),
+                 median_abs_error_pct=("median_abs_error_pct", "max"),
+                 n_conditions=("convergence_rate", "size"))
+            .reset_index())
+
+
+def length_boundary(conv: pd.DataFrame, along: str = "qw",
+                    rate_min: float = CONVERGED_RATE_MIN) -> pd.DataFrame:
+    """Per value of `along`: the shortest length from which every longer swept length converges.
+
+    Columns: `along`, shortest_converging_length_m (NaN when the longest length fails too),
+    failing_lengths_m (comma-separated lengths below rate_min), rate_at_boundary, aggregated.
+    """
+    require_columns(conv, [along, "length", "convergence_rate"], "the convergence boundary")
+    cells = convergence_worst(conv, [along, "length"])
+    others = [c for c in conv.columns if c in sweep_names() and c not in (along, "length")
+              and conv[c].nunique() > 1]
+    rows = []
+    for value, curve in cells.groupby(along, sort=True):
+        curve = curve.sort_values("length", ascending=False).reset_index(drop=True)
+        ok = (curve["convergence_rate"] >= rate_min).to_numpy()
+        n_ok = len(ok) if ok.all() else int(np.argmin(ok))
+        failing = curve.loc[~ok, "length"].sort_values()
+        rows.append({along: float(value),
+                     "shortest_converging_length_m": float(curve["length"].iloc[n_ok - 1]) if n_ok else np.nan,
+                     "failing_lengths_m": ",".join(f"{v:g}" for v in failing),
+                     "rate_at_boundary": float(curve["convergence_rate"].iloc[n_ok - 1]) if n_ok else np.nan,
+                     "aggregated": ",".join(others)})
+    return pd.DataFrame(rows)
+
+
+# ------------------------------------------------------------------------------------------
+# pictures
+# ------------------------------------------------------------------------------------------
+
+_RATIO_LOG2_SPAN = 2.0        # colour scale of the ratio: 1/4 ... 4 (log2 -2 ... 2)
+_ANNOTATE_MAX_CELLS = 200     # above this the numbers in the cells are unreadable
+
+
+def _grid(cells: pd.DataFrame, x: str, y: str, value: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    table = cells.pivot(index=y, columns=x, values=value).sort_index().sort_index(axis=1)
+    return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy()
+
+
+def _ticks(ax, xs, ys, x: str, y: str) -> None:
+    ax.set_xticks(range(len(xs)), [f"{v:.3g}" for v in xs], rotation=45 if len(xs) > 8 else 0)
+    ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys])
+    ax.set_xlabel(label(x))
+    ax.set_ylabel(label(y))
+    ax.set_xlim(-0.5, len(xs) - 0.5)
+    ax.set_ylim(-0.5, len(ys) - 0.5)
+
+
+def _contour(ax, field: np.ndarray, level: float, **style) -> bool:
+    """Contour at `level` in cell-index coordinates, when the level lies inside the field."""
+    finite = field[np.isfinite(field)]
+    if field.shape[0] < 2 or field.shape[1] < 2 or finite.size == 0:
+        return False
+    if not (finite.min() < level < finite.max()):
+        return False
+    ax.contour(np.arange(field.shape[1]), np.arange(field.shape[0]), field, levels=[level], **style)
+    return True
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.tight_layout()
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    return path
+
+
+def _ratio_heatmap(ratios: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path) -> Path:
+    cells = worst_case(ratios, ["kc", axis])
+    xs, ys, ratio = _grid(cells, "kc", axis, "ratio")
+    _, _, region = _grid(cells, "kc", axis, "region")
+    shade = np.clip(np.log2(np.where(np.isnan(ratio), np.inf, ratio)), -_RATIO_LOG2_SPAN, _RATIO_LOG2_SPAN)
+    fig = Figure(figsize=(1.2 + 0.75 * max(len(xs), 4), 1.6 + 0.5 * max(len(ys), 3)))
+    ax = fig.add_subplot()
+    image = ax.imshow(np.where(np.isin(region, ["diverged", "no decay"]), np.nan, shade), origin="lower",
+                      cmap="RdBu_r", vmin=-_RATIO_LOG2_SPAN, vmax=_RATIO_LOG2_SPAN, aspect="auto")
+    for name in ("diverged", "no decay"):
+        mask = np.where(region == name, 1.0, np.nan)
+        ax.imshow(mask, origin="lower", cmap=_single_color(_REGION_COLORS[name]), aspect="auto",
+                  vmin=0, vmax=1)
+    if ratio.size <= _ANNOTATE_MAX_CELLS:
+        for (j, i), r in np.ndenumerate(ratio):
+            text = "div" if region[j, i] == "diverged" else ("none" if np.isnan(r) else f"{r:.2g}")
+            color = "w" if region[j, i] == "diverged" else _text_color(image, shade[j, i])
+            ax.text(i, j, text, ha="center", va="center", fontsize=7, color=color)
+    # Diverged and no-decay cells count as "hurts" for the line, so it encloses where the damper helps.
+    _contour(ax, np.where(np.isin(region, ["diverged", "no decay"]), _RATIO_LOG2_SPAN, shade), 0.0,
+             colors="k", linewidths=1.5)
+    # The extracted boundary: a step line just right of the largest safe k_c of each row.
+    safe_idx = [np.searchsorted(xs, v) if np.isfinite(v) else -1 for v in bound["largest_safe_kc"]]
+    rows_idx = [np.searchsorted(ys, v) for v in bound[axis]]
+    for i, j in zip(safe_idx, rows_idx):
+        ax.plot([i + 0.5, i + 0.5], [j - 0.5, j + 0.5], color="#ffb000", lw=3)
+    _ticks(ax, xs, ys, "kc", axis)
+    bar = fig.colorbar(image, ax=ax, ticks=[-2, -1, 0, 1, 2])
+    bar.ax.set_yticklabels(["1/4", "1/2", "1", "2", "4"])
+    bar.set_label("tau_on / tau_off")
+    handles = [Patch(color=_REGION_COLORS[n], label=n) for n in ("helps", "hurts", "diverged", "no decay")]
+    handles += [Patch(facecolor="none", edgecolor="k", label="ratio = 1"),
+                Patch(color="#ffb000", label="largest safe k_c")]
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.25, 1.0), frameon=False)
+    aggregated = cells["aggregated"].iloc[0]
+    ax.set_title(f"tau ratio over k_c and {label(axis)}" + (f"\nworst case over {aggregated}" if aggregated else ""),
+                 fontsize=9)
+    return _save(fig, path)
+
+
+def _text_color(image, value) -> str:
+    """Black on light cells, white on dark ones (luminance of the cell's colour)."""
+    if not np.isfinite(value):
+        return "k"
+    r, g, b, _ = image.cmap(image.norm(value))
+    return "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
+
+
+def _single_color(color: str):
+    from matplotlib.colors import ListedColormap
+    return ListedColormap([color])
+
+
+def _ratio_line(ratios: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
+    curve = worst_case(ratios, ["kc"])
+    kc = curve["kc"].to_numpy(float)
+    shown = np.clip(np.where(np.isnan(curve["ratio"]), np.inf, curve["ratio"]), 0.0, 4.0)
+    fig = Figure(figsize=(6.5, 4.0))
+    ax = fig.add_subplot()
+    ax.axhspan(1 - NEUTRAL_BAND, 1 + NEUTRAL_BAND, color="k", alpha=0.08, label="neutral band")
+    ax.axhline(1.0, color="k", lw=1)
+    ax.plot(kc, shown, "o-", color="C0", label="tau_on / tau_off (values > 4 drawn at 4)")
+    for name in ("hurts", "diverged", "no decay"):
+        sel = (curve["region"] == name).to_numpy()
+        if sel.any():
+            ax.plot(kc[sel], shown[sel], "X", ms=9, color=_REGION_COLORS[name], label=name, ls="none")
+    safe = float(bound["largest_safe_kc"].iloc[0])
+    if np.isfinite(safe):
+        ax.axvline(safe, color="#ffb000", lw=2, ls="--", label=f"largest safe k_c = {safe:g}")
+    ax.set_xlabel(label("kc"))
+    ax.set_ylabel("tau_on / tau_off")
+    aggregated = curve["aggregated"].iloc[0]
+    ax.set_title("tau ratio over k_c" + (f" (worst case over {aggregated})" if aggregated else ""), fontsize=9)
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def _convergence_heatmap(conv: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
+    cells = convergence_worst(conv, ["qw", "length"])
+    xs, ys, rate = _grid(cells, "qw", "length", "convergence_rate")
+    _, _, time = _grid(cells, "qw", "length", "median_convergence_time_s")
+    _, _, err = _grid(cells, "qw", "length", "median_abs_error_pct")
+    time = np.where(np.isfinite(time), time, np.nan)
+    err = np.where(np.isfinite(err), err, np.nan)
+    panels = [("convergence rate", rate, rate, dict(cmap="viridis", vmin=0, vmax=1), "{:.2f}"),
+              ("median convergence time [s] (grey: never)", time, time, dict(cmap="magma_r"), "{:.3g}"),
+              ("median |EKF - FFT| [%] (log colour)", np.log10(np.clip(err, 1e-2, None)), err,
+               dict(cmap="magma_r"), "{:.2g}")]
+    fig = Figure(figsize=(3 * (1.6 + 0.55 * max(len(xs), 4)), 1.8 + 0.45 * max(len(ys), 3)))
+    for k, (title, shade, shown, style, fmt) in enumerate(panels):
+        ax = fig.add_subplot(1, 3, k + 1)
+        ax.set_facecolor(_REGION_COLORS["no decay"])
+        image = ax.imshow(shade, origin="lower", aspect="auto", **style)
+        bar = fig.colorbar(image, ax=ax, fraction=0.05)
+        if k == 2:
+            bar.set_label("log10 %")
+        if shown.size <= _ANNOTATE_MAX_CELLS:
+            for (j, i), v in np.ndenumerate(shown):
+                ax.text(i, j, "never" if np.isnan(v) else fmt.format(v), ha="center", va="center",
+                        fontsize=6, color=_text_color(image, shade[j, i]))
+        _contour(ax, rate, CONVERGED_RATE_MIN, colors="w" if k == 0 else "k", linewidths=1.5)
+        for value, shortest in zip(bound["qw"], bound["shortest_converging_length_m"]):
+            i = np.searchsorted(xs, value)
+            j = np.searchsorted(ys, shortest) if np.isfinite(shortest) else len(ys)
+            ax.plot([i - 0.5, i + 0.5], [j - 0.5, j - 0.5], color="#ffb000", lw=3)
+        _ticks(ax, xs, ys, "qw", "length")
+        ax.set_title(title, fontsize=8)
+    aggregated = bound["aggregated"].iloc[0] if len(bound) else ""
+    fig.suptitle("EKF convergence over Q_W and L; orange: shortest L converging in >= 50 % of seeds"
+                 + (f"; worst case over {aggregated}" if aggregated else ""), fontsize=9)
+    return _save(fig, path)
+
+
+def _convergence_line(conv: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path) -> Path:
+    cells = convergence_worst(conv, [axis])
+    x = cells[axis].to_numpy(float)
+    fig = Figure(figsize=(11, 3.4))
+    series = [("convergence rate", cells["convergence_rate"]),
+              ("median convergence time [s]", cells["median_convergence_time_s"]),
+              ("median |EKF - FFT| [%]", cells["median_abs_error_pct"])]
+    for k, (title, y) in enumerate(series):
+        ax = fig.add_subplot(1, 3, k + 1)
+        y = y.to_numpy(float)
+        ax.plot(x, np.where(np.isfinite(y), y, np.nan), "o-")
+        never = ~np.isfinite(y)
+        if never.any():
+            top = np.nanmax(np.where(never, np.nan, y)) * 1.1 if (~never).any() else 1.0
+            ax.plot(x[never], np.full(never.sum(), top), "X", color="C3", ls="none",
+                    label="never converged (drawn at the top)")
+            ax.legend(fontsize=7)
+        if k == 0:
+            ax.axhline(CONVERGED_RATE_MIN, color="#ffb000", lw=2, ls="--")
+            ax.set_ylim(-0.05, 1.05)
+            shortest = bound["shortest_converging_length_m"].to_numpy(float)
+            if axis == "length" and len(shortest) == 1 and np.isfinite(shortest[0]):
+                ax.axvline(shortest[0], color="#ffb000", lw=2, label=f"shortest converging L = {shortest[0]:g} m")
+                ax.legend(fontsize=7)
+        if axis == "qw":
+            ax.set_xscale("log")
+        ax.set_xlabel(label(axis))
+        ax.set_title(title, fontsize=9)
+    aggregated = [c for c in conv.columns if c in sweep_names() and c != axis and conv[c].nunique() > 1]
+    fig.suptitle(f"EKF convergence over {label(axis)}"
+                 + (f" (worst case over {','.join(aggregated)})" if aggregated else ""), fontsize=9)
+    return _save(fig, path)
+
+
+# ------------------------------------------------------------------------------------------
+# the writer
+# ------------------------------------------------------------------------------------------
+
+def _values_text(values) -> str:
+    values = sorted(set(float(v) for v in values))
+    if len(values) <= 6:
+        return ", ".join(f"{v:g}" for v in values)
+    return f"{values[0]:g} ... {values[-1]:g}"
+
+
+def _seconds(value) -> str:
+    return f"{value:.3g} s" if np.isfinite(value) else "never (the median seed does not converge)"
+
+
+def _gain_excess_finding(bound: pd.DataFrame) -> str:
+    safe = bound.sort_values("mass")
+    light, heavy = safe.iloc[0], safe.iloc[-1]
+    def fmt(v):
+        return "none" if not np.isfinite(v) else f"{v:g}"
+    lo_v = -np.inf if np.isnan(light["largest_safe_kc"]) else light["largest_safe_kc"]
+    hi_v = -np.inf if np.isnan(heavy["largest_safe_kc"]) else heavy["largest_safe_kc"]
+    text = (f"largest safe k_c {fmt(light['largest_safe_kc'])} at m_L = {light['mass']:g} kg, "
+            f"{fmt(heavy['largest_safe_kc'])} at m_L = {heavy['mass']:g} kg")
+    if hi_v < lo_v:
+        return f"**visible**: the safe k_c range shrinks with payload mass ({text})."
+    return f"**not visible**: the safe k_c range does not shrink with payload mass ({text})."
+
+
+def _short_length_finding(bound: pd.DataFrame, lengths) -> str:
+    shortest_swept = min(lengths)
+    show = bound[np.isclose(bound["qw"], PAPER_QW)] if np.isclose(bound["qw"], PAPER_QW).any() else bound
+    visible, lines = False, []
+    for _, row in show.iterrows():
+        s = row["shortest_converging_length_m"]
+        if np.isnan(s):
+            lines.append(f"at Q_W = {row['qw']:g} even the longest L fails")
+        elif s > shortest_swept:
+            visible = True
+            lines.append(f"at Q_W = {row['qw']:g} the EKF converges for L >= {s:g} m, "
+                         f"not at L = {row['failing_lengths_m']} m")
+        else:
+            lines.append(f"at Q_W = {row['qw']:g} every swept L converges")
+    word = "**visible**" if visible else "**not visible**"
+    return f"{word}: " + "; ".join(lines) + "."
+
+
+def existing_outputs(run_dir) -> list[Path]:
+    """The files of an earlier `write` in DIR/regions (what --force would replace)."""
+    out = Path(run_dir) / "regions"
+    names = set(OPTIONAL_OUTPUTS) | {"boundaries.csv", "summary.md"}
+    return sorted(p for p in out.iterdir() if p.name in names) if out.is_dir() else []
+
+
+def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[Path]:
+    """Draw the region maps of a sweep and write DIR/regions/{*.png, boundaries.csv, summary.md,
+    tau_ratio.csv, convergence.csv}. Returns the paths written (files are replaced atomically).
+    Maps already there are kept unless force."""
+    run_dir = Path(run_dir)
+    existing = existing_outputs(run_dir)
+    if existing and not force:
+        raise RegionError(f"{existing[0]} exists; pass --force to overwrite the maps in {run_dir / 'regions'}")
+    if df is None:
+        df = read_table(run_dir)
+    out = run_dir / "regions"
+    swept = swept_columns(df)
+    damping = "kc" in swept
+    conv_axes = [c for c in ("qw", "length") if c in swept]
+    if not damping and not conv_axes:
+        raise RegionError(f"nothing to map: the sweep varies {', '.join(swept) or 'nothing'}; region maps "
+                          f"need kc (damping) or qw/length (convergence)")
+    paths: list[Path] = []
+    boundaries: list[pd.DataFrame] = []
+    summary = [f"# Region maps of `{run_dir.name}`", "",
+               f"{len(df)} rollouts. Swept: " + "; ".join(
+                   f"{label(c)} ({df[c].nunique()} values: {_values_text(df[c])})" for c in swept) + ".",
+               "Held fixed: " + (", ".join(label(c, float(df[c].iloc[0])) for c in sweep_names()
+                                          if c in df.columns and c not in swept) or "nothing") + ".",
+               _path_line(run_dir), "",
+               "Figures are medians over the seeds of each condition; on a map, every other swept column "
+               "is aggregated by its worst case. Regions: helps (tau ratio < "
+               f"{1 - NEUTRAL_BAND:g}), neutral, hurts (> {1 + NEUTRAL_BAND:g}), diverged (any seed "
+               "diverged), no decay (neither on nor off decays); safe = helps or neutral.", ""]
+
+    if damping:
+        ratios = tau_ratio(df, by=swept)
+        paths.append(_write_csv(out / "tau_ratio.csv", ratios))
+        summary += ["## Damping: tau_on / tau_off", ""]
+        axes = [a for a in ("mass", "length") if a in swept]
+        for axis in axes or [None]:
+            bound = kc_boundary(ratios, along=axis)
+            name = f"kc_{axis}" if axis else "kc"
+            if axis:
+                paths.append(_ratio_heatmap(ratios, axis, bound, out / f"tau_ratio_{name}.png"))
+            else:
+                paths.append(_ratio_line(ratios, bound, out / "tau_ratio_kc.png"))
+            over = bound["aggregated"].iloc[0]
+            summary += [("k_c x " + label(axis) if axis else "k_c")
+                        + (f" (worst case over {over.replace(',', ', ')}):" if over else ":"), ""]
+            for _, row in bound.iterrows():
+                where = f" at {label(axis, row[axis])}" if axis else ""
+                safe = row["largest_safe_kc"]
+                best = (f"; best k_c {row['best_kc']:g} (ratio {row['best_ratio']:.2f})"
+                        if np.isfinite(row["best_kc"]) and row["best_kc"] > 0
+                        else "; no safe k_c > 0 beats the passive run")
+                summary.append(f"- largest safe k_c{where}: {'none' if np.isnan(safe) else f'{safe:g}'} "
+                               f"({row['limited_by']}){best}")
+            boundaries.append(_boundary_rows(bound, name, axis, "largest_safe_kc"))
+            summary.append("")
+        finding = (_gain_excess_finding(kc_boundary(ratios, along="mass")) if "mass" in axes
+                   else "**not covered**: the sweep does not vary both kc and mass.")
+        summary += [f"Paper finding, gain excess at heavy mass: {finding}", ""]
+
+    if conv_axes:
+        conv_df = df[np.isclose(df["kc"].to_numpy(float), 0.0, atol=KC_ZERO_ATOL)] if damping else df
+        conv = convergence(conv_df, by=["qw", "length"] + [c for c in swept if c not in ("kc", "qw", "length")])
+        paths.append(_write_csv(out / "convergence.csv", conv))
+        bound = length_boundary(conv, along="qw")
+        summary += ["## EKF convergence" + (" (k_c = 0 rows)" if damping else ""), ""]
+        if len(conv_axes) == 2:
+            paths.append(_convergence_heatmap(conv, bound, out / "convergence_qw_length.png"))
+        else:
+            paths.append(_convergence_line(conv, conv_axes[0], bound, out / f"convergence_{conv_axes[0]}.png"))
+        over = bound["aggregated"].iloc[0]
+        if over:
+            summary += [f"(worst case over {over.replace(',', ', ')})", ""]
+        for _, row in convergence_worst(conv, ["qw"]).iterrows():
+            b = bound.loc[np.isclose(bound["qw"], row["qw"])].iloc[0]
+            s = b["shortest_converging_length_m"]
+            where = (f"converges in >= {CONVERGED_RATE_MIN:.0%} of seeds for L >= {s:g} m"
+                     + (f", not at L = {b['failing_lengths_m']} m" if b["failing_lengths_m"] else "")
+                     if np.isfinite(s) else f"converges in >= {CONVERGED_RATE_MIN:.0%} of seeds at no swept L")
+            summary.append(f"- Q_W = {row['qw']:g}: {where}; over all swept L: lowest rate "
+                           f"{row['convergence_rate']:.2f}, longest median time "
+                           f"{_seconds(row['median_convergence_time_s'])}, largest median |error| "
+                           f"{row['median_abs_error_pct']:.3g} %")
+        boundaries.append(_boundary_rows(bound, "qw_length", "qw", "shortest_converging_length_m"))
+        finding = (_short_length_finding(bound, conv["length"]) if "length" in conv_axes
+                   else "**not covered**: the sweep does not vary length.")
+        summary += ["", f"Paper finding, non-convergence at short L: {finding}", ""]
+
+    table = pd.concat(boundaries, ignore_index=True)
+    paths.append(_write_csv(out / "boundaries.csv", table))
+    summary += ["Files: " + ", ".join(f"`{p.name}`" for p in paths) + ", `summary.md`.", ""]
+    summary_path = out / "summary.md"
+    write_atomic(summary_path, lambda tmp: Path(tmp).write_text("\n".join(summary)))
+    # Maps of an earlier, different sweep into the same folder would read as this sweep's: remove them.
+    for name in OPTIONAL_OUTPUTS:
+        if out / name not in paths:
+            (out / name).unlink(missing_ok=True)
+    return paths + [summary_path]
+
+
+def _path_line(run_dir: Path) -> str:
+    """Where the correction entered (from DIR/sweep.json): a k_c means something else on another path."""
+    from swingjax.engine import spec as SP
+    try:
+        paths = SP.spec_paths(SP.spec_from_manifest(SP.read_manifest(run_dir)))
+    except SP.SweepError:
+        return "Injection path: unknown (no readable sweep.json beside the runs)."
+    return "Injection path: " + "; ".join(SP.path_text(p) for p in paths) + "."
+
+
+# Files `write` produces only for some sweeps.
+OPTIONAL_OUTPUTS = ("tau_ratio.csv", "tau_ratio_kc_mass.png", "tau_ratio_kc_length.png", "tau_ratio_kc.png",
+                    "convergence.csv", "convergence_qw_length.png", "convergence_qw.png", "convergence_length.png")
+
+
+BOUNDARY_COLUMNS = ("map", "axis", "axis_value", "boundary", "boundary_value", "limited_by",
+                    "best_kc", "best_ratio", "aggregated")
+
+
+def _boundary_rows(bound: pd.DataFrame, name: str, axis: str | None, column: str) -> pd.DataFrame:
+    if "limited_by" in bound:
+        limited_by = bound["limited_by"]
+    else:
+        limited_by = bound["failing_lengths_m"].map(lambda s: f"fails at L = {s} m" if s else "every L converges")
+    rows = pd.DataFrame({
+        "map": name, "axis": axis or "", "axis_value": bound[axis] if axis else np.nan,
+        "boundary": column, "boundary_value": bound[column], "limited_by": limited_by,
+        "best_kc": bound.get("best_kc", np.nan), "best_ratio": bound.get("best_ratio", np.nan),
+        "aggregated": bound["aggregated"]})
+    return rows[list(BOUNDARY_COLUMNS)]
+
+
+def _write_csv(path: Path, frame: pd.DataFrame) -> Path:
+    write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False))
+    return path

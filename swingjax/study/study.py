@@ -1,0 +1,352 @@
+"""Study files: one TOML per experiment, validated before anything compiles, run by the sweep engine.
+
+    [study]      name, title, paper (where in the paper), scenario ("hover-kick" | "zigzag"),
+                 seeds (default 32), duration_s, window_s (default 20, zigzag 8), notes,
+                 findings (what a person concluded from the committed run; printed in the report)
+    [grid]       NAME = [v1, v2, ...] or "START:STOP:COUNT" / "log:A:B:N" (swept names, grid.py)
+    [fixed]      NAME = value for every rollout: a swept name, a dotted leaf ("damper.fade_th_n"),
+                 or freq_mode = "online"|"frozen", inject = "attitude"|"accel",
+                 corr_mode = "fork"|"shaped"|"desired"
+    [reference]  the paper's published numbers: source, columns (condition names, then
+                 "metric.stat" with stat in mean/std/min/max/median/rate), rows, n (trials),
+                 rel_tol (optional: the tolerance of a value given without a std, report.py)
+    [report]     x (the axis of the main plot), x_plot (optional: plot against a figure fixed by
+                 each condition instead, e.g. lean_feedback_gain), metrics (what the summary and plots show),
+                 representative (list of inline tables: conditions whose traces are plotted)
+    [[check]]    the paper's trends, evaluated on the runs (report.py says the kinds; `given`: a
+                 premise, another check that must appear for this one to mean anything)
+    [[variant]]  named settings of swept names (name = "energy gate", gate_energy = 1); every grid
+                 point runs under every variant; tables group by a `variant` column
+    study.airframe  an airframe profile (airframes/<name>.toml by name, or a path relative to the
+                 study file): the base of every rollout; [fixed], [grid] and variants win over it
+
+Errors name the file, the key and the reason, in one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+from swingjax.engine import grid
+from swingjax.engine import spec as SP
+from swingjax.engine import files
+from swingjax.sim import params as P
+
+TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
+STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings",
+              "airframe"}
+REFERENCE_KEYS = {"source", "columns", "rows", "n", "notes", "rel_tol"}
+REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
+# Figures that are fixed by a condition's parameters, so a plot can use them as its axis
+# (report.x_plot) while the lines still follow report.x.
+PLOT_AXIS_FIGURES = {"lean_feedback_gain"}
+CHECK_KINDS = {"argmin_in", "ratio_below", "ratio_above", "not_below", "rate_at_least",
+               "rate_below", "increases", "decreases"}
+MODES = SP.MODES
+
+
+def matches(column, value):
+    """Rows whose value equals `value`: strings exactly, numbers to 1e-6 relative (never by an
+    absolute tolerance: noise parameters of 1e-11 and 1e-12 are different conditions)."""
+    import numpy as np
+    if isinstance(value, str):
+        return (column.astype(str) == value).to_numpy()
+    v = float(value)
+    return np.isclose(np.asarray(column, dtype=np.float64), v, rtol=1e-6, atol=0.0 if v != 0.0 else 1e-12)
+
+
+class StudyError(ValueError):
+    """A malformed study file; one line naming the file, the key and the reason."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    path: Path
+    name: str
+    title: str
+    paper: str
+    scenario: str
+    spec: SP.SweepSpec
+    reference: dict
+    report: dict
+    checks: tuple
+    notes: str = ""
+    variants: tuple = ()          # ((name, {swept name: value}), ...)
+    findings: str = ""            # what a person concluded from the committed run
+    airframe: str = ""            # the airframe profile the rollouts start from ("" = today's model)
+    findings_airframe: str = ""   # the one the findings were written on (the file's own study.airframe)
+
+    @property
+    def group_names(self) -> list:
+        """The columns a condition is told by: the grid's names, then `variant` if any."""
+        if not self.variants:
+            return list(self.spec.names)
+        vnames = {k for _, v in self.variants for k in v}
+        return [n for n in self.spec.names if n not in vnames] + ["variant"]
+
+    def variant_of(self, df):
+        """The variant name of each row of a runs table."""
+        import numpy as np
+        out = np.full(len(df), "", dtype=object)
+        for name, vals in self.variants:
+            m = np.ones(len(df), bool)
+            for k in {k for _, v in self.variants for k in v}:
+                m &= matches(df[k], vals.get(k, self._default(k)))
+            out[m & (out == "")] = name
+        return out
+
+    def _default(self, name):
+        return float(grid.user_value(name, SP.base_params(self.spec.fixed)))
+
+
+def _err(path, key, reason):
+    return StudyError(f"{path}: {key}: {reason}")
+
+
+def _expect(path, key, value, types, what):
+    if isinstance(value, bool) or not isinstance(value, types):
+        raise _err(path, key, f"expected {what}, got {type(value).__name__} {value!r}")
+    return value
+
+
+def _unknown(path, table, got, allowed):
+    extra = sorted(set(got) - set(allowed))
+    if extra:
+        raise _err(path, f"{table}.{extra[0]}" if table else extra[0],
+                   f"unknown key (allowed: {', '.join(sorted(allowed))})")
+
+
+def load(path: Path | str, seeds: int | None = None, airframe: str | None = None) -> Study:
+    """`airframe` (a profile name or path) replaces the study's own study.airframe."""
+    path = Path(path)
+    raw = files.read_toml(path, "study file", StudyError)
+    _unknown(path, "", raw, TOP_KEYS)
+    st = _expect(path, "study", raw.get("study", {}), dict, "a table")
+    _unknown(path, "study", st, STUDY_KEYS)
+    name = _expect(path, "study.name", st.get("name", path.stem), str, "a string")
+    if not name or not all(c.isalnum() or c in "_-" for c in name):
+        raise _err(path, "study.name", f"{name!r} must be letters, digits, '_' or '-'")
+    scenario = _expect(path, "study.scenario", st.get("scenario", "hover-kick"), str, "a string")
+    if scenario not in SP.SCENARIOS:
+        raise _err(path, "study.scenario", f"{scenario!r}: expected one of {', '.join(SP.SCENARIOS)}")
+    n_seeds = seeds if seeds is not None else _expect(path, "study.seeds", st.get("seeds", 32), int, "an integer")
+    if n_seeds < 1:
+        raise _err(path, "study.seeds", f"{n_seeds} must be a positive integer")
+    duration = float(_expect(path, "study.duration_s", st.get("duration_s", 30.0), (int, float), "a number"))
+    lo, hi = SP.DURATION_RANGE_S
+    if not (math.isfinite(duration) and lo <= duration <= hi):
+        raise _err(path, "study.duration_s", f"{duration:g} must be between {lo:g} and {hi:g} s")
+    window = st.get("window_s", SP.SCENARIO_WINDOW_S.get(scenario))
+    if window is not None:
+        window = float(_expect(path, "study.window_s", window, (int, float), "a number"))
+
+    axes = _axes(path, _expect(path, "grid", raw.get("grid", {}), dict, "a table"))
+    fixed = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
+    fixed.update(SP.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
+    variants = _variants(path, raw.get("variant", []), axes, fixed)
+    af = airframe if airframe is not None else st.get("airframe")
+    if af is not None:
+        fixed = _with_airframe(path, af, fixed, [a.name for a in axes] + [k for _, v in variants for k in v],
+                               given=airframe is not None)
+    points = None
+    if variants:
+        axes, points = _variant_points(axes, variants, fixed, duration)
+    try:
+        spec = SP.make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=duration, window_s=window,
+                               where=str(path), points=points)
+    except (SP.SweepError, P.ParamError, grid.GridError) as e:
+        raise StudyError(f"{path}: {e}") from None
+
+    names = list(spec.names) + (["variant"] if variants else [])
+    reference = _reference(path, raw.get("reference", {}), names)
+    report = _report(path, raw.get("report", {}), names)
+    checks = _checks(path, raw.get("check", []), names)
+    return Study(path, name, st.get("title", name), st.get("paper", ""), scenario, spec,
+                 reference, report, checks, st.get("notes", ""), variants, st.get("findings", ""),
+                 "" if af is None else str(af), str(st.get("airframe", "")))
+
+
+def _with_airframe(path, name, fixed, swept, given) -> dict:
+    """The profile's settings beneath the study's own (airframe.beneath)."""
+    from swingjax.vehicle import airframe as A
+    key = "--airframe" if given else "study.airframe"
+    if not isinstance(name, str) or not name:
+        raise _err(path, key, f"expected a profile name or path, got {name!r}")
+    ref = Path(name)
+    if not given and (ref.suffix or len(ref.parts) > 1) and not ref.is_absolute():
+        ref = path.parent / ref
+    try:
+        profile = A.load(ref)
+    except A.AirframeError as e:
+        raise _err(path, key, str(e)) from None
+    return A.beneath(profile.settings, fixed, swept)
+
+
+def _variants(path, items, axes, fixed) -> tuple:
+    _expect(path, "variant", items, list, "an array of tables ([[variant]])")
+    out, seen = [], set()
+    gridded = {a.name for a in axes}
+    for i, v in enumerate(items):
+        key = f"variant[{i}]"
+        _expect(path, key, v, dict, "a table")
+        name = _expect(path, f"{key}.name", v.get("name"), str, "a string")
+        if name in seen:
+            raise _err(path, f"{key}.name", f"{name!r} given twice")
+        seen.add(name)
+        vals = {}
+        for k, x in v.items():
+            if k == "name":
+                continue
+            if k not in grid.SWEEPABLE:
+                raise _err(path, f"{key}.{k}", f"unknown name; valid names: {grid.valid_names()}")
+            if k in gridded:
+                raise _err(path, f"{key}.{k}", "also in [grid]")
+            _expect(path, f"{key}.{k}", x, (int, float), "a number")
+            try:
+                grid.check_values(k, [float(x)], f"{path}: {key}.{k}")
+            except grid.GridError as e:
+                raise StudyError(str(e)) from None
+            vals[k] = float(x)
+        out.append((name, vals))
+    return tuple(out)
+
+
+def _variant_points(axes, variants, fixed, duration):
+    """Grid points x variants as explicit points; a variant's unset names keep the base value."""
+    vnames = sorted({k for _, v in variants for k in v})
+    base = SP.base_params(tuple(sorted({**fixed, "scenario.duration_s": float(duration)}.items())))
+    default = {k: float(grid.user_value(k, base)) for k in vnames}
+    rows = []
+    for p in grid.full_grid(axes):
+        for _, vals in variants:
+            rows.append(list(p) + [vals.get(k, default[k]) for k in vnames])
+    vaxes = [grid.Axis(k, tuple(sorted({vals.get(k, default[k]) for _, vals in variants})), False, "variants")
+             for k in vnames]
+    return list(axes) + vaxes, rows
+
+
+def _axes(path, table) -> list:
+    if not table:
+        raise _err(path, "grid", "empty grid: give at least one swept name")
+    axes = []
+    for name, value in table.items():
+        key = f"grid.{name}"
+        if name not in grid.SWEEPABLE:
+            raise _err(path, key, f"unknown name; valid names: {grid.valid_names()}")
+        if isinstance(value, str):
+            text = value
+        elif isinstance(value, list):
+            if not value:
+                raise _err(path, key, "empty list of values")
+            for v in value:
+                _expect(path, key, v, (int, float), "a list of numbers")
+            text = ",".join(repr(float(v)) for v in value)
+        else:
+            raise _err(path, key, f"expected a list of numbers or a range string, got {value!r}")
+        try:
+            axes.append(grid.parse_axis(f"{name}={text}", where=f"{path}: grid"))
+        except grid.GridError as e:
+            raise StudyError(str(e)) from None
+    return axes
+
+
+def _fixed(path, table) -> dict:
+    out = {}
+    for name, value in table.items():
+        key = f"fixed.{name}"
+        if name in MODES:
+            dotted, choices = MODES[name]
+            if value not in choices:
+                raise _err(path, key, f"{value!r}: expected one of {', '.join(choices)}")
+            out[dotted] = choices[value]
+            continue
+        _expect(path, key, value, (int, float), "a number")
+        if name not in grid.SWEEPABLE:
+            group, _, leaf = name.partition(".")
+            try:
+                P.field_meta(group, leaf)
+            except (KeyError, AttributeError):
+                raise _err(path, key, f"unknown name; use a swept name ({grid.valid_names()}), a mode "
+                           f"({', '.join(MODES)}) or group.field") from None
+        try:
+            settings = SP.fixed_settings([f"{name}={float(value)!r}"], where=key)
+            for dotted, v in settings.items():
+                P.with_values(P.SimParams(), {dotted: v}, where=key)
+        except (SP.SweepError, P.ParamError) as e:
+            raise StudyError(f"{path}: {e}") from None
+        out.update(settings)
+    return out
+
+
+def _reference(path, table, names) -> dict:
+    if not table:
+        return {}
+    _expect(path, "reference", table, dict, "a table")
+    _unknown(path, "reference", table, REFERENCE_KEYS)
+    cols = _expect(path, "reference.columns", table.get("columns", []), list, "a list of column names")
+    rows = _expect(path, "reference.rows", table.get("rows", []), list, "a list of rows")
+    for i, row in enumerate(rows):
+        _expect(path, f"reference.rows[{i}]", row, list, "a list")
+        if len(row) != len(cols):
+            raise _err(path, f"reference.rows[{i}]", f"{len(row)} values for {len(cols)} columns")
+    if "rel_tol" in table:
+        tol = _expect(path, "reference.rel_tol", table["rel_tol"], (int, float), "a number")
+        if not 0.0 < tol < 1.0:
+            raise _err(path, "reference.rel_tol", f"{tol!r} must lie between 0 and 1")
+    for c in cols:
+        if c in names:
+            continue
+        metric, _, stat = c.partition(".")
+        if stat not in {"mean", "std", "min", "max", "median", "rate"}:
+            raise _err(path, "reference.columns", f"{c!r}: expected a swept name or metric.stat")
+    return dict(table)
+
+
+def _report(path, table, names) -> dict:
+    _expect(path, "report", table, dict, "a table")
+    _unknown(path, "report", table, REPORT_KEYS)
+    x = table.get("x", names[0])
+    if x not in names:
+        raise _err(path, "report.x", f"{x!r} is not swept (swept: {', '.join(names)})")
+    x_plot = table.get("x_plot", x)
+    if x_plot != x and x_plot not in PLOT_AXIS_FIGURES:
+        raise _err(path, "report.x_plot", f"{x_plot!r}: expected {x!r} or one of {', '.join(sorted(PLOT_AXIS_FIGURES))}")
+    metrics = table.get("metrics", ["tau_s"])
+    _expect(path, "report.metrics", metrics, list, "a list of metric names")
+    reps = table.get("representative", [])
+    _expect(path, "report.representative", reps, list, "a list of inline tables")
+    for i, r in enumerate(reps):
+        _expect(path, f"report.representative[{i}]", r, dict, "an inline table")
+        for k in r:
+            if k not in names:
+                raise _err(path, f"report.representative[{i}].{k}", "not a swept name")
+    return {"x": x, "x_plot": x_plot, "metrics": list(metrics), "representative": list(reps)}
+
+
+def _checks(path, items, names) -> tuple:
+    _expect(path, "check", items, list, "an array of tables ([[check]])")
+    out = []
+    for i, c in enumerate(items):
+        key = f"check[{i}]"
+        _expect(path, key, c, dict, "a table")
+        kind = c.get("kind")
+        if kind not in CHECK_KINDS:
+            raise _err(path, f"{key}.kind", f"{kind!r}: expected one of {', '.join(sorted(CHECK_KINDS))}")
+        if "claim" not in c:
+            raise _err(path, f"{key}.claim", "missing: say in words what the paper claims")
+        for k in ("where", "base"):
+            for name in c.get(k, {}):
+                if name not in names:
+                    raise _err(path, f"{key}.{k}.{name}", "not a swept name")
+        if "given" in c:  # a premise: another check that must appear for this one to mean anything
+            g = _expect(path, f"{key}.given", c["given"], dict, "an inline table (a check)")
+            if g.get("kind") not in CHECK_KINDS:
+                raise _err(path, f"{key}.given.kind", f"{g.get('kind')!r}: expected one of {', '.join(sorted(CHECK_KINDS))}")
+            for k in ("where", "base"):
+                for name in g.get(k, {}):
+                    if name not in names:
+                        raise _err(path, f"{key}.given.{k}.{name}", "not a swept name")
+        out.append(dict(c))
+    return tuple(out)

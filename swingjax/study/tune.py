@@ -1,0 +1,466 @@
+"""Pick the damper gain k_c and the observer noise Q_W for a payload-mass and cable-length band.
+
+Built on regions.py (the same tau ratio, regions, safe k_c and convergence figures as the maps).
+
+The band
+--------
+`mass_band=(lo, hi)` (kg) and `length_band=(lo, hi)` (m); None means the whole sweep. A band must lie
+inside the swept range of its column (refused otherwise: the sweep says nothing outside it). Because
+the worst case between two grid points is only known at the points around it, the band is covered
+by every swept value inside [lo, hi] plus the nearest swept value below lo and above hi when lo or
+hi is not itself a swept value. Every other swept column (vibration, gains, ...) is covered with all
+its values: the picked constants must hold for everything the sweep varied.
+
+k_c (judged at the picked Q_W when Q_W is swept too, else on all rows)
+---
+1. Per condition of the band, the tau ratio and region (regions.tau_ratio); per k_c the worst case
+   over the band (regions.worst_case: highest severity, then highest ratio).
+2. largest_safe_kc: the largest swept k_c such that every swept k_c from 0 up to it is safe (helps or
+   neutral) for every condition of the band. It is the last safe grid value, not the unknown true
+   boundary between it and the first unsafe one, which makes the margin conservative.
+3. Margin: candidates are the swept k_c with 0 < k_c <= margin * largest_safe_kc (margin in (0, 1];
+   0.7 by default, i.e. at least 30 % below the last k_c that was safe everywhere in the band).
+4. The pick is the candidate of smallest worst-case ratio (ties, e.g. all 0 when the passive swing
+   does not decay: the shorter tau_on, then the smaller k_c). It must help:
+   a worst-case ratio >= 1 is refused, since k_c = 0 would then do as well.
+
+G* instead of k_c (a sweep that ran the gain schedule, kc_mode 1 in every row)
+---
+The schedule sets k_c = G* m_Q / (m_L g) from the estimated payload mass, so the gain to pick is G*
+(g_target): the same criteria with G* in the place of k_c, its passive reference the G* = 0 rows.
+Those are passive only when the fallback k_c (the gain until a payload is detected) and kc_min are
+0, so a sweep with another k_c (or k_c swept, or kc_min > 0) is refused, as is one that mixes
+kc_mode 0 and 1. The result has "g_target" in [values] and a [g_target] table (the [kc] one's
+fields), and [kc] says why k_c was not tuned.
+
+Q_W (judged on the k_c = 0 rows when k_c is swept, as the paper measured convergence: control OFF)
+---
+Per Q_W, over the band: the lowest convergence rate, the longest median convergence time and the
+largest median |final EKF-FFT error| (regions.convergence).
+1. Among Q_W with worst rate >= rate_min (0.9) and worst error <= error_max_pct (3 %), the one of
+   shortest worst-case median convergence time (ties: smaller error).
+   error_max_pct = 3 %: the paper calls Q_W = 0.001 (3.2 s, 2.79 %) the best balance of speed and
+   accuracy and rejects Q_W >= 0.005 (10-15 %); 3 % reproduces that choice, and it stays well inside
+   the +-5 % band that defines convergence.
+2. Fallback, when no Q_W meets the error bound: among those with rate >= rate_min, the smallest
+   worst-case error.
+3. Fallback, when no Q_W reaches rate_min: the highest worst-case rate (ties: shorter time); refused
+   when even that is below regions.CONVERGED_RATE_MIN (half the seeds).
+The fallback used is named in the result.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+import swingjax
+from swingjax.study import regions as R
+from swingjax.engine import spec as SP
+from swingjax.engine.files import OutputError, write_atomic
+
+
+class TuneError(ValueError):
+    """No constant can be picked for the band; the one-line message says which part of the band."""
+
+
+QW_RATE_MIN = 0.9
+QW_ERROR_MAX_PCT = 3.0
+BAND_COLUMNS = {"mass": "mass_kg", "length": "length_m"}
+
+
+def parse_band(text: str, where: str) -> tuple[float, float]:
+    """'LO:HI' -> (lo, hi); `where` names the flag or field in the error."""
+    parts = str(text).split(":")
+    try:
+        lo, hi = (float(p) for p in parts)
+    except ValueError:
+        raise TuneError(f"{where}: expected LO:HI (two numbers), got {text!r}") from None
+    return _check_band((lo, hi), where)
+
+
+def _check_band(band, where: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in band)
+    except (TypeError, ValueError):
+        raise TuneError(f"{where}: expected (lo, hi), got {band!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise TuneError(f"{where}: band ({lo:g}, {hi:g}) must be finite")
+    if lo > hi:
+        raise TuneError(f"{where}: band ({lo:g}, {hi:g}) has lo > hi")
+    return lo, hi
+
+
+def _band_text(column: str, band) -> str:
+    symbol, unit = R.LABELS[column]
+    return f"{symbol} in [{band[0]:g}, {band[1]:g}] {unit}"
+
+
+def _band_values(df: pd.DataFrame, column: str, band) -> np.ndarray:
+    """The swept values that cover `band` (module docstring), or a TuneError."""
+    values = np.unique(df[column].to_numpy(float))
+    if band is None:
+        return values
+    lo, hi = band
+    close = lambda a, b: np.isclose(a, b, rtol=1e-9, atol=1e-12)  # noqa: E731
+    if (lo < values[0] and not close(lo, values[0])) or (hi > values[-1] and not close(hi, values[-1])):
+        held = (f"holds only {R.label(column, values[0])}" if len(values) == 1 else
+                f"covers {values[0]:g}-{values[-1]:g} {R.LABELS[column][1]}")
+        raise TuneError(f"{_band_text(column, band)} reaches outside the sweep, which {held}")
+    keep = (values >= lo) | close(values, lo)
+    keep &= (values <= hi) | close(values, hi)
+    below, above = values[values < lo], values[values > hi]
+    if not close(values, lo).any() and below.size:
+        keep |= values == below.max()
+    if not close(values, hi).any() and above.size:
+        keep |= values == above.min()
+    return values[keep]
+
+
+def _select(df: pd.DataFrame, column: str, values: np.ndarray) -> pd.DataFrame:
+    return df[np.isin(df[column].to_numpy(float), values)]
+
+
+def _py(value):
+    """numpy scalars -> Python scalars, for the dict and the TOML."""
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _condition(row, columns) -> dict:
+    return {c: float(row[c]) for c in columns}
+
+
+def _scheduled(df: pd.DataFrame, kc_min: float) -> bool:
+    """True when every row ran the gain schedule (then G* is tuned); refuses what cannot be tuned."""
+    if "kc_mode" not in df.columns or not (df["kc_mode"].to_numpy(float) >= 0.5).any():
+        return False
+    if not (df["kc_mode"].to_numpy(float) >= 0.5).all():
+        raise TuneError("the sweep mixes kc_mode 0 and 1 (fixed and scheduled gains): tune each from its own sweep")
+    R.require_columns(df, ["g_target"], "tuning the scheduled gain")
+    fallback = np.unique(df["kc"].to_numpy(float))
+    if len(fallback) > 1 or fallback[0] != 0.0 or kc_min != 0.0:
+        ran = (f"k_c swept ({', '.join(f'{v:g}' for v in fallback[:6])})" if len(fallback) > 1
+               else f"k_c = {fallback[0]:g}, kc_min = {kc_min:g}")
+        raise TuneError(f"with kc_mode 1 G* (g_target) is tuned against its passive G* = 0 rows, which are passive "
+                        f"only with the fallback k_c and kc_min at 0; the sweep ran {ran}: sweep again with "
+                        f"--set kc=0 --param g_target=0:...")
+    return True
+
+
+def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7, *,
+         rate_min: float = QW_RATE_MIN, error_max_pct: float = QW_ERROR_MAX_PCT, kc_min: float = 0.0) -> dict:
+    """Pick k_c (or G*, when the sweep ran the gain schedule) and Q_W for the band (criteria in
+    the module docstring). `kc_min`: the sweep's damper.kc_min (a scheduled gain needs 0).
+
+    Returns {"values": {name: value for each tuned constant}, "kc": {...}, "qw": {...},
+    "band": {...}, "source": {...}}; "kc"/"qw" hold `tuned`, the criterion, the worst-case figures
+    and where the worst case was found, or `tuned = false` with the reason when the sweep does not
+    vary that constant. Raises TuneError when no value is safe, naming the part of the band.
+    """
+    if not (isinstance(margin, (int, float)) and 0.0 < margin <= 1.0):
+        raise TuneError(f"margin must be in (0, 1], got {margin!r}")
+    R.require_columns(df, ["kc", "qw", "mass", "length"], "tuning")
+    scheduled = _scheduled(df, kc_min)
+    gain = ("g_target", "G*") if scheduled else ("kc", "k_c")
+    if scheduled:  # G* takes k_c's place (column "kc") in every figure below
+        fallback = float(df["kc"].iloc[0])
+        df = df.drop(columns=["kc"]).rename(columns={"g_target": "kc"})
+    bands = {"mass": None if mass_band is None else _check_band(mass_band, "mass band"),
+             "length": None if length_band is None else _check_band(length_band, "length band")}
+    covered = {c: _band_values(df, c, b) for c, b in bands.items()}
+    rows = _select(_select(df, "mass", covered["mass"]), "length", covered["length"])
+    band_text = ", ".join(_band_text(c, b) for c, b in bands.items() if b is not None) or "the whole sweep"
+    swept = R.swept_columns(df)
+    if "kc" not in swept and "qw" not in swept:
+        raise TuneError(f"the sweep varies neither {gain[0]} nor qw, nothing to tune "
+                        f"(swept: {', '.join(swept) or 'nothing'})")
+    try:
+        qw = _tune_qw(rows, swept, band_text, rate_min, error_max_pct)
+        kc_rows = rows
+        if qw["tuned"] and "kc" in swept:
+            at_qw = rows[np.isclose(rows["qw"], qw["value"], rtol=1e-12, atol=0)]
+            kc_rows = at_qw if (at_qw["kc"] > 0).any() else rows
+        kc = _tune_kc(kc_rows, swept, band_text, margin, *gain)
+        if qw["tuned"] and kc["tuned"]:
+            kc["judged_at_qw"] = qw["value"] if kc_rows is not rows else None
+    except R.RegionError as error:
+        raise TuneError(str(error)) from None
+    others = [c for c in swept if c not in ("kc", "qw", "mass", "length")]
+    band = {"description": band_text,
+            "mass_kg": None if bands["mass"] is None else list(bands["mass"]),
+            "length_m": None if bands["length"] is None else list(bands["length"]),
+            "mass_values_kg": [float(v) for v in covered["mass"]],
+            "length_values_m": [float(v) for v in covered["length"]],
+            "other_swept": {c: sorted(float(v) for v in rows[c].unique()) for c in others},
+            "n_rollouts": int(len(rows))}
+    # Order-free fingerprint of the table, so a tuned.toml can be matched to the runs it came from.
+    digest = pd.util.hash_pandas_object(df, index=False).to_numpy().sum(dtype=np.uint64)
+    source = {"n_rollouts": int(len(df)), "swept": swept,
+              "table_digest": f"{int(digest):016x}"}
+    values = {name: part["value"] for name, part in ((gain[0], kc), ("qw", qw)) if part["tuned"]}
+    if not scheduled:
+        return _clean({"values": values, "kc": kc, "qw": qw, "band": band, "source": source})
+    source["swept"] = ["g_target" if c == "kc" else c for c in swept]
+    if qw.get("judged_on"):
+        qw["judged_on"] = qw["judged_on"].replace("k_c = 0", "G* = 0")
+    held = {"tuned": False, "held_value": fallback,
+            "reason": "kc_mode 1: the schedule sets k_c = G* m_Q / (m_L g); G* is tuned instead ([g_target]), "
+                      "k_c is the gain until a payload is detected"}
+    return _clean({"values": values, "kc": held, "g_target": kc, "qw": qw, "band": band, "source": source})
+
+
+def _clean(obj):
+    """Drop None (TOML has no null), turn tuples into lists and numpy scalars into Python ones."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return _py(obj)
+
+
+def _not_swept(df: pd.DataFrame, column: str, symbol: str | None = None) -> dict:
+    held = float(df[column].iloc[0])
+    return {"tuned": False, "reason": f"{symbol or R.LABELS[column][0]} is not swept (every row at {held:g})",
+            "held_value": held}
+
+
+# What usually moves a failed figure (README "Tune for your vehicle"; the studies behind it:
+# ekf_rmeas_under_damper, pred_time_under_damper, lean_feedback).
+_OBSERVER_HINT = ("let the observer follow a damped swing: R_MEAS 1-4.6 with Q_D 1e-3, Q_DD 1e-2 "
+                  "(swingjax track), PRED_TIME 0.3 s, FADE_TH 0.3 N, as studies/tune_payload_band.toml sets them; "
+                  "IMU vibration near the swing frequency (sweep vibration) stops any gain from damping")
+
+
+def _figure(row) -> str:
+    """' (tau_on 5.1 s against tau_off 4.0 s, ratio 1.27)': the figure that decided."""
+    if row["region"] == "diverged":
+        return f" ({row['diverged_frac']:.0%} of the seeds diverged)"
+    on, off = row["tau_on_s"], row["tau_off_s"]
+    if row["kc"] == 0.0:
+        return f" (passive tau {on:.3g} s)"
+    if row["region"] == "no decay":
+        return f" (tau {on:.3g} s, passive {off:.3g} s: neither decays in the window)"
+    return f" (tau {on:.3g} s against {off:.3g} s passive, ratio {row['ratio']:.3g})"
+
+
+def _what_to_try(row, passive: bool, name: str = "kc") -> str:
+    region, kc = row["region"], float(row["kc"])
+    if passive and region == "diverged":
+        return ("try: the vehicle flips without the damper, so check the airframe and the scenario first "
+                "(swingjax simulate --kc 0 --plot)")
+    if region == "no decay":
+        return ("try: tau has no fit in the evaluation window (no decay, or no swing): a longer --duration and "
+                "--window, or a larger kick (--set scenario.kick_force_n=2); look at one run with swingjax simulate --plot")
+    if region == "diverged":
+        return (f"try: smaller gains (--param {name}=0:{kc / 2:.3g}:5); a diverged seed is a flipped vehicle; "
+                f"the lean feedback G = k_c m_L g / m_Q should stay below ~0.4")
+    return f"try: smaller gains (--param {name}=0:{kc / 2:.3g}:5) and {_OBSERVER_HINT}"
+
+
+def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float, name: str = "kc",
+             sym: str = "k_c") -> dict:
+    """The gain pick; `name`, `sym`: the gain's sweep name and symbol (kc, or g_target under the
+    schedule, whose values the "kc" column then holds)."""
+    if "kc" not in swept:
+        return _not_swept(rows, "kc", sym)
+    others = [c for c in swept if c != "kc" and rows[c].nunique() > 1]
+    ratios = R.tau_ratio(rows, by=["kc", *others])
+    curve = R.worst_case(ratios, ["kc"]).sort_values("kc").reset_index(drop=True)
+    bound = R.kc_boundary(ratios).iloc[0]
+    largest_safe = bound["largest_safe_kc"]
+    if not np.isfinite(largest_safe) or largest_safe == 0.0:
+        bad = curve.iloc[0] if not np.isfinite(largest_safe) else curve.iloc[1]
+        where = f" at {R.describe(bad, others)}" if others else ""
+        what = (f"the passive runs ({sym} = 0) already " + bad["region"] if not np.isfinite(largest_safe)
+                else f"{bad['region']} from {sym} = {bad['kc']:g}")
+        raise TuneError(f"no safe {sym} for {band_text}: {what}{where}{_figure(bad)}; "
+                        f"{_what_to_try(bad, not np.isfinite(largest_safe), name)}")
+    limit = margin * largest_safe
+    candidates = curve[(curve["kc"] > 0) & (curve["kc"] <= limit * (1 + 1e-9))]
+    if candidates.empty:
+        smallest = curve.loc[curve["kc"] > 0, "kc"].min()
+        raise TuneError(f"no swept {sym} within the margin for {band_text}: {sym} <= {margin:g} x {largest_safe:g} "
+                        f"= {limit:.3g}, smallest swept {sym} > 0 is {smallest:g}; sweep finer {sym} values")
+    # A passive swing that does not decay makes every ratio 0: then the shorter decay decides.
+    best = candidates.sort_values(["ratio", "tau_on_s", "kc"], kind="stable").iloc[0]
+    where = R.describe(best, others) if others else "every condition"
+    if not best["ratio"] < 1.0:
+        raise TuneError(f"no {sym} shortens the decay across {band_text}: the best worst-case tau ratio within "
+                        f"the margin is {best['ratio']:.3g} ({sym} = {best['kc']:g}, at {where}); "
+                        f"{_what_to_try(best, False, name)}")
+    return {
+        "tuned": True, "value": float(best["kc"]),
+        "criterion": (f"smallest worst-case tau_on/tau_off over the band among swept {sym} in "
+                      f"(0, margin x largest_safe_kc]; safe = helps or neutral (|ratio - 1| <= "
+                      f"{R.NEUTRAL_BAND:g}) with no diverged seed, for every {sym} from 0 up"),
+        "margin": float(margin), "largest_safe_kc": float(largest_safe), "kc_limit": float(limit),
+        "limited_by": bound["limited_by"],
+        "worst_ratio": float(best["ratio"]), "worst_region": best["region"],
+        "worst_tau_on_s": float(best["tau_on_s"]), "worst_tau_off_s": float(best["tau_off_s"]),
+        "worst_at": _condition(best, others) if others else None,
+        "candidates_kc": [float(v) for v in candidates["kc"]],
+        "candidates_worst_ratio": [float(v) for v in candidates["ratio"]],
+    }
+
+
+def _tune_qw(rows: pd.DataFrame, swept, band_text: str, rate_min: float, error_max_pct: float) -> dict:
+    if "qw" not in swept:
+        return _not_swept(rows, "qw")
+    judged = rows
+    if "kc" in swept:
+        judged = rows[np.isclose(rows["kc"].to_numpy(float), 0.0, atol=R.KC_ZERO_ATOL)]
+        if judged.empty:
+            raise TuneError(f"no k_c = 0 rows in {band_text}: Q_W is judged with the damper off")
+    others = [c for c in swept if c not in ("kc", "qw") and judged[c].nunique() > 1]
+    conv = R.convergence(judged, by=["qw", *others])
+    per_qw = R.convergence_worst(conv, ["qw"])
+    # Where each figure's worst case was found, for the report.
+    worst_rate_at = (conv.sort_values("convergence_rate", kind="stable").groupby("qw").head(1)
+                     .set_index("qw"))
+    ok_rate = per_qw["convergence_rate"] >= rate_min
+    ok_error = per_qw["median_abs_error_pct"] <= error_max_pct
+    fallback = ""
+    if (ok_rate & ok_error).any():
+        pick = per_qw[ok_rate & ok_error].sort_values(["median_convergence_time_s", "median_abs_error_pct"],
+                                                     kind="stable").iloc[0]
+    elif ok_rate.any():
+        pick = per_qw[ok_rate].sort_values(["median_abs_error_pct", "median_convergence_time_s"],
+                                           kind="stable").iloc[0]
+        fallback = (f"no Q_W keeps the worst-case median |error| <= {error_max_pct:g} %; picked the smallest "
+                    f"worst-case error among those converging in >= {rate_min:.0%} of seeds")
+    else:
+        pick = per_qw.sort_values(["convergence_rate", "median_convergence_time_s"],
+                                  ascending=[False, True], kind="stable").iloc[0]
+        at = worst_rate_at.loc[pick["qw"]]
+        where = f", worst at {R.describe(at, others)}" if others else ""
+        if pick["convergence_rate"] < R.CONVERGED_RATE_MIN:
+            raise TuneError(f"no Q_W converges in at least {R.CONVERGED_RATE_MIN:.0%} of the seeds across "
+                            f"{band_text}: best is Q_W = {pick['qw']:g} with {pick['convergence_rate']:.0%}"
+                            + (f" ({where[2:]})" if where else ""))
+        fallback = (f"no Q_W converges in >= {rate_min:.0%} of seeds everywhere in the band; picked the highest "
+                    f"worst-case rate ({pick['convergence_rate']:.0%}{where})")
+    at = worst_rate_at.loc[pick["qw"]]
+    return {
+        "tuned": True, "value": float(pick["qw"]),
+        "criterion": (f"among Q_W with worst-case convergence rate >= {rate_min:g} and worst-case median "
+                      f"|EKF-FFT error| <= {error_max_pct:g} %, the shortest worst-case median "
+                      f"convergence time"),
+        "fallback": fallback or None,
+        "judged_on": "k_c = 0 rows" if "kc" in swept else "all rows",
+        "worst_convergence_rate": float(pick["convergence_rate"]),
+        "worst_median_convergence_time_s": float(pick["median_convergence_time_s"]),
+        "worst_median_abs_error_pct": float(pick["median_abs_error_pct"]),
+        "worst_rate_at": _condition(at, others) if others else None,
+        "candidates_qw": [float(v) for v in per_qw["qw"]],
+        "candidates_worst_rate": [float(v) for v in per_qw["convergence_rate"]],
+        "candidates_worst_time_s": [float(v) for v in per_qw["median_convergence_time_s"]],
+        "candidates_worst_error_pct": [float(v) for v in per_qw["median_abs_error_pct"]],
+    }
+
+
+# ------------------------------------------------------------------------------------------
+# DIR/tuned.toml (written by hand: no TOML writer in the standard library; read with tomllib)
+# ------------------------------------------------------------------------------------------
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else _toml_string(key)
+
+
+def _toml_string(text: str) -> str:
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_value(value) -> str:
+    value = _py(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} {value!r} to TOML")
+
+
+def _toml_table(prefix: str, table: dict, lines: list[str]) -> None:
+    scalars = {k: v for k, v in table.items() if not isinstance(v, dict) and v is not None}
+    if prefix and (scalars or not any(isinstance(v, dict) for v in table.values())):
+        lines += ["", f"[{prefix}]"]
+    lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in scalars.items()]
+    for key, sub in table.items():
+        if isinstance(sub, dict):
+            _toml_table(f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key), sub, lines)
+
+
+def to_toml(result: dict) -> str:
+    lines = ["# swingjax tune: constants picked from a sweep for a payload-mass / cable-length band.",
+             "# [values] holds the tuned constants; the other tables say how and from what."]
+    _toml_table("", _clean(result), lines)
+    return "\n".join(lines) + "\n"
+
+
+def write_tuned(run_dir, result: dict, path=None, force: bool = False) -> Path:
+    """Write the tuned constants (default DIR/tuned.toml) atomically; the sweep's folder is recorded
+    as source.run_dir. An existing file is kept unless force."""
+    run_dir = Path(run_dir)
+    result = {**result, "source": {**result.get("source", {}), "run_dir": str(run_dir.resolve())}}
+    path = Path(path) if path is not None else run_dir / "tuned.toml"
+    if path.exists() and not force:
+        raise OutputError(f"{path} exists; pass --force to overwrite it")
+    text = to_toml(result)
+    write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    return path
+
+
+_SPEC_KEYS = {"schema", "names", "axes", "points", "seeds", "fixed", "duration_s", "window_s", "sample",
+              "chunk_size"}
+
+
+def configuration(run_dir) -> dict:
+    """Everything the sweep in DIR ran with, from DIR/sweep.json, for tuned.toml's [configuration]
+    table: what `export` writes (every fixed setting it has a parameter for) and checks (the
+    injection path), and what it names in the file's header (the rest, the spec's hash)."""
+    run_dir = Path(run_dir)
+    manifest = SP.read_manifest(run_dir)
+    spec = SP.spec_from_manifest(manifest, str(run_dir / SP.MANIFEST))
+    fixed = dict(spec.fixed)
+    paths = SP.spec_paths(spec)
+    out = {"swingjax_version": swingjax.__version__,
+           "spec_sha256": SP.spec_hash(manifest),
+           "injection_path": paths[0] if len(paths) == 1 else ", ".join(paths),
+           "paths": paths,
+           "scenario": SP.scenario_name(fixed),
+           "duration_s": spec.duration_s, "window_s": spec.window_s, "seeds": spec.seeds,
+           "sample": spec.sample, "n_rollouts": spec.n_rollouts,
+           "defaults": "every setting not in [configuration.fixed] or swept: params.py's default",
+           "fixed": {k: v for k, v in sorted(fixed.items())},
+           "swept": {a.name: list(a.values) for a in spec.axes}}
+    # Anything else the manifest records (an airframe profile, say) travels as it is.
+    for key, value in manifest.items():
+        if key not in _SPEC_KEYS and key not in out and isinstance(value, (str, int, float, list, dict)):
+            out[key] = value
+    return out
