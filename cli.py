@@ -283,7 +283,8 @@ def sweep(
                                     "or NAME=V1,V2,...; several form a full grid"),
     seeds: int = typer.Option(8, help="random seeds per condition (noise, tone phases)"),
     scenario: Scenario = typer.Option(Scenario.hover_kick, help="hover-kick or the paper's zigzag path"),
-    out: Path = typer.Option(Path("results/sweep"), help="output folder (runs.parquet dataset, sweep.json)"),
+    out: Path = typer.Option(Path("runs/sweep"), help="output folder (runs.parquet dataset, sweep.json); "
+                                                      "runs/ is git-ignored, results/ is the studies'"),
     resume: bool = typer.Option(False, help="finish an interrupted sweep in --out without recomputing"),
     force: bool = typer.Option(False, help="start over, discarding a sweep already in --out"),
     sample: Sample = typer.Option(Sample.grid, help="full grid, or draw --n points at random / by Sobol'"),

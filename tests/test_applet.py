@@ -291,6 +291,7 @@ def test_applet_is_lua_5_3():
     assert lua.eval("load")(APPLET) is not None  # compiles
 
 
+@pytest.mark.slow
 def test_reference_scan_is_the_rollouts_observer(closed_loop, reference):
     """The JAX reference over the recorded inputs reproduces the rollout's EKF state, force and
     correction exactly: the applet is compared with the simulator itself."""
@@ -301,6 +302,7 @@ def test_reference_scan_is_the_rollouts_observer(closed_loop, reference):
     np.testing.assert_array_equal(ref["force"], trace["ekf_force_n"])  # PRED_TIME = 0 here
 
 
+@pytest.mark.slow
 def test_parity_closed_loop(closed_loop, reference):
     _, inputs = closed_loop
     ref = reference(CLOSED_LOOP, inputs)
@@ -320,6 +322,7 @@ def _spikes_and_dropouts(inputs):
     return out, steps
 
 
+@pytest.mark.slow
 def test_parity_with_spikes_and_dropouts(closed_loop, reference):
     _, inputs = closed_loop
     spiked, steps = _spikes_and_dropouts(inputs)
@@ -330,6 +333,7 @@ def test_parity_with_spikes_and_dropouts(closed_loop, reference):
     assert_parity(run_applet(CLOSED_LOOP, spiked)["table"], ref["table"], CLOSED_LOOP)
 
 
+@pytest.mark.slow
 def test_parity_frozen_frequency_clip_lookahead_and_fade(closed_loop, reference):
     _, inputs = closed_loop
     values = {**CLOSED_LOOP, "observer.freq_online": 0.0, "observer.w_init_rad_s": 3.3,
@@ -342,6 +346,7 @@ def test_parity_frozen_frequency_clip_lookahead_and_fade(closed_loop, reference)
     assert_parity(run_applet(values, inputs)["table"], ref["table"], values)
 
 
+@pytest.mark.slow
 def test_tolerance_catches_a_small_difference(closed_loop, reference):
     """R_MEAS 0.1 % larger in the applet only: the comparison must fail, and clearly."""
     _, inputs = closed_loop
@@ -459,6 +464,7 @@ def test_parity_gates(name, gates_trace, reference):
         assert not (lua["status"][:, 1] & NAN_RESET).any()
 
 
+@pytest.mark.slow
 def test_parity_all_gates_closed_loop_with_spikes_dropouts_and_nan(closed_loop, reference):
     """Traces 1 and 2 with every gate on, plus a NaN burst on the real accelerometer data."""
     _, inputs = closed_loop

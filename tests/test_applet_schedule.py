@@ -264,6 +264,7 @@ def synth():
 # tests
 
 
+@pytest.mark.slow
 def test_reference_follows_the_rollouts_schedule(closed_loop, reference):
     """The reference over the recorded inputs gives the rollout's own mass estimate and gain (the
     attitude is rebuilt from the recorded Euler angles, so to its rounding, not bit for bit)."""
@@ -276,6 +277,7 @@ def test_reference_follows_the_rollouts_schedule(closed_loop, reference):
     assert ref["present"][-1] and abs(ref["kc"][-1] - CLOSED_LOOP["damper.kc"]) > 0.02
 
 
+@pytest.mark.slow
 def test_parity_closed_loop_scheduled(closed_loop, reference):
     _, inputs = closed_loop
     ref = reference(CLOSED_LOOP, inputs)

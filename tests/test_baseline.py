@@ -89,6 +89,7 @@ def runs():
     return out
 
 
+@pytest.mark.slow
 def test_trace_keys_and_shapes_match_the_jax_rollout(runs):
     ref, _, base, _ = runs["passive"]
     assert set(base) == set(ref)
@@ -97,6 +98,7 @@ def test_trace_keys_and_shapes_match_the_jax_rollout(runs):
     np.testing.assert_allclose(base["t_s"], ref["t_s"], atol=1e-5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_trajectory_agrees_with_jax(runs, name):
     ref, _, base, _ = runs[name]
@@ -108,6 +110,7 @@ def test_trajectory_agrees_with_jax(runs, name):
     np.testing.assert_allclose(base["tilt_rad"], ref["tilt_rad"], rtol=0, atol=TILT_TOL_RAD)
 
 
+@pytest.mark.slow
 def test_the_comparison_is_not_vacuous(runs):
     """The kick swings the payload, the EKF leaves its initial 0.6 Hz, and every damper mode
     moves the vehicle well beyond the tolerance (so a wrong correction path would show)."""
@@ -124,6 +127,7 @@ def test_the_comparison_is_not_vacuous(runs):
         assert moved > 100 * POS_TOL_M, (name, moved)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
 def test_figures_agree_with_jax(runs, name):
     _, rf, _, bf = runs[name]
@@ -139,6 +143,7 @@ def test_figures_agree_with_jax(runs, name):
     assert (math.isnan(conv_b) and math.isnan(conv_r)) or abs(conv_b - conv_r) <= 0.011, (conv_b, conv_r)
 
 
+@pytest.mark.slow
 def test_passive_figures_are_physical(runs):
     """The passive decay is measurable (finite tau) and the swing frequency lies near the
     linear bounds (fixed pivot sqrt(g/L), free vehicle), as test_rollout checks on the JAX side."""

@@ -56,6 +56,15 @@ def test_existing_output_needs_force(tmp_path):
     assert out.read_text() == "keep me"
 
 
+def test_sweep_default_out_is_git_ignored_not_the_committed_results():
+    import inspect
+    default = Path(inspect.signature(cli.sweep).parameters["out"].default.default)
+    top = default.parts[0]
+    assert top != "results"
+    assert f"/{top}/" in (ROOT / ".gitignore").read_text().split()
+
+
+@pytest.mark.slow
 def test_simulate_json(tmp_path):
     out = tmp_path / "trace.parquet"
     r = swingjax("simulate", "--duration", "12", "--control-on", "3", "--json", "--out", str(out))
@@ -278,6 +287,7 @@ CHAIN_SET = ["--set", "rmeas=1", "--set", "q_d=1e-3", "--set", "q_dd=1e-2", "--s
 CHAIN = ["--duration", "15", "--window", "10", "--chunk", "1", *CHAIN_SET]
 
 
+@pytest.mark.slow
 def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     from pymavlink import mavparm
     from swingjax.vehicle import export as E
@@ -310,6 +320,7 @@ def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     assert r.returncode == 2 and "flies the fork path" in r.stderr
 
 
+@pytest.mark.slow
 def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
     sw = tmp_path / "sw"
     argv = [sys.executable, str(ROOT / "cli.py"), "sweep", "--param", "kc=0:0.04:12", "--seeds", "1",

@@ -108,6 +108,7 @@ def no_cluster(*args, **kwargs):
     raise AssertionError("Ray was started although nothing needed it")
 
 
+@pytest.mark.slow
 def test_finished_or_refused_sweeps_never_start_ray(ray_env, reference, monkeypatch):
     out, ref = reference
     monkeypatch.setattr(cluster, "_connect", no_cluster)
@@ -117,6 +118,7 @@ def test_finished_or_refused_sweeps_never_start_ray(ray_env, reference, monkeypa
     pd.testing.assert_frame_equal(df, ref)
 
 
+@pytest.mark.slow
 def test_two_ray_workers_write_the_local_engines_table(ray_env, reference, tmp_path):
     _, ref = reference
     progress = quiet_progress()
@@ -132,6 +134,7 @@ def test_two_ray_workers_write_the_local_engines_table(ray_env, reference, tmp_p
     assert not os.environ.get(cluster.CRASH_ONCE_ENV)
 
 
+@pytest.mark.slow
 def test_resume_on_ray_with_a_worker_killed_mid_chunk_still_gives_the_exact_table(
         ray_env, reference, tmp_path, monkeypatch):
     _, ref = reference

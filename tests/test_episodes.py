@@ -176,6 +176,7 @@ def swingjax(*args, timeout=300):
                           text=True, timeout=timeout, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_cli_episodes_json_and_plot(record, tmp_path):
     out = tmp_path / "plots"
     r = swingjax("episodes", str(record.path), "--json", "--plot", str(out))

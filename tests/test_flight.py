@@ -67,6 +67,7 @@ def settled_lean():
     return jax.jit(jax.vmap(one))
 
 
+@pytest.mark.slow
 def test_the_vehicle_settles_at_input_tc_minus_one_over_angle_p_times_the_loop_rate(settled_lean):
     # The target is held TC/dt times the correction ahead, but the shaper's rate feed-forward
     # (-correction/dt) must be cancelled by the angle P at rest: the vehicle sits 1/(P dt) behind
@@ -86,6 +87,7 @@ def test_the_vehicle_settles_at_input_tc_minus_one_over_angle_p_times_the_loop_r
     np.testing.assert_allclose(got[3:], 1.0, rtol=0.05)
 
 
+@pytest.mark.slow
 def test_at_the_swing_frequency_the_forks_path_leads_unlike_its_settled_factor():
     # The settled factor is a static figure: a 0.5 Hz sine correction reaches the MJX vehicle's
     # pitch through the fork's path with another gain and a lead (38x, +70 deg at the defaults,

@@ -272,6 +272,7 @@ def test_shared_frequency_is_the_information_weighted_update(step_j, swung_state
     assert float(got.P[0, 3, 3]) >= float(pred.P[0, 3, 3]) * (1 - 1e-6)
 
 
+@pytest.mark.slow
 def test_float32_gated_matches_float64_reference(run):
     # A composite signal: quiet start, swing on both axes at different frequencies, a 40 N and a
     # 30 N spike, 1 s of zeros and 0.3 s of NaN on X, a long quiet end. Each gate alone, all

@@ -73,6 +73,7 @@ def flights(tmp_path_factory):
     return paths
 
 
+@pytest.mark.slow
 def test_thrust_curve_round_trip(flights):
     hovers = ID.read_hovers(flights[:2])
     assert [h.payload_on for h in hovers] == [False, True]
@@ -85,12 +86,14 @@ def test_thrust_curve_round_trip(flights):
     assert hovers[0].vibe.tolist() == [1.0, 2.0, 3.0]
 
 
+@pytest.mark.slow
 def test_shaping_order_round_trip(flights):
     assert ID.shaping_figure([flights[2]], 0.15)["order"] == "first"
     second = ID.shaping_figure([flights[3]], 0.15)
     assert second["order"] == "second" and second["phase_rms_deg"]["second"] < 0.5 * second["phase_rms_deg"]["first"]
 
 
+@pytest.mark.slow
 def test_identify_writes_a_profile_that_loads(flights, tmp_path):
     from swingjax.vehicle import airframe as A
     res = ID.identify(flights[:3], A.load("ardupilot-default"), parts=("thrust", "shaping"))
@@ -119,6 +122,7 @@ def test_sensor_chain_against_an_independent_filter():
     assert figs["band"][1] > 5 * figs["band"][0]                     # the low-pass part is where the swing is
 
 
+@pytest.mark.slow
 def test_noise_fit_recovers_known_levels():
     unit = {p: ID.sensor_chain_figures({**ID._noise_off(), **{ID._leaf(p, a): 1.0 for a in "xyz"}}, 25.0, 200.0)
             for p in ID.NOISE_PARTS}

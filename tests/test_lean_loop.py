@@ -75,6 +75,7 @@ def mjx_pitch_response():
     return f_hz, tcs, z(pitch) / z(cmd)
 
 
+@pytest.mark.slow
 def test_the_mjx_vehicle_follows_its_lean_command_like_the_models_input_shaping(mjx_pitch_response):
     # TC^2 l'' + TC l' + l = l_cmd: 55 deg of lag at 0.75 Hz for TC 0.15 s, 14 deg for 0.05 s.
     f_hz, tcs, h_mjx = mjx_pitch_response

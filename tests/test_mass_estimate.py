@@ -241,6 +241,7 @@ def test_kc_min_above_kc_max_is_refused():
         P.with_values(P.SimParams(), {"damper.kc_min": 0.5, "damper.kc_max": 0.4})
 
 
+@pytest.mark.slow
 def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_mass():
     from swingjax.sim import rollout
     base = P.with_values(P.SimParams(), {"damper.kc": 0.1, "flight.corr_mode": 2.0, "scenario.control_on_s": 1.0,

@@ -168,6 +168,7 @@ def test_spike_moves_omega_no_more_than_the_clipped_innovation(run, predict_j, u
     assert np.all(np.abs(K_w) * 100.0 > 50 * bound)           # unclipped it would be 140x
 
 
+@pytest.mark.slow
 def test_thirty_minutes_float32_stays_finite_symmetric_positive_definite(run):
     n = 180_000
     rng = np.random.default_rng(11)

@@ -330,6 +330,7 @@ def _flight_before_offsets():
     return old
 
 
+@pytest.mark.slow
 def test_without_accel_injection_the_rollout_is_bit_identical(monkeypatch):
     base = {"sensors.vibration_rms_m_s2": 1.0, "scenario.control_on_s": 1.0,
             "scenario.kick_time_s": 0.2, "damper.fade_th_n": 0.3, "damper.kc": 0.3,

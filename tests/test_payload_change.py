@@ -43,6 +43,7 @@ def _hover(p, mass_kg):
     return float(flight.hover_throttle(p.airframe, P.replace(p.payload, mass_kg=mass_kg), p.flight))
 
 
+@pytest.mark.slow
 def test_the_mass_switches_at_the_change_step(result):
     tr, _ = result
     k = int(round(CHANGE_S * rollout.CONTROL_HZ))  # tick k-1 ends at CHANGE_S: the last before it
@@ -56,6 +57,7 @@ def test_the_mass_switches_at_the_change_step(result):
     assert vz[DROP, k + 10] < -0.05 and vz[PICK, k + 10] > 0.05
 
 
+@pytest.mark.slow
 def test_before_the_change_nothing_differs(result):
     tr, _ = result
     k = int(round(CHANGE_S * rollout.CONTROL_HZ))
@@ -64,6 +66,7 @@ def test_before_the_change_nothing_differs(result):
             np.testing.assert_array_equal(v[DROP, :k], v[NONE, :k], err_msg=name)
 
 
+@pytest.mark.slow
 def test_hover_throttle_settles_at_the_new_weight(result):
     tr, _ = result
     last = tr["throttle"][:, -200:].mean(axis=1)
@@ -80,6 +83,7 @@ def test_hover_throttle_settles_at_the_new_weight(result):
     assert np.all(tr["cable_angle_rad"][PICK] < np.deg2rad(0.01))
 
 
+@pytest.mark.slow
 def test_the_estimate_follows_the_new_mass(result):
     tr, figs = result
     est = tr["mass_est_kg"][:, -1]
@@ -94,6 +98,7 @@ def test_the_estimate_follows_the_new_mass(result):
     assert np.any(np.abs(tr["mass_est_kg"][DROP][~settled & (t > CHANGE_S)]) > 0.1 * 0.378)
 
 
+@pytest.mark.slow
 def test_the_scheduled_gain_stays_within_kc_max_and_its_rate(result):
     tr, figs = result
     d = CASES[NONE].damper

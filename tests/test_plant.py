@@ -50,6 +50,7 @@ def both():
     return classic, np.asarray(q), accel, np.asarray(a)
 
 
+@pytest.mark.slow
 def test_mjx_matches_classic_mujoco_over_2s(both):
     classic, mjx_q, _, _ = both
     # float32 MJX against float64 MuJoCo: positions agree to < 1 mm, orientations to < 1e-3.
@@ -59,6 +60,7 @@ def test_mjx_matches_classic_mujoco_over_2s(both):
     assert np.max(np.abs(classic[:, 8:11])) > 1e-3
 
 
+@pytest.mark.slow
 def test_mjx_accelerometer_matches_classic(both):
     """plant.forward restores the accelerometer that mjx 3.17 skips without constraints."""
     _, _, acc_classic, acc_mjx = both

@@ -33,6 +33,7 @@ def pumped(runs):
     return runs[0]
 
 
+@pytest.mark.slow
 def test_pump_releases_at_the_asked_amplitude_and_then_holds(pumped):
     t = pumped["t_s"]
     release = pumped["release_s"][-1]
@@ -56,6 +57,7 @@ def test_pump_releases_at_the_asked_amplitude_and_then_holds(pumped):
     assert np.abs(dx[late]).max() < 0.8 * np.abs(dx[first]).max()
 
 
+@pytest.mark.slow
 def test_pump_by_force_keeps_the_vehicle_home_and_releases_at_the_offset(runs):
     tr = runs[1]
     t, release = tr["t_s"], tr["release_s"][-1]

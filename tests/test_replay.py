@@ -102,6 +102,7 @@ def test_replay_of_a_log_without_hover_says_so(tmp_path):
         R.replay_file(W.write_log(tmp_path / "imu_only.BIN", W.formats(), imu))
 
 
+@pytest.mark.slow
 def test_cli_replay_success_and_bad_input(tmp_path):
     path = write_swing_log(tmp_path / "swing.BIN", seconds=60.0)[0]
     png = tmp_path / "replay.png"

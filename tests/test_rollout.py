@@ -9,6 +9,9 @@ from swingjax.analysis import evaluate
 from swingjax.sim import rollout
 from swingjax.sim import params as P
 
+# Every test here reads the one compiled 20 s batch below.
+pytestmark = pytest.mark.slow
+
 DURATION_S = 20.0
 TRACES = 0  # incremented each time the batched function is traced (i.e. compiled)
 

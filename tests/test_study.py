@@ -72,6 +72,7 @@ def smoke(tmp_path_factory):
     return st, out, res
 
 
+@pytest.mark.slow
 def test_smoke_study_writes_table_summary_plots_and_report(smoke):
     st, out, res = smoke
     df = sweep.load_table(out)
@@ -81,6 +82,7 @@ def test_smoke_study_writes_table_summary_plots_and_report(smoke):
     assert {"paths.png", "envelopes.png", "convergence.png"} <= set(res["plots"])
 
 
+@pytest.mark.slow
 def test_report_numbers_are_the_ones_in_the_parquet_file(smoke):
     st, out, _ = smoke
     df = sweep.load_table(out)

@@ -36,6 +36,7 @@ def reference(tmp_path_factory):
     return out, df
 
 
+@pytest.mark.slow
 def test_table_has_one_row_per_rollout_with_conditions_and_metrics(reference):
     out, df = reference
     s = spec()
@@ -51,6 +52,7 @@ def test_table_has_one_row_per_rollout_with_conditions_and_metrics(reference):
     assert manifest["chunk_size"] == CHUNK and manifest["seeds"] == 2
 
 
+@pytest.mark.slow
 def test_common_random_numbers_kc0_rows_of_a_seed_are_identical_across_runs(reference, tmp_path):
     _, df = reference
     # kc = 0 at seed 0 is the same rollout whichever other points share the sweep.
@@ -60,6 +62,7 @@ def test_common_random_numbers_kc0_rows_of_a_seed_are_identical_across_runs(refe
     pd.testing.assert_series_equal(a["tau_s"], b["tau_s"])
 
 
+@pytest.mark.slow
 def test_resume_after_an_interruption_gives_the_identical_table(reference, tmp_path):
     _, ref = reference
 
@@ -79,6 +82,7 @@ def test_resume_after_an_interruption_gives_the_identical_table(reference, tmp_p
     pd.testing.assert_frame_equal(df, ref)
 
 
+@pytest.mark.slow
 def test_existing_sweep_needs_resume_or_force_and_resume_checks_the_spec(reference):
     out, _ = reference
     with pytest.raises(sweep.SweepError, match="--resume"):
@@ -87,6 +91,7 @@ def test_existing_sweep_needs_resume_or_force_and_resume_checks_the_spec(referen
         sweep.run(spec("0,0.2"), out, resume=True)
 
 
+@pytest.mark.slow
 def test_changing_values_or_seeds_never_recompiles(reference, tmp_path):
     fn = sweep.chunk_function(sweep.swept_leaves(spec()), DURATION_S, WINDOW_S)
     before = fn._cache_size()
@@ -94,6 +99,7 @@ def test_changing_values_or_seeds_never_recompiles(reference, tmp_path):
     assert fn._cache_size() == before == 1
 
 
+@pytest.mark.slow
 def test_sharded_over_two_cpu_devices_gives_the_same_metrics(reference, tmp_path):
     """Each device runs the reference's per-call batch (XLA's numerics depend on the batch
     shape, and a closed loop amplifies last-bit differences), so the rows must match exactly."""

@@ -66,6 +66,7 @@ def test_logs_without_a_free_swing_are_refused(tmp_path):
         swing_fit.real_swings([log])
 
 
+@pytest.mark.slow
 def test_round_trip_recovers_the_hook_from_logs_the_simulator_writes(tmp_path, monkeypatch):
     """Simulate a pumped swing with a known hook and a payload-off hover, log them as ArduCopter
     does (IMU 25 Hz, ATT and CTUN 10 Hz, PARM), fit: the known hook wins among three."""

@@ -41,6 +41,7 @@ def flight_with_vehicle_pump(config):
     return P.with_values(config, {"scenario.pump_force_n": 0.0})
 
 
+@pytest.mark.slow
 def test_the_model_validates_against_its_own_flight(own_flight):
     real, sim, _ = own_flight
     assert not sim["sim_diverged"] and "sim_note" not in sim
@@ -57,6 +58,7 @@ def test_the_model_validates_against_its_own_flight(own_flight):
     assert tr.shape[0] == 3 and tr[0, 0] < 0.0 < tr[0, -1]
 
 
+@pytest.mark.slow
 def test_simulated_hover_figures_are_sampled_as_the_logs_are(own_flight):
     *_, hover = own_flight
     figs = validate.simulated_hover(hover)
@@ -108,6 +110,7 @@ def test_gaps_list_what_is_outside_the_bands_largest_first():
     assert "**gap**" in text and "X = 1: not represented" in text and "| payload off | hover_throttle |" in text
 
 
+@pytest.mark.slow
 def test_validate_end_to_end_on_written_files(tmp_path, own_flight):
     flight = M.Flight(length_m=0.75, freq_hz=0.55, tau_s=3.0, a0_m=0.5, releases_s=(20.0,), landing_s=50.0,
                       duration_s=56.0)
