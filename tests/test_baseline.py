@@ -92,8 +92,10 @@ def runs():
 @pytest.mark.slow
 def test_trace_keys_and_shapes_match_the_jax_rollout(runs):
     ref, _, base, _ = runs["passive"]
-    assert set(base) == set(ref)
-    for k in ref:
+    # The hover-thrust mass estimate is not ported (it has its own parity tests, with the applet).
+    assert set(base) == set(ref) - {"mass_est_kg"}
+    np.testing.assert_array_equal(base["kc"], ref["kc"])
+    for k in base:
         assert base[k].shape == ref[k].shape, k
     np.testing.assert_allclose(base["t_s"], ref["t_s"], atol=1e-5)
 

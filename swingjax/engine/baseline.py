@@ -608,13 +608,16 @@ def _drag(c, v):
 def run(params: P.SimParams, seed: int = 0, duration_s: float | None = None) -> dict[str, np.ndarray]:
     """One closed-loop rollout with classic MuJoCo; the 100 Hz traces of rollout.simulate's
     outputs="metrics" (vehicle_ned, payload_ned, ekf_freq_hz, corr_rad, tilt_rad,
-    cable_angle_rad, t_s), as float64 numpy arrays."""
+    cable_angle_rad, kc, t_s; not the hover-thrust mass estimate), as float64 numpy arrays."""
     params = _concrete(params)
     a, pl, fp, sn, o, dp, sc = (params.airframe, params.payload, params.flight, params.sensors,
                                 params.observer, params.damper, params.scenario)
     duration_s = sc.duration_s if duration_s is None else float(duration_s)
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise P.ParamError(f"duration_s = {duration_s!r} must be a positive number of seconds (baseline.run)")
+    if float(dp.kc_mode) != 0.0 or float(sc.payload_change) != 0.0:
+        raise P.ParamError("baseline.run: the gain schedule (damper.kc_mode 1) and a payload change "
+                           "(scenario.payload_change) are not ported to the baseline; it flies a fixed k_c")
     ticks = rollout.n_ticks(duration_s)
     rng = np.random.default_rng(seed)
 
@@ -643,7 +646,8 @@ def run(params: P.SimParams, seed: int = 0, duration_s: float | None = None) -> 
 
     out = {"vehicle_ned": np.empty((ticks, 3)), "payload_ned": np.empty((ticks, 3)),
            "ekf_freq_hz": np.empty((ticks, 2)), "corr_rad": np.empty((ticks, 2)),
-           "tilt_rad": np.empty(ticks), "cable_angle_rad": np.empty(ticks)}
+           "tilt_rad": np.empty(ticks), "cable_angle_rad": np.empty(ticks),
+           "kc": np.full(ticks, float(dp.kc))}     # the gain in use: fixed (kc_mode 0)
     V, C, L = plant.VEHICLE, plant.CABLE, plant.PAYLOAD
     xfrc = d.xfrc_applied
     step = 0
