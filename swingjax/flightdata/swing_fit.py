@@ -74,9 +74,9 @@ def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> lis
 def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> P.SimParams:
     """One swinging log as flown, on the candidate airframe."""
     from swingjax.flightdata import validate
+    from swingjax.sim.flight import GRAVITY_M_S2 as g
     settings = {**base, **row["settings"], **candidate}
     p = P.with_values(P.SimParams(), settings, where=row["file"])
-    g = 9.80665
     length = g / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
     m_q = float(p.airframe.mass_kg)
     theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * g)))
