@@ -210,18 +210,24 @@ def _reference(inputs, p: P.SimParams):
     return jax.lax.scan(body, (observer.init(p.observer), damper.init()), inputs)[1]
 
 
+def ekf_inputs(inputs: dict, p: P.SimParams):
+    """(usable, accel for the EKF, dt) as the applet hands them over: every sample it gets, except
+    a non-finite one while the NaN guard is off (then, like a missing one, it leaves the prediction
+    only); dt measured from millis() and clamped to [1, 50] ms."""
+    finite = np.isfinite(inputs["accel"]).all(axis=1)
+    usable = inputs["valid"] & (finite | (p.observer.gate_nan >= 0.5))
+    acc = np.where(usable[:, None], inputs["accel"], np.nan).astype(np.float32)
+    dt = (np.clip(inputs["dt_ms"], 1, 50) / 1000.0).astype(np.float32)
+    return usable, acc, dt
+
+
 @pytest.fixture(scope="module")
 def reference():
     run = jax.jit(_reference)
 
     def ref(values: dict, inputs: dict) -> dict:
         p = P.with_values(P.SimParams(), values)
-        # What the applet hands to the EKF: every sample it gets, except a non-finite one while
-        # the NaN guard is off (then, like a missing one, it leaves the prediction only).
-        finite = np.isfinite(inputs["accel"]).all(axis=1)
-        usable = inputs["valid"] & (finite | (p.observer.gate_nan >= 0.5))
-        acc = np.where(usable[:, None], inputs["accel"], np.nan).astype(np.float32)
-        dt = (np.clip(inputs["dt_ms"], 1, 50) / 1000.0).astype(np.float32)
+        usable, acc, dt = ekf_inputs(inputs, p)
         xs = tuple(jnp.asarray(a) for a in (acc, inputs["throttle"], inputs["yaw"],
                                             inputs["enabled"].astype(np.float32),
                                             usable, dt))

@@ -130,14 +130,11 @@ def reference():
 
     def ref(values: dict, inputs: dict) -> dict:
         p = P.with_values(P.SimParams(), values)
-        finite = np.isfinite(inputs["accel"]).all(axis=1)
-        usable = inputs["valid"] & (finite | (p.observer.gate_nan >= 0.5))
+        usable, acc_ekf, dt = A.ekf_inputs(inputs, p)
         nan = np.float32(np.nan)
-        acc_ekf = np.where(usable[:, None], inputs["accel"], nan).astype(np.float32)
         acc = np.where(inputs["valid"][:, None], inputs["accel"], nan).astype(np.float32)
         thr = np.where(inputs["thr_nil"], nan, inputs["throttle"]).astype(np.float32)
         quat = np.where(inputs["quat_valid"][:, None], inputs["quat"], nan).astype(np.float32)
-        dt = (np.clip(inputs["dt_ms"], 1, 50) / 1000.0).astype(np.float32)
         age = (np.maximum(inputs["dt_ms"] - 10, 0) / 1000.0).astype(np.float32)
         age[0] = 0.0  # the applet's first step has no previous one
         xs = tuple(jnp.asarray(a) for a in (acc_ekf, acc, thr, quat, inputs["yaw"],
