@@ -194,7 +194,7 @@ def _reference(inputs, p: P.SimParams):
         force = observer.force_estimate(obs, p.damper.pred_time_s)
         dmp, (dphi, dtheta) = damper.step(dmp, force, observer.amplitude(obs), enabled, p.damper,
                                           p.observer.mass_kg, dt)
-        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, flight.GRAVITY_M_S2)
+        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, P.GRAVITY_M_S2)
         innov = f[:2] - (obs.x[:, 0] + obs.x[:, 2])
         # the gates' decisions as the state shows them (observer.step), as the applet's bits
         abs_z, f_hold = jnp.abs(f[:2]), f32(po.f_hold_n)
@@ -267,7 +267,7 @@ def tolerances(ref_table: np.ndarray, values: dict) -> np.ndarray:
     s = float(p.damper.kc) / float(p.observer.mass_kg)
     t_cr = s * (t_fy + f_max[1] * t_gy)
     t_cp = s * (t_fx + f_max[0] * t_gx)
-    t_acc = flight.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
+    t_acc = P.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
     return np.array([t_fx, t_fy, t_wx, t_wy, t_gx, t_gy, t_cr, t_cp, t_acc, t_acc])
 
 

@@ -115,7 +115,7 @@ def _reference(inputs, p: P.SimParams):
                                    mass_estimate.settled(mest, p.damper), p.damper, m_q, g, dt)
         force = observer.force_estimate(obs, p.damper.pred_time_s)
         dmp, (dphi, dtheta) = damper.step(dmp, force, observer.amplitude(obs), enabled, p.damper, m_q, dt)
-        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, flight.GRAVITY_M_S2)
+        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, P.GRAVITY_M_S2)
         return (obs, dmp, mest), dict(x=obs.x, force=force, gain=dmp.fade_gain, corr=jnp.stack([dphi, dtheta]),
                                       acc_ne=acc_ne, m_est=mest.m_est_kg, kc=damper.gain(dmp, p.damper),
                                       periods=mest.periods, present=present)
@@ -164,7 +164,7 @@ def tolerances(ref: dict, values: dict) -> np.ndarray:
     f_max = np.abs(table[:, :2]).max(axis=0)
     t_cr = (kc_max * (t_fy + f_max[1] * t_gy) + f_max[1] * t_kc) / m_q
     t_cp = (kc_max * (t_fx + f_max[0] * t_gx) + f_max[0] * t_kc) / m_q
-    t_acc = flight.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
+    t_acc = P.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
     return np.array([t_fx, t_fy, t_wx, t_wy, t_gx, t_gy, t_cr, t_cp, t_acc, t_acc, t_ml, t_kc])
 
 

@@ -14,6 +14,7 @@ import mocap_writer as MW
 from swingjax.analysis import metrics
 from swingjax.flightdata import episodes as EP
 from swingjax.flightdata.mocap import read_mocap
+from swingjax.sim.params import GRAVITY_M_S2
 
 ROOT = Path(__file__).resolve().parents[1]
 FLIGHT = MW.Flight()          # 1 m, 0.5 Hz, tau 3 s, A0 0.6 m, vehicle 0.12 at -30 deg, releases 20, 50 s
@@ -99,7 +100,7 @@ def test_pivot_energy_against_exact_derivatives():
     tw = t[i0:i0 + int(round(EP.WINDOW_S * MW.RATE_HZ))]
     r_dot, a_veh, r = FLIGHT.derivatives(tw)
     power = -np.sum(a_veh * r_dot, axis=1)
-    energy = 0.5 * np.sum(r_dot ** 2, axis=1) + EP.GRAVITY_M_S2 * (FLIGHT.length_m + r[:, 1])
+    energy = 0.5 * np.sum(r_dot ** 2, axis=1) + GRAVITY_M_S2 * (FLIGHT.length_m + r[:, 1])
     exact = -power.sum() / (2 * energy.sum())
     assert exact > 0.05                          # phase -30 deg: the vehicle takes energy out
     assert figs["pivot_damping_1_s"] == pytest.approx(exact, rel=0.03)

@@ -44,7 +44,7 @@ def test_the_boundary_is_one_g_for_every_payload_mass(tc):
     masses = np.array([0.134, 0.25, 0.378, 0.471])
     crit = np.array([LL.critical_gain(input_tc_s=tc, m_payload_kg=m) for m in masses])
     assert crit.max() / crit.min() < 1.15, crit
-    kc = crit * 1.4 / (masses * LL.GRAVITY_M_S2)  # ... reached at k_c that differ ~3x
+    kc = crit * 1.4 / (masses * P.GRAVITY_M_S2)  # ... reached at k_c that differ ~3x
     assert kc.max() / kc.min() > 2.5
 
 

@@ -8,8 +8,9 @@ import pytest
 import mocap_writer as MW
 from swingjax.analysis import metrics
 from swingjax.sim.frames import ned_to_mocap
+from swingjax.sim.params import GRAVITY_M_S2
 
-G = metrics.STANDARD_GRAVITY_M_S2
+G = GRAVITY_M_S2
 
 
 def _random_trace(n=1500, dt=0.01, seed=0):

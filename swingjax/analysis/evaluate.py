@@ -16,13 +16,12 @@ from swingjax.analysis import metrics
 from swingjax.sim import params as P
 
 DT = rollout.DT_CTRL
-GRAVITY = 9.80665
 SWING_DIVERGED_RAD = jnp.deg2rad(60.0)
 FINAL_ERROR_S = 2.0  # the EKF's final frequency error is the mean over the last 2 s
 
 
 def pendulum_freq_hz(length_m):
-    return jnp.sqrt(GRAVITY / length_m) / (2.0 * jnp.pi)
+    return jnp.sqrt(P.GRAVITY_M_S2 / length_m) / (2.0 * jnp.pi)
 
 
 def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
@@ -68,7 +67,7 @@ def lean_feedback_gain(params: P.SimParams):
     fork = jnp.asarray((jnp.asarray(params.flight.corr_mode) == flight.CORR_FORK)
                        & (jnp.asarray(params.damper.inject_accel) < 0.5), jnp.float32)
     amplification = 1.0 + fork * (fork_amplification(params.flight) - 1.0)
-    return (params.damper.kc * params.payload.mass_kg * GRAVITY / params.observer.mass_kg) * amplification
+    return (params.damper.kc * params.payload.mass_kg * P.GRAVITY_M_S2 / params.observer.mass_kg) * amplification
 
 
 def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float = 20.0) -> dict:
@@ -146,7 +145,7 @@ def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s
     idx = jnp.arange(n)
     window = (idx >= start) & (idx < start + n_win - 1)
     e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT, L, window,
-                             down=(0.0, 0.0, 1.0), half_width=1, gravity_m_s2=GRAVITY)
+                             down=(0.0, 0.0, 1.0), half_width=1, gravity_m_s2=P.GRAVITY_M_S2)
     freq = pendulum_freq_hz(L)
     return {
         "pivot_damping_1_s": e["pivot_damping_1_s"],

@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from swingjax.sim.params import GRAVITY_M_S2
+
 __all__ = [
     "hilbert_envelope",
     "decay_fit",
@@ -410,9 +412,6 @@ def relative_displacement(vehicle_pos, payload_pos):
 # Swing energy in the pivot frame (how the vehicle's own motion feeds or drains the swing)
 # ----------------------------------------------------------------------------------------------
 
-STANDARD_GRAVITY_M_S2 = 9.80665  # CGPM 1901
-
-
 def derivative_weights(half_width: int) -> tuple[np.ndarray, np.ndarray]:
     """Savitzky-Golay weights of the first and second derivative at the centre of 2m+1 samples.
 
@@ -438,7 +437,7 @@ def _apply_weights(x, weights, m: int):
 
 @partial(jax.jit, static_argnames=("half_width",))
 def pivot_energy(vehicle, payload, dt, length_m, window, valid=None, down=(0.0, 0.0, 1.0),
-                 half_width: int = 1, gravity_m_s2=STANDARD_GRAVITY_M_S2):
+                 half_width: int = 1, gravity_m_s2=GRAVITY_M_S2):
     """Swing energy in the pivot (vehicle) frame and the power the pivot's motion puts into it.
 
     Static: `half_width`. `vehicle`, `payload`: (n, 3) positions [m] in any right-handed frame,

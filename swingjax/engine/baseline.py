@@ -33,12 +33,12 @@ import numpy as np
 
 from swingjax.sim import flight, plant, rollout
 from swingjax.sim import params as P
+from swingjax.sim.params import GRAVITY_M_S2
 
 PHYSICS_HZ = rollout.PHYSICS_HZ
 SUBSTEPS = rollout.SUBSTEPS
 DT = rollout.DT
 DT_CTRL = rollout.DT_CTRL
-G = flight.GRAVITY_M_S2
 
 # The flight stack's fixed constants, taken from flight.py (one source of truth) as floats.
 ROLL_FACTOR = tuple(float(v) for v in np.asarray(flight.ROLL_FACTOR))
@@ -194,7 +194,7 @@ def rotor_thrust_n(actuator, a, fp):
 
 
 def hover_throttle(a, pl, fp):
-    weight_frac = (a.mass_kg + pl.mass_kg) * G / (4.0 * a.rotor_thrust_max_n)
+    weight_frac = (a.mass_kg + pl.mass_kg) * GRAVITY_M_S2 / (4.0 * a.rotor_thrust_max_n)
     return thrust_curve(thrust_curve_inverse(weight_frac, a.true_thrust_expo), fp.thst_expo)
 
 
@@ -236,7 +236,7 @@ class FlightGains:
         self.dt = dt
         self.k_v = fp.shape_jerk_xy_m_s3 / fp.shape_accel_xy_m_s2
         self.offset_timeout_loops = round(flight.OFFSET_TARGET_TIMEOUT_S / dt)
-        self.accel_max = G * math.tan(fp.angle_max_rad)
+        self.accel_max = GRAVITY_M_S2 * math.tan(fp.angle_max_rad)
         self.a_vel_e = lowpass_alpha(fp.vel_filt_e_hz, dt)
         self.a_vel_d = lowpass_alpha(fp.vel_filt_d_hz, dt)
         self.a_accz = lowpass_alpha(fp.accz_filt_hz, dt)
@@ -367,8 +367,8 @@ def _position_xy(s: FlightState, pos_ned, vel_ned, target_ne, offset_cmd, g: Fli
 def accel_to_lean_angles(accel_ne, yaw):
     fwd = accel_ne[0] * math.cos(yaw) + accel_ne[1] * math.sin(yaw)
     right = -accel_ne[0] * math.sin(yaw) + accel_ne[1] * math.cos(yaw)
-    pitch = math.atan(-fwd / G)
-    roll = math.atan(right * math.cos(pitch) / G)
+    pitch = math.atan(-fwd / GRAVITY_M_S2)
+    roll = math.atan(right * math.cos(pitch) / GRAVITY_M_S2)
     return roll, pitch
 
 
@@ -378,7 +378,7 @@ def _altitude(s: FlightState, pos_ned, vel_ned, quat, accel_frd, alt_target, hov
     vel_t = _clip(sqrt_controller(alt_target - alt, p.posz_p, flight.ACCEL_Z_MAX_M_S2, dt),
                   -flight.SPEED_Z_MAX_M_S, flight.SPEED_Z_MAX_M_S)
     acc_t = p.velz_p * (vel_t - climb)
-    acc_up = -(quat_rotate(quat, accel_frd)[2] + G)
+    acc_up = -(quat_rotate(quat, accel_frd)[2] + GRAVITY_M_S2)
     err_cm = 100.0 * (acc_t - acc_up)
     s.accz_err_filt = s.accz_err_filt + g.a_accz * (err_cm - s.accz_err_filt)
     s.accz_i = _clip(s.accz_i + p.accz_i * s.accz_err_filt * dt, -p.accz_imax, p.accz_imax)
@@ -574,7 +574,7 @@ def damper_step(fade, x, enabled, dp: P.Damper, m_q, dt):
 
 
 def accel_offset_ne(dphi, dtheta, yaw):
-    a_fwd, a_right = -G * math.tan(dtheta), G * math.tan(dphi)
+    a_fwd, a_right = -GRAVITY_M_S2 * math.tan(dtheta), GRAVITY_M_S2 * math.tan(dphi)
     cy, sy = math.cos(yaw), math.sin(yaw)
     return (cy * a_fwd - sy * a_right, sy * a_fwd + cy * a_right)
 

@@ -31,8 +31,8 @@ from scipy.signal import find_peaks, hilbert
 
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata.mocap import EAST_AXIS, NORTH_AXIS, UP_AXIS, MocapRecord, true_runs
+from swingjax.sim.params import GRAVITY_M_S2
 
-GRAVITY_M_S2 = 9.80665
 HOOK_BELOW_CG_M = 0.05          # the simulator's airframe.hook_below_cg_m (params.Airframe)
 WINDOW_S = 20.0                 # evaluate.figures: tau over the 20 s after control ON
 DOWN_MOCAP = (0.0, -1.0, 0.0)   # gravity in MoCap axes (y up)

@@ -145,7 +145,7 @@ def fit_thrust(hovers: list[Hover], vehicle_kg: float, payload_kg: float) -> dic
     r1 = float(np.median([h.command for h in on]))
     ratio = (vehicle_kg + payload_kg) / vehicle_kg
     raw = _expo_from(r0, r1, ratio)
-    g = flight.GRAVITY_M_S2
+    g = P.GRAVITY_M_S2
     # How well two weights determine it: e against the payload mass and the spread of the commands.
     spread = max(np.ptp([h.command for h in off]), np.ptp([h.command for h in on]), 1e-3)
     sens = {f"payload {payload_kg + dm:.3f} kg": _expo_from(r0, r1, (vehicle_kg + payload_kg + dm) / vehicle_kg)

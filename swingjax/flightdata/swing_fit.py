@@ -74,12 +74,11 @@ def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> lis
 def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> P.SimParams:
     """One swinging log as flown, on the candidate airframe."""
     from swingjax.flightdata import validate
-    from swingjax.sim.flight import GRAVITY_M_S2 as g
     settings = {**base, **row["settings"], **candidate}
     p = P.with_values(P.SimParams(), settings, where=row["file"])
-    length = g / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
+    length = P.GRAVITY_M_S2 / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
     m_q = float(p.airframe.mass_kg)
-    theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * g)))
+    theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * P.GRAVITY_M_S2)))
     ep = {"file": row["file"], "release_s": 0.0, "marker_distance_m": length,
           "amplitude0_x_m": length * math.sin(theta), "window_s": WINDOW_S}
     return validate.episode_config(ep, settings, mass_kg)

@@ -69,9 +69,8 @@ import jax.numpy as jnp
 
 from swingjax.sim import frames
 from swingjax.sim import params as P
-from swingjax.sim.params import pytree_dataclass
+from swingjax.sim.params import GRAVITY_M_S2, pytree_dataclass
 
-GRAVITY_M_S2 = 9.80665  # ArduPilot GRAVITY_MSS
 ACCEL_Z_MAX_M_S2 = 2.5  # PILOT_ACCEL_Z 250 cm/s^2: vertical accel limit of the z shaping [AP]
 SPEED_Z_MAX_M_S = 2.5  # PILOT_SPEED_UP 250 cm/s [AP]
 # AC_ATTITUDE_ACCEL_RP_CONTROLLER_MIN/MAX_RADSS: bounds of the angle-P sqrt limit [AP]

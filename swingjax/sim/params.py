@@ -28,6 +28,11 @@ from typing import Any
 import numpy as np
 
 
+# Standard gravity [m/s^2], the value ArduPilot uses everywhere (AP_Math/definitions.h
+# GRAVITY_MSS); the plant's MJCF, the flight stack and the analyses all take it from here.
+GRAVITY_M_S2 = 9.80665
+
+
 class ParamError(ValueError):
     """A parameter value is invalid; the message names the value and where it came from."""
 

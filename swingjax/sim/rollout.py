@@ -131,7 +131,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
     k_scale, k_offset = sensors.thrust_model(params)
     on_step = jnp.round(params.scenario.control_on_s * PHYSICS_HZ).astype(jnp.int32)
     inject_accel = params.damper.inject_accel
-    swing_omega = jnp.sqrt(flight.GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
+    swing_omega = jnp.sqrt(P.GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
 
     def tick(carry, _):
         d, fs, imu, obs, dmp, mest, path, step, key, acc, thr = carry
@@ -157,7 +157,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         dmp, (dphi, dtheta) = damper.step(dmp, f_est, observer.amplitude(obs), enabled,
                                           params.damper, params.observer.mass_kg, DT_CTRL)
         yaw = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(d.qpos[3:7]))[2]
-        accel_off = damper.accel_offset_ne(dphi, dtheta, yaw, flight.GRAVITY_M_S2)
+        accel_off = damper.accel_offset_ne(dphi, dtheta, yaw, P.GRAVITY_M_S2)
         command = flight.Command(
             pos_target_ned=target, yaw_target_rad=jnp.zeros(()),
             corr_euler=(1.0 - inject_accel) * jnp.stack([dphi, dtheta]),

@@ -24,11 +24,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-GRAVITY_M_S2 = 9.80665  # ArduPilot GRAVITY_MSS (flight.GRAVITY_M_S2)
-RELEASE_SHARE = 0.8     # of release_amp_m the payload must be out at the release
-
 from swingjax.sim import params as P
-from swingjax.sim.params import pytree_dataclass
+from swingjax.sim.params import GRAVITY_M_S2, pytree_dataclass
+
+RELEASE_SHARE = 0.8     # of release_amp_m the payload must be out at the release
 
 
 @pytree_dataclass
