@@ -347,7 +347,7 @@ def sweep(
     paths = SP.spec_paths(spec)
     if cluster is None and not resume:
         _confirm_size(spec.n_rollouts, spec.duration_s, yes)
-    from swingjax.engine import sweep as S
+    from swingjax.engine import store, sweep as S
     typer.echo(f"injection path: {'; '.join(SP.path_text(p) for p in paths)}", err=True)
     try:
         if cluster is None:
@@ -360,8 +360,8 @@ def sweep(
     except S.SweepError as e:
         fail(str(e))
     except KeyboardInterrupt:
-        kept = len(S.done_chunks(out))
-        typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {out / S.TABLE}; "
+        kept = len(store.done_chunks(out))
+        typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {out / store.TABLE}; "
                    f"rerun with --resume to finish", err=True)
         raise typer.Exit(130)
     table = S.summary(df, list(spec.names))
@@ -373,7 +373,7 @@ def sweep(
         typer.echo(f"injection path: {', '.join(paths)}")
         with pd.option_context("display.max_rows", 60, "display.width", 160):
             typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
-        typer.echo(f"wrote {out / S.TABLE} ({len(df)} rollouts); maps: swingjax regions {out}; "
+        typer.echo(f"wrote {out / store.TABLE} ({len(df)} rollouts); maps: swingjax regions {out}; "
                    f"constants: swingjax tune {out}")
 
 
@@ -416,32 +416,32 @@ def run_study(
     dest = out if out is not None else Path("results") / st.name
     _check_out(dest, True, "--out", folder=True)
     if report_only:
-        from swingjax.engine import sweep as SW
-        if not SW.done_chunks(dest):
-            fail(f"--report-only: {dest} holds no runs ({SW.TABLE} is not committed with a study's results); "
+        from swingjax.engine import store
+        if not store.done_chunks(dest):
+            fail(f"--report-only: {dest} holds no runs ({store.TABLE} is not committed with a study's results); "
                  f"run 'swingjax run {study_file}' to compute them ({st.spec.n_rollouts} rollouts)")
     elif not resume:
         _confirm_size(st.spec.n_rollouts, st.spec.duration_s, yes)
     typer.echo(f"study {st.name}: {st.title}; injection path: {', '.join(SP.spec_paths(st.spec))}", err=True)
     from swingjax.study import runner
-    from swingjax.engine import sweep as SW
+    from swingjax.engine import store
     try:
         if report_only:
-            manifest = SW.read_manifest(dest)
+            manifest = store.read_manifest(dest)
             if not same_spec(manifest, st.spec.to_json()):
                 fail(f"--report-only: {dest} holds runs of a different spec than {study_file}")
             flags = "".join(f" {k} {v}" for k, v in (("--airframe", airframe), ("--seeds", seeds),
                                                       ("--out", out)) if v is not None)
-            res = runner.write_report(st, SW.load_table(dest), dest, traces=False,
+            res = runner.write_report(st, store.load_table(dest), dest, traces=False,
                                       command=f"swingjax run {study_file}{flags} --force; this report rewritten "
                                               f"from those runs with --report-only")
         else:
             res = runner.run(st, dest, force=force, resume=resume, traces=not no_traces)
-    except SW.SweepError as e:
+    except SP.SweepError as e:
         fail(str(e))
     except KeyboardInterrupt:
-        kept = len(SW.done_chunks(dest))
-        typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {dest / SW.TABLE}; "
+        kept = len(store.done_chunks(dest))
+        typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {dest / store.TABLE}; "
                    f"rerun with --resume to finish", err=True)
         raise typer.Exit(130)
     for c, (ok, detail) in res["checks"]:
@@ -894,7 +894,7 @@ def identify(
     text = ID.profile_text(result, name or out.stem, title, base_profile,
                            notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}"
                            + "".join(f" --mocap {p}" for p in mocap))
-    from swingjax.engine.files import write_atomic
+    from swingjax.engine.store import write_atomic
     write_atomic(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     A.load(out)  # what was written loads back
     for line in result.lines:

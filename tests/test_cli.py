@@ -15,6 +15,7 @@ import pytest
 import cli
 from swingjax.engine import grid
 from swingjax.engine import spec as SP
+from swingjax.engine import store
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -108,9 +109,9 @@ def synthetic_sweep(folder: Path, fixed: dict) -> Path:
             grid.parse_axis("mass=" + ",".join(map(repr, MASSES))),
             grid.parse_axis("length=" + ",".join(map(repr, LENGTHS)))]
     spec = SP.make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
-    (folder / SP.TABLE).mkdir(parents=True)
-    damping_table().to_parquet(folder / SP.TABLE / "part-00000.parquet", index=False)
-    (folder / SP.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(damping_table()))))
+    (folder / store.TABLE).mkdir(parents=True)
+    damping_table().to_parquet(folder / store.TABLE / "part-00000.parquet", index=False)
+    (folder / store.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(damping_table()))))
     return folder
 
 
@@ -250,9 +251,9 @@ def test_tune_and_export_a_scheduled_sweep(capsys, tmp_path):
     df = table({"g_target": tuple(KC), "mass": MASSES, "length": LENGTHS, "kc_mode": (1.0,)},
                lambda row, seed: damping_metrics({**row, "kc": row["g_target"]}, seed), seeds=3)
     sw = tmp_path / "sw"
-    (sw / SP.TABLE).mkdir(parents=True)
-    df.to_parquet(sw / SP.TABLE / "part-00000.parquet", index=False)
-    (sw / SP.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(df))))
+    (sw / store.TABLE).mkdir(parents=True)
+    df.to_parquet(sw / store.TABLE / "part-00000.parquet", index=False)
+    (sw / store.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(df))))
     code, out, err = main(capsys, "tune", sw, "--mass", "0.134:0.378")
     assert code == 0, err
     tuned = tomllib_load(sw / "tuned.toml")
@@ -327,7 +328,7 @@ def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
             "--out", str(sw), *CHAIN]
     p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 500
-    while not list((sw / SP.TABLE).glob("part-*.parquet")) and p.poll() is None and time.time() < deadline:
+    while not list((sw / store.TABLE).glob("part-*.parquet")) and p.poll() is None and time.time() < deadline:
         time.sleep(0.1)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=120)
@@ -335,7 +336,7 @@ def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
     assert "interrupted" in err and "--resume" in err
     for crash in ("Traceback", "Segmentation", "BLAS", "core dumped"):
         assert crash not in err
-    parts = sorted((sw / SP.TABLE).glob("part-*.parquet"))
+    parts = sorted((sw / store.TABLE).glob("part-*.parquet"))
     assert 1 <= len(parts) < 12
     parts[0].write_bytes(parts[0].read_bytes()[:100])       # a damaged part is computed again
     r = swingjax("sweep", "--param", "kc=0:0.04:12", "--seeds", "1", "--out", str(sw), "--resume", *CHAIN,
@@ -343,7 +344,7 @@ def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "computing that chunk again" in r.stderr
     import pandas as pd
-    df = pd.read_parquet(sw / SP.TABLE)
+    df = pd.read_parquet(sw / store.TABLE)
     assert sorted(df["rollout"]) == list(range(12))
     assert stat_mode(parts[0]) == 0o666 & ~current_umask()
 

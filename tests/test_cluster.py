@@ -10,7 +10,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from swingjax.engine import cluster, grid, sweep
+from swingjax.engine import cluster, grid, store, sweep
+from swingjax.engine.spec import SweepError, make_spec
 
 # The small sweep of tests/test_sweep.py: 3 conditions x 2 seeds, 10 s rollouts, chunks of 2.
 FIXED = {"scenario.control_on_s": 3.0}
@@ -21,7 +22,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:Runtime
 
 
 def spec():
-    return sweep.make_spec([grid.parse_axis("kc=0,0.3,0.6")], seeds=2, fixed=FIXED,
+    return make_spec([grid.parse_axis("kc=0,0.3,0.6")], seeds=2, fixed=FIXED,
                            duration_s=DURATION_S, window_s=WINDOW_S)
 
 
@@ -46,7 +47,7 @@ def test_missing_ray_gives_the_one_line_install_hint(monkeypatch, tmp_path):
     monkeypatch.setattr(builtins, "__import__", no_ray)
     with pytest.raises(ValueError) as err:
         cluster.run_ray(spec(), tmp_path / "out", chunk_size=CHUNK)
-    assert isinstance(err.value, sweep.SweepError)     # the CLI's exit code 2, no traceback
+    assert isinstance(err.value, SweepError)     # the CLI's exit code 2, no traceback
     assert str(err.value) == "Ray is not installed: pip install 'swingjax[cluster]'"
     assert not (tmp_path / "out").exists()             # refused before anything is written
 
@@ -112,7 +113,7 @@ def no_cluster(*args, **kwargs):
 def test_finished_or_refused_sweeps_never_start_ray(ray_env, reference, monkeypatch):
     out, ref = reference
     monkeypatch.setattr(cluster, "_connect", no_cluster)
-    with pytest.raises(sweep.SweepError, match="--resume"):
+    with pytest.raises(SweepError, match="--resume"):
         cluster.run_ray(spec(), out, num_workers=WORKERS)
     df = cluster.run_ray(spec(), out, resume=True, progress=quiet_progress())
     pd.testing.assert_frame_equal(df, ref)
@@ -127,8 +128,8 @@ def test_two_ray_workers_write_the_local_engines_table(ray_env, reference, tmp_p
                          progress=progress, on_chunk=written.append)
     pd.testing.assert_frame_equal(df, ref)
     assert sorted(written) == [0, 1, 2]                 # every chunk once
-    assert sweep.done_chunks(tmp_path) == {0, 1, 2}
-    assert json.loads((tmp_path / sweep.MANIFEST).read_text())["chunk_size"] == CHUNK
+    assert store.done_chunks(tmp_path) == {0, 1, 2}
+    assert json.loads((tmp_path / store.MANIFEST).read_text())["chunk_size"] == CHUNK
     log = progress.stream.getvalue()
     assert f"on {WORKERS} Ray worker(s), 1 CPU each" in log and "6/6 rollouts" in log
     assert not os.environ.get(cluster.CRASH_ONCE_ENV)

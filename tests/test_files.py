@@ -1,36 +1,11 @@
-"""swingjax/engine/files.py and compile_cache.py: file modes, output checks, standard JSON, the cache's folder."""
+"""swingjax/engine/files.py and compile_cache.py: output checks, standard JSON, the cache's folder."""
 
 import json
-import os
-import stat
 from pathlib import Path
 
 import pytest
 
 from swingjax.engine import compile_cache, files
-
-
-@pytest.mark.parametrize("mask, mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
-def test_files_get_the_umask_not_the_temp_file_mode(tmp_path, mask, mode):
-    old = os.umask(mask)
-    try:
-        files.write_atomic(tmp_path / "a.txt", lambda tmp: Path(tmp).write_text("x"))
-        plain = tmp_path / "b.txt"
-        plain.write_text("x")   # what open() gives, the reference
-    finally:
-        os.umask(old)
-    got = stat.S_IMODE((tmp_path / "a.txt").stat().st_mode)
-    assert got == mode == stat.S_IMODE(plain.stat().st_mode)
-    assert not list(tmp_path.glob(".*.tmp"))
-
-
-def test_a_failed_write_leaves_nothing(tmp_path):
-    def broken(tmp):
-        Path(tmp).write_text("half")
-        raise OSError(28, "No space left on device")
-    with pytest.raises(OSError):
-        files.write_atomic(tmp_path / "a.txt", broken)
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_check_writable(tmp_path):

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from swingjax.study import report, runner, study
-from swingjax.engine import sweep
+from swingjax.engine import store
 
 REPO = Path(__file__).resolve().parents[1]
 STUDIES = sorted((REPO / "studies").glob("*.toml"))
@@ -75,7 +75,7 @@ def smoke(tmp_path_factory):
 @pytest.mark.slow
 def test_smoke_study_writes_table_summary_plots_and_report(smoke):
     st, out, res = smoke
-    df = sweep.load_table(out)
+    df = store.load_table(out)
     assert len(df) == st.spec.n_rollouts
     for name in ["summary.csv", "report.md"] + res["plots"]:
         assert (out / name).is_file(), name
@@ -85,7 +85,7 @@ def test_smoke_study_writes_table_summary_plots_and_report(smoke):
 @pytest.mark.slow
 def test_report_numbers_are_the_ones_in_the_parquet_file(smoke):
     st, out, _ = smoke
-    df = sweep.load_table(out)
+    df = store.load_table(out)
     text = (out / "report.md").read_text()
     summary = pd.read_csv(out / "summary.csv")
     for (kc, inj), g in df.groupby(["kc", "inject_accel"]):

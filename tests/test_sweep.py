@@ -11,7 +11,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swingjax.engine import grid, sweep
+from swingjax.engine import grid, store, sweep
+from swingjax.engine.spec import SweepError, make_spec
 
 # Short rollouts keep this file fast; every run below shares one compiled chunk function.
 FIXED = {"scenario.control_on_s": 3.0}
@@ -20,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def spec(values="0,0.3,0.6", seeds=2):
-    return sweep.make_spec([grid.parse_axis(f"kc={values}")], seeds=seeds, fixed=FIXED,
+    return make_spec([grid.parse_axis(f"kc={values}")], seeds=seeds, fixed=FIXED,
                            duration_s=DURATION_S, window_s=WINDOW_S)
 
 
@@ -48,7 +49,7 @@ def test_table_has_one_row_per_rollout_with_conditions_and_metrics(reference):
         assert col in df.columns, col
     assert np.allclose(df["length"], 1.04) and np.allclose(df["w_init"], 0.6, atol=1e-4)
     assert np.isfinite(df["swing_freq_hz"]).all()
-    manifest = json.loads((out / sweep.MANIFEST).read_text())
+    manifest = json.loads((out / store.MANIFEST).read_text())
     assert manifest["chunk_size"] == CHUNK and manifest["seeds"] == 2
 
 
@@ -71,9 +72,9 @@ def test_resume_after_an_interruption_gives_the_identical_table(reference, tmp_p
 
     with pytest.raises(Interrupt):
         sweep.run(spec(), tmp_path, chunk_size=CHUNK, on_chunk=stop_after_first)
-    assert sweep.done_chunks(tmp_path) == {0}
+    assert store.done_chunks(tmp_path) == {0}
     # a write killed by kill -9 leaves a temp file: it must be ignored and cleared
-    stale = tmp_path / sweep.TABLE / ".part-00001.parquet.abc.tmp"
+    stale = tmp_path / store.TABLE / ".part-00001.parquet.abc.tmp"
     stale.write_bytes(b"half a file")
     computed = []
     df = sweep.run(spec(), tmp_path, resume=True, on_chunk=computed.append)
@@ -85,9 +86,9 @@ def test_resume_after_an_interruption_gives_the_identical_table(reference, tmp_p
 @pytest.mark.slow
 def test_existing_sweep_needs_resume_or_force_and_resume_checks_the_spec(reference):
     out, _ = reference
-    with pytest.raises(sweep.SweepError, match="--resume"):
+    with pytest.raises(SweepError, match="--resume"):
         sweep.run(spec(), out, chunk_size=CHUNK)
-    with pytest.raises(sweep.SweepError, match="different sweep"):
+    with pytest.raises(SweepError, match="different sweep"):
         sweep.run(spec("0,0.2"), out, resume=True)
 
 
@@ -109,8 +110,8 @@ def test_sharded_over_two_cpu_devices_gives_the_same_metrics(reference, tmp_path
         sys.path.insert(0, {str(REPO)!r})
         import jax
         assert len(jax.devices()) == 2, jax.devices()
-        from swingjax.engine import grid, sweep
-        s = sweep.make_spec([grid.parse_axis("kc=0,0.3,0.6")], seeds=2, fixed={FIXED!r},
+        from swingjax.engine import grid, spec, sweep
+        s = spec.make_spec([grid.parse_axis("kc=0,0.3,0.6")], seeds=2, fixed={FIXED!r},
                             duration_s={DURATION_S}, window_s={WINDOW_S})
         sweep.run(s, {str(tmp_path)!r}, chunk_size={2 * CHUNK})
     """)
@@ -119,7 +120,7 @@ def test_sharded_over_two_cpu_devices_gives_the_same_metrics(reference, tmp_path
     proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "on 2 cpu device(s)" in proc.stderr
-    df = sweep.load_table(tmp_path)
+    df = store.load_table(tmp_path)
     numeric = [c for c in ref.columns if ref[c].dtype.kind == "f"]
     np.testing.assert_allclose(df[numeric].to_numpy(), ref[numeric].to_numpy(), rtol=1e-6, atol=1e-7)
     assert (df["diverged"] == ref["diverged"]).all() and (df["converged"] == ref["converged"]).all()
@@ -142,20 +143,20 @@ def test_a_manifest_without_runs_is_computed_again_and_only_for_its_own_spec(tmp
     """A committed study folder holds sweep.json (and the report) but no runs: a fresh clone must
     recompute it, not refuse it; a manifest of another spec still needs --force."""
     mine = spec()
-    (tmp_path / sweep.MANIFEST).write_text(json.dumps(dict(mine.to_json(), chunk_size=256)))
+    (tmp_path / store.MANIFEST).write_text(json.dumps(dict(mine.to_json(), chunk_size=256)))
     assert not sweep.settled(tmp_path, mine, resume=False, force=False)      # needs a device to size chunks
     assert sweep.prepare(tmp_path, mine, resume=False, force=False, chunk_size=CHUNK, devices=[None]) == CHUNK
-    assert json.loads((tmp_path / sweep.MANIFEST).read_text())["chunk_size"] == CHUNK
+    assert json.loads((tmp_path / store.MANIFEST).read_text())["chunk_size"] == CHUNK
     other = spec(seeds=3)
     assert sweep.settled(tmp_path, other, resume=False, force=False)
-    with pytest.raises(sweep.SweepError, match=r"manifest \(no runs\) of a different sweep \(seeds differs\)"):
+    with pytest.raises(SweepError, match=r"manifest \(no runs\) of a different sweep \(seeds differs\)"):
         sweep.prepare(tmp_path, other, resume=False, force=False, chunk_size=CHUNK, devices=[None])
     assert sweep.prepare(tmp_path, other, resume=False, force=True, chunk_size=CHUNK, devices=[None]) == CHUNK
     # A grid's points are not written, and older manifests that wrote them still match.
     assert "points" not in mine.to_json()
-    (tmp_path / sweep.MANIFEST).write_text(json.dumps(dict(mine.to_json(), chunk_size=7,
+    (tmp_path / store.MANIFEST).write_text(json.dumps(dict(mine.to_json(), chunk_size=7,
                                                            points=[list(p) for p in mine.points])))
-    (tmp_path / sweep.TABLE).mkdir(exist_ok=True)
-    sweep.part_path(tmp_path, 0).write_bytes(b"")             # a finished chunk, by its name
+    (tmp_path / store.TABLE).mkdir(exist_ok=True)
+    store.part_path(tmp_path, 0).write_bytes(b"")             # a finished chunk, by its name
     assert sweep.settled(tmp_path, mine, resume=True, force=False)
     assert sweep.prepare(tmp_path, mine, resume=True, force=False, chunk_size=None, devices=[None]) == 7

@@ -4,7 +4,7 @@
     actor:  one process, one device; sweep.compute_chunk(spec, c, size) with sweep.chunk_function's
             compiled function kept warm in the process, so an actor compiles once per sweep
 
-Everything on disk is the local engine's: the driver writes each chunk with `sweep.write_chunk` once
+Everything on disk is the local engine's: the driver writes each chunk with `store.write_chunk` once
 its whole result has arrived, so DIR/runs.parquet, DIR/sweep.json, --resume (a chunk is fully
 written or absent) and the final table are those of `sweep.run`. The driver never touches a JAX
 device: a driver on a GPU node leaves the GPU's memory to the workers.
@@ -27,7 +27,8 @@ from typing import Callable
 import pandas as pd
 
 import swingjax
-from swingjax.engine import sweep
+from swingjax.engine import store, sweep
+from swingjax.engine.spec import SweepError, SweepSpec
 
 MISSING_RAY = "Ray is not installed: pip install 'swingjax[cluster]'"
 # One chunk computing and one queued per actor: the device never waits for the driver's round trip,
@@ -39,7 +40,7 @@ MAX_ATTEMPTS = 3
 CRASH_ONCE_ENV = "SWINGJAX_CLUSTER_CRASH_ONCE"
 
 
-class ClusterError(sweep.SweepError):
+class ClusterError(SweepError):
     """A Ray sweep that cannot run as asked (Ray missing, bad address or worker options); one line."""
 
 
@@ -94,7 +95,7 @@ class ChunkWorker:
         device = jax.local_devices()[0]
         return TaskDevice(device.platform, int(sweep.free_memory_bytes(device)))
 
-    def compute(self, spec: sweep.SweepSpec, c: int, size: int) -> pd.DataFrame:
+    def compute(self, spec: SweepSpec, c: int, size: int) -> pd.DataFrame:
         _crash_if_asked()
         import jax
         # One device per task, whatever XLA_FLAGS the worker inherited: the chunk's numerics are
@@ -173,7 +174,7 @@ def _first_line(e: BaseException) -> str:
     return text[0] if text else type(e).__name__
 
 
-def run_ray(spec: sweep.SweepSpec, out_dir: Path, resume: bool = False, force: bool = False,
+def run_ray(spec: SweepSpec, out_dir: Path, resume: bool = False, force: bool = False,
             chunk_size: int | None = None, address: str | None = None,
             progress: sweep.Progress | None = None, num_workers: int | None = None,
             cpus_per_task: float | None = None, gpus_per_task: int | None = None,
@@ -205,7 +206,7 @@ def run_ray(spec: sweep.SweepSpec, out_dir: Path, resume: bool = False, force: b
         size = sweep.prepare(out_dir, spec, resume, force, chunk_size, [None])  # one device per task
         todo = sweep.pending_chunks(out_dir, spec, size, progress)
         if not todo:
-            return sweep.load_table(out_dir)
+            return store.load_table(out_dir)
     started = _connect(ray, address, num_workers, cpus_per_task)
     pool = None
     try:
@@ -240,7 +241,7 @@ def run_ray(spec: sweep.SweepSpec, out_dir: Path, resume: bool = False, force: b
             pool.stop(ray)
         if started:
             ray.shutdown()
-    return sweep.load_table(out_dir)
+    return store.load_table(out_dir)
 
 
 def _wait_ready(ray, actor) -> TaskDevice:
@@ -317,7 +318,7 @@ def _drive(ray, pool: _Pool, spec, out_dir: Path, size: int, todo: list, progres
             if current:
                 load[slot] -= 1
             if c not in written:   # a chunk is written once, whichever attempt brought it
-                sweep.write_chunk(out_dir, c, result)
+                store.write_chunk(out_dir, c, result)
                 written.add(c)
                 progress.update(len(result))
                 if on_chunk is not None:

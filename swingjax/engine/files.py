@@ -1,11 +1,11 @@
-"""Output files: atomic writes with the user's permissions, output paths checked before any
-compute, and JSON as the standard defines it (no NaN or Infinity). Imports no JAX."""
+"""The command line's file contract: output paths checked before anything is computed
+(`check_writable`), standard JSON (`dumps`: no NaN or Infinity) and TOML read with one-line errors
+(`read_toml`). Writing files atomically is store.write_atomic. Imports no JAX."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import tempfile
 import tomllib
 from pathlib import Path
@@ -13,32 +13,6 @@ from pathlib import Path
 
 class OutputError(ValueError):
     """An output path that cannot be written (names the path and why); the CLI exits with 2."""
-
-
-def _umask() -> int:
-    mask = os.umask(0)  # the only way to read it; set back at once
-    os.umask(mask)
-    return mask
-
-
-def write_atomic(path, write) -> None:
-    """Write through a temporary file in the same folder, then rename: never a half file.
-
-    The file gets the mode a plain open() would give it (0666 less the umask), not the 0600
-    of a temporary file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _nearest_existing(path: Path) -> Path:

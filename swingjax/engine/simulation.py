@@ -12,7 +12,7 @@ import pandas as pd
 from swingjax.analysis import evaluate
 from swingjax.sim import rollout
 from swingjax.sim import params as P
-from swingjax.engine.files import write_atomic
+from swingjax.engine.store import write_atomic
 
 
 @functools.lru_cache(maxsize=8)

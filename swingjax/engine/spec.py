@@ -21,7 +21,6 @@ import dataclasses
 import functools
 import hashlib
 import json
-from pathlib import Path
 
 import numpy as np
 
@@ -29,8 +28,6 @@ from swingjax.engine import grid
 from swingjax.sim import params as P
 
 SCHEMA = 1
-MANIFEST = "sweep.json"   # DIR/sweep.json: the spec and chunk size of the sweep in DIR
-TABLE = "runs.parquet"    # DIR/runs.parquet/part-NNNNN.parquet: one row per rollout
 # Simulated time of one rollout: long enough for control ON at 5 s; an hour at most.
 DURATION_RANGE_S = (5.0, 3600.0)
 
@@ -247,21 +244,6 @@ def with_default_path(fixed: dict, swept: tuple = ()) -> dict:
 
 
 # ---------------------------------------------------------------- identity and size
-
-def read_manifest(out_dir) -> dict:
-    path = Path(out_dir) / MANIFEST
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SweepError(f"{out_dir}: no {MANIFEST}; not a sweep folder") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise SweepError(f"{path}: not valid JSON ({getattr(e, 'msg', e)})") from None
-    except OSError as e:
-        raise SweepError(f"{path}: cannot read ({e.strerror or e})") from None
-    if not isinstance(doc, dict):
-        raise SweepError(f"{path}: not a sweep manifest (a JSON object)")
-    return doc
-
 
 SCENARIO_NAMES = {0.0: "hover-kick", 1.0: "zigzag", 2.0: "pump-release"}
 

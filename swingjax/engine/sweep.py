@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -29,14 +27,10 @@ import numpy as np
 import pandas as pd
 
 from swingjax.analysis import evaluate
-from swingjax.engine import grid
+from swingjax.engine import grid, store
+from swingjax.engine.spec import SweepError, SweepSpec, base_params
 from swingjax.sim import rollout
-from swingjax.sim import params as P
-from swingjax.engine.files import write_atomic
-# The spec (what a sweep runs) lives in spec.py, which imports no JAX; these are its names here too.
-from swingjax.engine.spec import (MANIFEST, MODES, SCENARIO_WINDOW_S, SCENARIOS, SCHEMA, TABLE,  # noqa: F401
-                           SweepError, SweepSpec, base_params, fixed_settings, make_spec, mode_setting,
-                           parse_setting, read_manifest, scenario_settings)
+from swingjax.sim.params import SimParams, replace
 
 # Device memory per rollout and simulated second, from XLA's memory analysis of compiled
 # chunks (H200, 10 s rollouts, metrics outputs): 99 KB a rollout at batch 4096, 121 KB at
@@ -62,7 +56,7 @@ def swept_leaves(spec: SweepSpec) -> tuple:
     return tuple(out)
 
 
-def batch_params(spec: SweepSpec, rows: np.ndarray) -> P.SimParams:
+def batch_params(spec: SweepSpec, rows: np.ndarray) -> SimParams:
     """Parameter pytree for the rollouts `rows`: swept leaves are (len(rows),) float32 arrays."""
     base = base_params(spec.fixed)
     point, _ = rollout_index(spec)
@@ -75,22 +69,22 @@ def batch_params(spec: SweepSpec, rows: np.ndarray) -> P.SimParams:
         group, _, name = dotted.partition(".")
         changes.setdefault(group, {})[name] = v
     for group, kv in changes.items():
-        base = P.replace(base, **{group: P.replace(getattr(base, group), **kv)})
+        base = replace(base, **{group: replace(getattr(base, group), **kv)})
     return base
 
 
-def _axes_for(leaves: tuple) -> P.SimParams:
-    axes = jax.tree.map(lambda _: None, P.SimParams())
+def _axes_for(leaves: tuple) -> SimParams:
+    axes = jax.tree.map(lambda _: None, SimParams())
     changes: dict = {}
     for dotted in leaves:
         group, _, name = dotted.partition(".")
         changes.setdefault(group, {})[name] = 0
     for group, kv in changes.items():
-        axes = P.replace(axes, **{group: P.replace(getattr(axes, group), **kv)})
+        axes = replace(axes, **{group: replace(getattr(axes, group), **kv)})
     return axes
 
 
-def in_axes(spec: SweepSpec) -> P.SimParams:
+def in_axes(spec: SweepSpec) -> SimParams:
     """vmap in_axes: 0 on swept leaves, None elsewhere (MuJoCo Playground style)."""
     return _axes_for(swept_leaves(spec))
 
@@ -151,7 +145,7 @@ def _sharding(devices):
     return jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("rollout"))
 
 
-def _place(params: P.SimParams, seeds: np.ndarray, axes: P.SimParams, sharding):
+def _place(params: SimParams, seeds: np.ndarray, axes: SimParams, sharding):
     """Swept leaves and seeds split over the devices along the rollout axis; the rest replicated."""
     if sharding is None:
         return params, jnp.asarray(seeds)
@@ -161,26 +155,7 @@ def _place(params: P.SimParams, seeds: np.ndarray, axes: P.SimParams, sharding):
     return jax.tree.unflatten(tree, placed), jax.device_put(jnp.asarray(seeds), sharding)
 
 
-# ---------------------------------------------------------------- the result store
-
-def part_path(out_dir: Path, chunk: int) -> Path:
-    return Path(out_dir) / TABLE / f"part-{chunk:05d}.parquet"
-
-
-def done_chunks(out_dir: Path) -> set:
-    d = Path(out_dir) / TABLE
-    if not d.is_dir():
-        return set()
-    return {int(p.stem.split("-")[1]) for p in d.glob("part-*.parquet")}
-
-
-def load_table(out_dir: Path) -> pd.DataFrame:
-    d = Path(out_dir) / TABLE
-    if not d.is_dir() or not any(d.glob("part-*.parquet")):
-        raise SweepError(f"{out_dir}: no {TABLE} with finished chunks")
-    df = pd.read_parquet(d)
-    return df.sort_values("rollout", kind="stable").reset_index(drop=True)
-
+# ---------------------------------------------------------------- rows of the table
 
 def _rows_frame(spec: SweepSpec, rows: np.ndarray, figs: dict) -> pd.DataFrame:
     point, seed = rollout_index(spec)
@@ -248,27 +223,27 @@ def settled(out_dir: Path, spec: SweepSpec, resume: bool, force: bool) -> bool:
     """True when prepare() returns the manifest's chunk size or refuses without sizing a chunk
     (so without a device): a sweep to resume, or one that is there without --force."""
     out_dir = Path(out_dir)
-    manifest = (out_dir / MANIFEST).exists()
-    has_runs = bool(done_chunks(out_dir)) if out_dir.is_dir() else False
+    manifest = (out_dir / store.MANIFEST).exists()
+    has_runs = bool(store.done_chunks(out_dir)) if out_dir.is_dir() else False
     if not out_dir.is_dir():
         return out_dir.exists()
     if manifest and (resume or not has_runs):
-        old = read_manifest(out_dir)
+        old = store.read_manifest(out_dir)
         same = all(old.get(k) == v for k, v in spec.to_json().items())
         return (same and has_runs) or (not same and not force)
-    return (manifest or (out_dir / TABLE).exists()) and not force
+    return (manifest or (out_dir / store.TABLE).exists()) and not force
 
 
 def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_size: int | None,
             devices) -> int:
     """Create or check DIR/sweep.json; return the chunk size the sweep uses."""
     out_dir = Path(out_dir)
-    manifest = out_dir / MANIFEST
+    manifest = out_dir / store.MANIFEST
     if out_dir.exists() and not out_dir.is_dir():
         raise SweepError(f"--out {out_dir}: is a file, not a folder")
-    has_runs = bool(done_chunks(out_dir))
+    has_runs = bool(store.done_chunks(out_dir))
     if manifest.exists() and (resume or not has_runs):
-        old = read_manifest(out_dir)
+        old = store.read_manifest(out_dir)
         mine = spec.to_json()
         differs = next((key for key in mine if old.get(key) != mine[key]), None)
         if differs is None and has_runs:
@@ -279,11 +254,11 @@ def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_siz
                              f"differs); use another --out or --force to start over")
         # The same spec without runs (a committed study's sweep.json, or a run stopped before its
         # first chunk): computed afresh, in chunks sized for this machine.
-    elif manifest.exists() or (out_dir / TABLE).exists():
+    elif manifest.exists() or (out_dir / store.TABLE).exists():
         if not force:
             raise SweepError(f"--out {out_dir} already holds a sweep; pass --resume to finish it "
                              f"or --force to start over")
-    shutil.rmtree(out_dir / TABLE, ignore_errors=True)
+    store.clear_table(out_dir)
     if manifest.exists() and force:
         manifest.unlink()
     size = chunk_size or auto_chunk_size(spec.n_rollouts, devices,
@@ -292,7 +267,7 @@ def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_siz
         raise SweepError(f"--chunk {size}: must be a multiple of the {len(devices)} devices")
     body = dict(spec.to_json(), chunk_size=int(size))
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_atomic(manifest, lambda tmp: Path(tmp).write_text(json.dumps(body, indent=1)))
+    store.write_manifest(out_dir, body)
     return int(size)
 
 
@@ -319,37 +294,22 @@ def compute_chunk(spec: SweepSpec, c: int, size: int, devices=None) -> pd.DataFr
     return finish_chunk(spec, *launch_chunk(spec, c, size, devices))
 
 
-def write_chunk(out_dir: Path, c: int, frame: pd.DataFrame) -> None:
-    write_atomic(part_path(out_dir, c), lambda tmp: frame.to_parquet(tmp, index=False))
-
-
-def _part_problem(path: Path, rows: int) -> str:
-    """Why a finished part cannot be used ('' when it can): unreadable, or not the chunk's rows."""
-    import pyarrow.parquet as pq
-    try:
-        got = pq.read_metadata(path).num_rows
-    except Exception as e:  # pyarrow raises ArrowInvalid / OSError for a cut or overwritten file
-        return f"is not a readable parquet file ({str(e).splitlines()[0][:80]})"
-    return "" if got == rows else f"holds {got} rows, not the chunk's {rows}"
-
-
 def pending_chunks(out_dir: Path, spec: SweepSpec, size: int, progress: Progress) -> list:
     """Clear half-written parts, count what is done, return the chunks still to run."""
     n = spec.n_rollouts
     n_chunks = -(-n // size)
-    for stale in (out_dir / TABLE).glob(".*.tmp") if (out_dir / TABLE).is_dir() else ():
-        stale.unlink(missing_ok=True)  # a write killed mid-way
-    have = done_chunks(out_dir)
+    store.clear_stale(out_dir)
+    have = store.done_chunks(out_dir)
     for c in sorted(have):
-        why = _part_problem(part_path(out_dir, c), min(size, n - c * size) if c < n_chunks else 0)
+        why = store.part_problem(store.part_path(out_dir, c), min(size, n - c * size) if c < n_chunks else 0)
         if why:  # parts are written atomically, so this is damage from outside: recompute the chunk
-            progress.say(f"{part_path(out_dir, c)} {why}; computing that chunk again")
-            part_path(out_dir, c).unlink()
+            progress.say(f"{store.part_path(out_dir, c)} {why}; computing that chunk again")
+            store.part_path(out_dir, c).unlink()
             have.discard(c)
     progress.total = n
     progress.done = min(n, sum(min(size, n - c * size) for c in have if c < n_chunks))
     if have:
-        progress.say(f"resuming: {len(have)} of {n_chunks} chunks already in {out_dir / TABLE}")
+        progress.say(f"resuming: {len(have)} of {n_chunks} chunks already in {out_dir / store.TABLE}")
     return [c for c in range(n_chunks) if c not in have]
 
 
@@ -371,11 +331,11 @@ def run(spec: SweepSpec, out_dir: Path, resume: bool = False, force: bool = Fals
         keep, figs = pending
         # Dispatch the next chunk before waiting on this one: the device never idles on the host.
         pending = launch_chunk(spec, todo[i + 1], size, devices) if i + 1 < len(todo) else None
-        write_chunk(out_dir, c, finish_chunk(spec, keep, figs))
+        store.write_chunk(out_dir, c, finish_chunk(spec, keep, figs))
         progress.update(len(keep))
         if on_chunk is not None:
             on_chunk(c)
-    return load_table(out_dir)
+    return store.load_table(out_dir)
 
 
 def summary(df: pd.DataFrame, names: list) -> pd.DataFrame:

@@ -100,7 +100,7 @@ def _overlay_rows(ep: pd.DataFrame) -> list[dict]:
 def write(result: dict, out_dir: Path, command: str, wall_s: float) -> list[Path]:
     """Write FILES into out_dir (atomically each); returns their paths."""
     from swingjax.study import plots
-    from swingjax.engine.files import write_atomic
+    from swingjax.engine.store import write_atomic
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

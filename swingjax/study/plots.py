@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 from scipy.signal import hilbert  # noqa: E402
 
 from swingjax.sim import params as P  # noqa: E402
-from swingjax.engine.files import write_atomic  # noqa: E402
+from swingjax.engine.store import write_atomic  # noqa: E402
 
 
 def rollout(trace: dict, figs: dict, params: P.SimParams, path: Path) -> None:

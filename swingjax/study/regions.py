@@ -51,7 +51,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
 from swingjax.engine import grid
-from swingjax.engine.files import write_atomic
+from swingjax.engine.spec import SweepError, path_text, spec_from_manifest, spec_paths
+from swingjax.engine.store import TABLE, read_manifest, write_atomic
 
 
 class RegionError(ValueError):
@@ -87,7 +88,7 @@ _REGION_COLORS = {"helps": "#2166ac", "neutral": "#f7f7f7", "hurts": "#b2182b",
 # ------------------------------------------------------------------------------------------
 
 def read_table(run_dir) -> pd.DataFrame:
-    path = Path(run_dir) / "runs.parquet"
+    path = Path(run_dir) / TABLE
     if not path.exists():
         raise RegionError(f"no sweep table at {path} (run `swingjax sweep --out {run_dir}` first)")
     try:
@@ -662,12 +663,11 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
 
 def _path_line(run_dir: Path) -> str:
     """Where the correction entered (from DIR/sweep.json): a k_c means something else on another path."""
-    from swingjax.engine import spec as SP
     try:
-        paths = SP.spec_paths(SP.spec_from_manifest(SP.read_manifest(run_dir)))
-    except SP.SweepError:
+        paths = spec_paths(spec_from_manifest(read_manifest(run_dir)))
+    except SweepError:
         return "Injection path: unknown (no readable sweep.json beside the runs)."
-    return "Injection path: " + "; ".join(SP.path_text(p) for p in paths) + "."
+    return "Injection path: " + "; ".join(path_text(p) for p in paths) + "."
 
 
 # Files `write` produces only for some sweeps.

@@ -22,7 +22,7 @@ from swingjax.engine import grid, simulation, sweep
 from swingjax.study import plots, report
 from swingjax.sim import params as P
 from swingjax.study import study as S
-from swingjax.engine.files import write_atomic
+from swingjax.engine.store import write_atomic
 
 
 def condition_params(st: S.Study, values: dict) -> P.SimParams:

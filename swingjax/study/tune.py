@@ -60,8 +60,9 @@ import pandas as pd
 
 import swingjax
 from swingjax.study import regions as R
-from swingjax.engine import spec as SP
-from swingjax.engine.files import OutputError, write_atomic
+from swingjax.engine.files import OutputError
+from swingjax.engine.spec import scenario_name, spec_from_manifest, spec_hash, spec_paths
+from swingjax.engine.store import MANIFEST, read_manifest, write_atomic
 
 
 class TuneError(ValueError):
@@ -445,15 +446,15 @@ def configuration(run_dir) -> dict:
     table: what `export` writes (every fixed setting it has a parameter for) and checks (the
     injection path), and what it names in the file's header (the rest, the spec's hash)."""
     run_dir = Path(run_dir)
-    manifest = SP.read_manifest(run_dir)
-    spec = SP.spec_from_manifest(manifest, str(run_dir / SP.MANIFEST))
+    manifest = read_manifest(run_dir)
+    spec = spec_from_manifest(manifest, str(run_dir / MANIFEST))
     fixed = dict(spec.fixed)
-    paths = SP.spec_paths(spec)
+    paths = spec_paths(spec)
     out = {"swingjax_version": swingjax.__version__,
-           "spec_sha256": SP.spec_hash(manifest),
+           "spec_sha256": spec_hash(manifest),
            "injection_path": paths[0] if len(paths) == 1 else ", ".join(paths),
            "paths": paths,
-           "scenario": SP.scenario_name(fixed),
+           "scenario": scenario_name(fixed),
            "duration_s": spec.duration_s, "window_s": spec.window_s, "seeds": spec.seeds,
            "sample": spec.sample, "n_rollouts": spec.n_rollouts,
            "defaults": "every setting not in [configuration.fixed] or swept: params.py's default",

@@ -54,7 +54,7 @@ import swingjax
 from swingjax.engine import grid
 from swingjax.sim import params as P
 from swingjax.engine import spec as SP
-from swingjax.engine.files import write_atomic
+from swingjax.engine.store import write_atomic
 
 # Scripting parameter table of the applet. Key: ArduPilot keys are 0..200 and must be unique on a
 # vehicle; 167 is not used by any applet the research notes list (12, 49, 70, 73, 81, 82 =
