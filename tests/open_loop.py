@@ -21,6 +21,6 @@ def start(p: P.SimParams):
     d0 = rollout._initial_data(model, p, hover)
     key = jax.random.PRNGKey(0)
     imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
-                            p.sensors, rollout.PHYSICS_HZ)
+                            p.sensors, P.PHYSICS_HZ)
     target = frames.nwu_to_ned(d0.qpos[0:3])
     return model, hover, (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key), target

@@ -51,7 +51,7 @@ def settled_lean():
     """Pitch of the MJX vehicle under a constant correction, averaged over the last second of 4 s,
     its position loop open (gains 0: the demand stays level while the vehicle drifts a few cm),
     payload nearly massless, clean IMU, no kick."""
-    n = 4 * rollout.PHYSICS_HZ
+    n = 4 * P.PHYSICS_HZ
 
     def one(dtheta, mode, input_tc, ang_p):
         p = open_loop.quiet_params(input_tc_s=input_tc, ang_p=ang_p, pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0)
@@ -60,10 +60,10 @@ def settled_lean():
                            corr_mode=mode, accel_offset_ne=jnp.zeros(2))
 
         def body(carry, k):
-            carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
+            carry, _ = rollout._physics_step(carry, k % P.SUBSTEPS, model, p, c, hover)
             pitch = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
             return carry, pitch
-        return jnp.mean(jax.lax.scan(body, carry0, jnp.arange(n))[1][-rollout.PHYSICS_HZ:])
+        return jnp.mean(jax.lax.scan(body, carry0, jnp.arange(n))[1][-P.PHYSICS_HZ:])
     return jax.jit(jax.vmap(one))
 
 
@@ -92,21 +92,21 @@ def test_at_the_swing_frequency_the_forks_path_leads_unlike_its_settled_factor()
     # The settled factor is a static figure: a 0.5 Hz sine correction reaches the MJX vehicle's
     # pitch through the fork's path with another gain and a lead (38x, +70 deg at the defaults,
     # position loop open), where the correction held before the shaping lags (1.15x, -31 deg).
-    f_hz, n = 0.5, 12 * rollout.PHYSICS_HZ
+    f_hz, n = 0.5, 12 * P.PHYSICS_HZ
 
     def one(mode):
         p = open_loop.quiet_params(pos_p=0.0, vel_p=0.0, vel_i=0.0, vel_d=0.0)
         model, hover, carry0, target = open_loop.start(p)
 
         def body(carry, k):
-            corr = 2e-4 * jnp.sin(2.0 * jnp.pi * f_hz * k * rollout.DT)
+            corr = 2e-4 * jnp.sin(2.0 * jnp.pi * f_hz * k * P.DT)
             c = flight.Command(pos_target_ned=target, yaw_target_rad=jnp.zeros(()), corr_euler=jnp.stack([0.0, corr]),
                                corr_mode=mode, accel_offset_ne=jnp.zeros(2))
-            carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
+            carry, _ = rollout._physics_step(carry, k % P.SUBSTEPS, model, p, c, hover)
             return carry, frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
         return jax.lax.scan(body, carry0, jnp.arange(n))[1]
     pitch = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray([flight.CORR_FORK, flight.CORR_DESIRED])))
-    t = np.arange(n) * rollout.DT
+    t = np.arange(n) * P.DT
     m = t > 4.0
     z = lambda x: np.mean(x[..., m] * np.exp(-2j * np.pi * f_hz * t[m]), axis=-1)
     h = z(pitch) / z(2e-4 * np.sin(2.0 * np.pi * f_hz * t))

@@ -53,23 +53,23 @@ def mjx_pitch_response():
     """Gain and phase of the MJX vehicle's pitch against its commanded pitch (the position loop's
     lean plus a sine correction added before the input shaping), payload nearly massless."""
     f_hz, dur = 0.75, 12.0
-    n = int(dur * rollout.PHYSICS_HZ)
+    n = int(dur * P.PHYSICS_HZ)
 
     def one(input_tc):
         p = open_loop.quiet_params(input_tc_s=input_tc)
         model, hover, carry0, target = open_loop.start(p)
 
         def body(carry, k):
-            corr = 0.02 * jnp.sin(2.0 * jnp.pi * f_hz * k * rollout.DT)
+            corr = 0.02 * jnp.sin(2.0 * jnp.pi * f_hz * k * P.DT)
             c = flight.Command(pos_target_ned=target, yaw_target_rad=jnp.zeros(()), corr_euler=jnp.stack([0.0, corr]),
                                corr_mode=jnp.asarray(flight.CORR_DESIRED), accel_offset_ne=jnp.zeros(2))
-            carry, _ = rollout._physics_step(carry, k % rollout.SUBSTEPS, model, p, c, hover)
+            carry, _ = rollout._physics_step(carry, k % P.SUBSTEPS, model, p, c, hover)
             pitch = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(carry[0].qpos[3:7]))[1]
             return carry, (pitch, carry[1].roll_pitch_target[1] + corr)
         return jax.lax.scan(body, carry0, jnp.arange(n))[1]
     tcs = np.array([0.05, 0.15], np.float32)
     pitch, cmd = (np.asarray(v) for v in jax.jit(jax.vmap(one))(jnp.asarray(tcs)))
-    t = np.arange(n) * rollout.DT
+    t = np.arange(n) * P.DT
     m = t > 4.0
     z = lambda x: np.mean(x[..., m] * np.exp(-2j * np.pi * f_hz * t[m]), axis=-1)
     return f_hz, tcs, z(pitch) / z(cmd)

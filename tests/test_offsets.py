@@ -26,7 +26,7 @@ import pytest
 from swingjax.sim import flight, rollout
 from swingjax.sim import params as P
 
-DT = rollout.DT  # 400 Hz loop
+DT = P.DT  # 400 Hz loop
 SCRIPT_LOOPS = 4  # the applet's 10 ms update: one set_posvelaccel_offset call per 4 loops
 N_LOOPS = 8000  # 20 s: every case has the same length, so one compile
 FP = P.FlightStack()
@@ -331,21 +331,15 @@ def _flight_before_offsets():
 
 
 @pytest.mark.slow
-def test_without_accel_injection_the_rollout_is_bit_identical(monkeypatch):
+def test_without_accel_injection_the_rollout_is_bit_identical(monkeypatch, compiled_rollout):
     base = {"sensors.vibration_rms_m_s2": 1.0, "scenario.control_on_s": 1.0,
             "scenario.kick_time_s": 0.2, "damper.fade_th_n": 0.3, "damper.kc": 0.3,
             "flight.corr_mode": 1.0}
     cases = [P.with_values(P.SimParams(), {**base, "damper.inject_accel": v}) for v in (0.0, 1.0)]
-    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *cases)
     keys = jax.random.split(jax.random.PRNGKey(5), 2)
-
-    def batch():
-        # a fresh function each time, so the second run is traced with the patched module
-        return jax.jit(jax.vmap(lambda p, k: rollout.simulate(p, k, duration_s=4.0)))(stacked, keys)
-
-    new = jax.tree.map(np.asarray, batch())
+    new = compiled_rollout(cases, keys, 4.0)
     monkeypatch.setattr(rollout, "flight", _flight_before_offsets())
-    old = jax.tree.map(np.asarray, batch())
+    old = compiled_rollout.fresh()(cases, keys, 4.0)   # the same shapes, traced with the patched module
     for k in new:
         np.testing.assert_array_equal(new[k][0], old[k][0], err_msg=k)
     # ... while with the injection the shaped offsets change the flight

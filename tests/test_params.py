@@ -58,3 +58,14 @@ def test_ranges_are_the_exported_ones():
         P.with_values(P.SimParams(), {"observer.q_w": 1e30})
     with pytest.raises(P.ParamError, match="observer.r_meas"):
         P.with_values(P.SimParams(), {"observer.r_meas": 2000.0})
+
+
+def test_observer_dt_must_be_the_control_period():
+    """The rollout steps the observer at CONTROL_HZ: its default dt_s is that period, and another
+    is refused with one message naming the value, the rate and the source."""
+    assert P.SimParams().observer.dt_s == 1.0 / P.CONTROL_HZ
+    with pytest.raises(P.ParamError) as e:
+        P.with_values(P.SimParams(), {"observer.dt_s": 0.02}, {"observer.dt_s": "--set"})
+    msg = str(e.value)
+    assert "observer.dt_s = 0.02 s" in msg and f"1/{P.CONTROL_HZ} Hz" in msg and "(--set)" in msg
+    assert "\n" not in msg

@@ -3,12 +3,11 @@ the scenario's step, the hover thrust follows the new weight, the mass estimate 
 the scheduled gain stays within kc_max and its rate limit; before the change nothing differs."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from swingjax.analysis import evaluate
-from swingjax.sim import flight, plant, rollout
+from swingjax.sim import flight, plant
 from swingjax.sim import params as P
 
 DURATION_S = 14.0
@@ -29,14 +28,10 @@ NONE, DROP, PICK = range(3)
 
 
 @pytest.fixture(scope="module")
-def result():
-    params = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *CASES)
-
-    def one(p, k):
-        tr = rollout.simulate(p, k, duration_s=DURATION_S)
-        return tr, evaluate.payload_figures(tr, p, DURATION_S)
-    keys = jnp.stack([jax.random.PRNGKey(0)] * len(CASES))
-    return jax.tree.map(np.asarray, jax.jit(jax.vmap(one))(params, keys))
+def result(compiled_rollout):
+    tr = compiled_rollout(CASES, jax.random.PRNGKey(0), DURATION_S)
+    figures = jax.jit(jax.vmap(lambda t, p: evaluate.payload_figures(t, p, DURATION_S)))
+    return tr, jax.tree.map(np.asarray, figures(tr, compiled_rollout.stack(CASES)))
 
 
 def _hover(p, mass_kg):
@@ -46,13 +41,13 @@ def _hover(p, mass_kg):
 @pytest.mark.slow
 def test_the_mass_switches_at_the_change_step(result):
     tr, _ = result
-    k = int(round(CHANGE_S * rollout.CONTROL_HZ))  # tick k-1 ends at CHANGE_S: the last before it
+    k = int(round(CHANGE_S * P.CONTROL_HZ))  # tick k-1 ends at CHANGE_S: the last before it
     assert np.all(tr["payload_kg"][DROP, :k] == np.float32(0.378))
     assert np.all(tr["payload_kg"][DROP, k:] == np.float32(plant.PAYLOAD_NONE_KG))
     assert np.all(tr["payload_kg"][PICK, :k] == np.float32(plant.PAYLOAD_NONE_KG))
     assert np.all(tr["payload_kg"][PICK, k:] == np.float32(HEAVY_KG))
     # The plant feels it at once: released of 0.378 kg the vehicle climbs, loaded with 0.756 it sinks.
-    vz = np.diff(tr["vehicle_ned"][:, :, 2], axis=1) * rollout.CONTROL_HZ  # NED: down positive
+    vz = np.diff(tr["vehicle_ned"][:, :, 2], axis=1) * P.CONTROL_HZ  # NED: down positive
     assert np.all(np.abs(vz[:, k - 50:k - 1]) < 0.01)
     assert vz[DROP, k + 10] < -0.05 and vz[PICK, k + 10] > 0.05
 
@@ -60,7 +55,7 @@ def test_the_mass_switches_at_the_change_step(result):
 @pytest.mark.slow
 def test_before_the_change_nothing_differs(result):
     tr, _ = result
-    k = int(round(CHANGE_S * rollout.CONTROL_HZ))
+    k = int(round(CHANGE_S * P.CONTROL_HZ))
     for name, v in tr.items():
         if name != "payload_kg":
             np.testing.assert_array_equal(v[DROP, :k], v[NONE, :k], err_msg=name)
@@ -76,7 +71,7 @@ def test_hover_throttle_settles_at_the_new_weight(result):
     # The near-massless pendulum stays integrable at 400 Hz: the empty cable of the drop keeps
     # swinging (~4 deg at the release, ~7 deg after the climb), the one waiting for the pick-up
     # hangs still (nothing kicks a payload that is not there).
-    k = int(round(CHANGE_S * rollout.CONTROL_HZ))
+    k = int(round(CHANGE_S * P.CONTROL_HZ))
     for name in ("vehicle_ned", "payload_ned", "euler_rad", "throttle", "accel_frd", "ekf_state"):
         assert np.all(np.isfinite(tr[name])), name
     assert np.all(tr["cable_angle_rad"][DROP, k:] < np.deg2rad(15.0))
@@ -104,7 +99,7 @@ def test_the_scheduled_gain_stays_within_kc_max_and_its_rate(result):
     d = CASES[NONE].damper
     kc = tr["kc"]
     assert np.all(kc <= d.kc_max) and np.all(kc >= d.kc_min)
-    assert np.all(np.abs(np.diff(kc, axis=1)) <= d.kc_rate * rollout.DT_CTRL * (1 + 1e-4) + 1e-7)
+    assert np.all(np.abs(np.diff(kc, axis=1)) <= d.kc_rate * P.DT_CTRL * (1 + 1e-4) + 1e-7)
     np.testing.assert_array_equal(figs["kc_peak"], kc.max(axis=1))
     # After the drop the estimate passes through light masses (targets up to kc_max) and falls
     # below mest_lift_kg, where the target is the fallback kc: the gain, which may rise only on a

@@ -26,7 +26,7 @@ def both():
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(plant.initial_qpos(1.0))
     d.act[:] = 4.4
-    ctrl = np.stack([_controls(k * plant.TIMESTEP_S) for k in range(STEPS)])
+    ctrl = np.stack([_controls(k * P.DT) for k in range(STEPS)])
     classic = np.zeros((STEPS, m.nq))
     accel = np.zeros((STEPS, 3))
     for k in range(STEPS):

@@ -1,12 +1,10 @@
 """The pump-then-release scenario: the swing is pumped to the asked amplitude, then left alone."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from swingjax.sim import params as P
-from swingjax.sim import rollout
 
 DURATION_S = 20.0
 
@@ -19,12 +17,10 @@ def _config(**extra):
 
 
 @pytest.fixture(scope="module")
-def runs():
-    """Pumped by the vehicle, and by a 2 N push on the payload (one batch, one compile)."""
+def runs(compiled_rollout):
+    """Pumped by the vehicle, and by a 2 N push on the payload (the session's compiled rollout)."""
     configs = [_config(), _config(**{"scenario.pump_force_n": 2.0})]
-    batch = jax.tree_util.tree_map(lambda *v: jnp.asarray(np.stack(v), jnp.float32), *configs)
-    run = jax.jit(jax.vmap(lambda p: rollout.simulate(p, jax.random.PRNGKey(0), duration_s=DURATION_S)))
-    out = {k: np.asarray(v) for k, v in run(batch).items()}
+    out = compiled_rollout(configs, jax.random.PRNGKey(0), DURATION_S)
     return [{k: v[i] for k, v in out.items()} for i in range(len(configs))]
 
 
@@ -46,7 +42,7 @@ def test_pump_releases_at_the_asked_amplitude_and_then_holds(pumped):
     # Before the pump starts nothing swings; after the release the target no longer moves.
     assert np.abs(dx[t < 2.0]).max() < 1e-3
     # (t_s is the end of each 100 Hz tick; the scenario saw its start.)
-    held = t >= release + 1.5 * rollout.DT_CTRL
+    held = t >= release + 1.5 * P.DT_CTRL
     target = pumped["target_ned"][held, :2]
     assert np.ptp(target, axis=0).max() == 0.0
     # The target held is where the vehicle was when the pilot let go.

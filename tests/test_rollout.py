@@ -6,33 +6,22 @@ import numpy as np
 import pytest
 
 from swingjax.analysis import evaluate
-from swingjax.sim import rollout
+from swingjax.sim import observer
 from swingjax.sim import params as P
 
-# Every test here reads the one compiled 20 s batch below.
+# Every test here reads the first 20 s of the session's compiled rollout (conftest.py).
 pytestmark = pytest.mark.slow
 
 DURATION_S = 20.0
-TRACES = 0  # incremented each time the batched function is traced (i.e. compiled)
 
 
-def _batched(params, keys):
-    global TRACES
-    TRACES += 1
-
-    def one(p, k):
-        tr = rollout.simulate(p, k, duration_s=DURATION_S)
-        figs = evaluate.figures(tr, p, DURATION_S, window_s=15.0)
-        figs.update(evaluate.energy_figures(tr, p, DURATION_S, window_s=15.0))
-        return tr, figs
-    return jax.vmap(one)(params, keys)
+def _figures(tr, p):
+    figs = evaluate.figures(tr, p, DURATION_S, window_s=15.0)
+    figs.update(evaluate.energy_figures(tr, p, DURATION_S, window_s=15.0))
+    return figs
 
 
-RUN = jax.jit(_batched)
-
-
-def stack(ps):
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]), *ps)
+FIGURES = jax.jit(jax.vmap(_figures))
 
 
 def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None, on=3.0, fade_th=1.0, measured=0.0, mode=0.0,
@@ -64,12 +53,16 @@ CASES = [case(kick=0.0, vibration=0.0), case(L=1.04), case(L=0.4), case(L=1.04, 
          case(m=0.134, kc=0.3, vibration=0.0, fade_th=0.3, mode=2.0, observer=FOLLOWING)]
 
 
+def run(compiled_rollout, configs, keys):
+    trace = compiled_rollout(configs, keys, DURATION_S)
+    return trace, jax.tree.map(np.asarray, FIGURES(trace, compiled_rollout.stack(configs)))
+
+
 @pytest.fixture(scope="module")
-def result():
+def result(compiled_rollout):
     keys = jax.random.split(jax.random.PRNGKey(0), len(CASES))
     keys = keys.at[6].set(keys[5])  # the two k_c = 0 runs see the same noise
-    trace, figs = RUN(stack(CASES), keys)
-    return jax.tree.map(np.asarray, trace), jax.tree.map(np.asarray, figs)
+    return run(compiled_rollout, CASES, keys)
 
 
 def test_hover_holds_position_and_altitude(result):
@@ -113,15 +106,15 @@ def test_swing_decays_passively(result):
     assert not figs["diverged"][1]
 
 
-def test_new_lengths_and_masses_do_not_recompile(result):
-    before = TRACES
+def test_new_lengths_and_masses_do_not_recompile(result, compiled_rollout):
+    before = compiled_rollout.fn._cache_size(), FIGURES._cache_size()
     keys = jax.random.split(jax.random.PRNGKey(1), len(CASES))
     other = [case(L=0.74, m=0.471), case(L=0.28), case(L=1.5, m=0.134), case(L=0.9, kc=0.3),
              case(L=0.5, vibration=1.0), case(kc=0.1, on=5.0), case(m=0.421, fade_th=0.3),
              case(kc=0.3, measured=1.0), case(L=0.6, mode=1.0), case(m=0.25, observer=FOLLOWING),
              case(kc=0.2, mode=2.0, observer={"r_meas": 4.6})]
-    jax.block_until_ready(RUN(stack(other), keys))
-    assert TRACES == before
+    run(compiled_rollout, other, keys)
+    assert (compiled_rollout.fn._cache_size(), FIGURES._cache_size()) == before == (1, 1)
 
 
 def test_kc_zero_is_exactly_the_passive_vehicle(result):
@@ -194,3 +187,23 @@ def test_the_papers_gain_with_the_ekf_in_the_loop_damps_a_light_payload(result):
     assert figs["tau_s"][damped] < 0.8 * figs["tau_s"][passive], (figs["tau_s"][damped], figs["tau_s"][passive])
     assert figs["drel_rms_m"][damped] < 0.85 * figs["drel_rms_m"][passive]
     assert figs["pivot_damping_1_s"][damped] > 1.3 * figs["pivot_damping_1_s"][passive]
+
+
+def test_observer_runs_at_the_control_rate(result):
+    """The rollout steps the observer once per CONTROL_HZ tick with Observer.dt_s: the observer
+    alone on the traced F_dist reproduces the traced estimate; at another dt_s it does not."""
+    trace, _ = result
+    i = 1
+    z = jnp.asarray(trace["f_dist_n"][i][:, :2], jnp.float32)
+
+    @jax.jit
+    def freq(o):
+        def body(s, zk):
+            s = observer.step(s, zk, o)
+            return s, observer.freq_hz(s)
+        return jax.lax.scan(body, observer.init(o), z)[1]
+
+    o = CASES[i].observer
+    assert np.allclose(np.asarray(freq(o)), trace["ekf_freq_hz"][i], rtol=1e-4, atol=1e-5)
+    wrong = np.asarray(freq(P.replace(o, dt_s=2.0 * P.DT_CTRL)))
+    assert np.max(np.abs(wrong - trace["ekf_freq_hz"][i])) > 0.05

@@ -14,8 +14,8 @@ import jax.numpy as jnp
 from swingjax.sim import flight, plant, rollout
 from swingjax.analysis import metrics
 from swingjax.sim import params as P
+from swingjax.sim.params import DT_CTRL, PHYSICS_HZ
 
-DT = rollout.DT_CTRL
 SWING_DIVERGED_RAD = jnp.deg2rad(60.0)
 FINAL_ERROR_S = 2.0  # the EKF's final frequency error is the mean over the last 2 s
 
@@ -46,7 +46,7 @@ def fork_amplification(flight_params: P.FlightStack):
     A static factor: at the swing frequency the same path has another gain and phase.
     """
     tc = jnp.maximum(flight_params.input_tc_s, flight.INPUT_TC_MIN_S)
-    return (tc - 1.0 / flight_params.ang_p) * rollout.PHYSICS_HZ
+    return (tc - 1.0 / flight_params.ang_p) * PHYSICS_HZ
 
 
 def lean_feedback_gain(params: P.SimParams):
@@ -78,18 +78,18 @@ def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float
     rel = metrics.relative_displacement(trace["vehicle_ned"], trace["payload_ned"])
     dx, norm = rel["dx_m"], rel["norm_m"]
 
-    start_on = jnp.clip(jnp.round(sc.control_on_s / DT).astype(jnp.int32), 0, n - n_win)
-    decay = metrics.decay_fit(dx, DT, start_on, n_win)
+    start_on = jnp.clip(jnp.round(sc.control_on_s / DT_CTRL).astype(jnp.int32), 0, n - n_win)
+    decay = metrics.decay_fit(dx, DT_CTRL, start_on, n_win)
     swing = metrics.rms_max(norm, start_on, n_win)
 
     # FFT of the free swing: from the end of the kick on, the rest of the run zeroed.
-    kick_end = jnp.round((sc.kick_time_s + sc.kick_duration_s) / DT).astype(jnp.int32)
+    kick_end = jnp.round((sc.kick_time_s + sc.kick_duration_s) / DT_CTRL).astype(jnp.int32)
     after = jnp.arange(n) >= kick_end
     dx_after = jnp.where(after, dx - jnp.sum(jnp.where(after, dx, 0.0)) / jnp.maximum(jnp.sum(after), 1), 0.0)
-    fft_hz = metrics.fft_peak_hz(dx_after, DT, 0.2, 2.0, pad_to=8 * n)
+    fft_hz = metrics.fft_peak_hz(dx_after, DT_CTRL, 0.2, 2.0, pad_to=8 * n)
 
     ekf_x = trace["ekf_freq_hz"][:, 0]
-    conv = metrics.convergence_time(ekf_x, fft_hz, DT)
+    conv = metrics.convergence_time(ekf_x, fft_hz, DT_CTRL)
     n_last = rollout.n_ticks(FINAL_ERROR_S)
     final = metrics.final_freq_error(ekf_x, fft_hz, n_last)
 
@@ -141,10 +141,10 @@ def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s
     n_win = min(rollout.n_ticks(window_s), n)
     sc = params.scenario
     L = params.payload.cable_length_m + params.airframe.hook_below_cg_m
-    start = jnp.clip(jnp.round(sc.control_on_s / DT).astype(jnp.int32), 1, n - n_win)
+    start = jnp.clip(jnp.round(sc.control_on_s / DT_CTRL).astype(jnp.int32), 1, n - n_win)
     idx = jnp.arange(n)
     window = (idx >= start) & (idx < start + n_win - 1)
-    e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT, L, window,
+    e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT_CTRL, L, window,
                              down=(0.0, 0.0, 1.0), half_width=1, gravity_m_s2=P.GRAVITY_M_S2)
     freq = pendulum_freq_hz(L)
     return {
@@ -171,14 +171,14 @@ def payload_figures(trace: dict, params: P.SimParams, duration_s: float) -> dict
     idx = jnp.arange(n)
     mode = jnp.round(sc.payload_change)
     change = mode > 0.5
-    k_change = jnp.round(sc.payload_change_s / DT).astype(jnp.int32)
+    k_change = jnp.round(sc.payload_change_s / DT_CTRL).astype(jnp.int32)
     after = change & (idx + 1 > k_change)  # samples recorded after the change's physics step
     m_new = jnp.where(mode == 1.0, plant.PAYLOAD_NONE_KG, m)
     est = trace["mass_est_kg"]
     off = after & ~(jnp.abs(est - m_new) <= MASS_FOLLOW_TOL * m)
     first = jnp.min(jnp.where(after, idx, n))
     settle = jnp.maximum(jnp.max(jnp.where(off, idx, -1)) + 1, first)
-    settle_s = jnp.where(change & (settle < n), (settle + 1) * DT - sc.payload_change_s, jnp.nan)
+    settle_s = jnp.where(change & (settle < n), (settle + 1) * DT_CTRL - sc.payload_change_s, jnp.nan)
     corr = jnp.max(jnp.abs(trace["corr_rad"]), axis=-1)
     return {
         "mest_settle_s": settle_s,

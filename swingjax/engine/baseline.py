@@ -33,12 +33,8 @@ import numpy as np
 
 from swingjax.sim import flight, plant, rollout
 from swingjax.sim import params as P
-from swingjax.sim.params import GRAVITY_M_S2
+from swingjax.sim.params import DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS
 
-PHYSICS_HZ = rollout.PHYSICS_HZ
-SUBSTEPS = rollout.SUBSTEPS
-DT = rollout.DT
-DT_CTRL = rollout.DT_CTRL
 
 # The flight stack's fixed constants, taken from flight.py (one source of truth) as floats.
 ROLL_FACTOR = tuple(float(v) for v in np.asarray(flight.ROLL_FACTOR))

@@ -26,6 +26,7 @@ from swingjax.sim._mjx import mjx
 from swingjax.sim import flight, plant, rollout
 from swingjax.engine import sweep
 from swingjax.sim import params as P
+from swingjax.sim.params import SUBSTEPS
 
 
 class BenchError(ValueError):
@@ -66,7 +67,7 @@ def closed_loop(batch: int, duration_s: float, repeats: int, device) -> dict:
     mem = compiled.memory_analysis()
     jax.block_until_ready(compiled(params, seeds))  # warm
     times = _timed(lambda: compiled(params, seeds), repeats)
-    steps = batch * rollout.n_ticks(duration_s) * rollout.SUBSTEPS
+    steps = batch * rollout.n_ticks(duration_s) * SUBSTEPS
     return {"steps_per_s": steps / statistics.median(times), "median_s": statistics.median(times),
             "times_s": times, "compile_s": compile_s,
             "temp_bytes": int(getattr(mem, "temp_size_in_bytes", 0) or 0)}
@@ -122,7 +123,7 @@ def run(batches: list, kind: str = "cpu", duration_s: float = 10.0, repeats: int
         serial_rollouts: int = 2, progress=print) -> dict:
     device = pick_devices(kind)[0]
     progress(f"device: {device.device_kind} ({device.platform}); rollouts of {duration_s:g} s "
-             f"= {rollout.n_ticks(duration_s) * rollout.SUBSTEPS} steps")
+             f"= {rollout.n_ticks(duration_s) * SUBSTEPS} steps")
     progress(f"serial baseline: classic mj_step + numpy stack, {serial_rollouts} rollouts x {repeats} ...")
     ser = serial(serial_rollouts, duration_s, repeats)
     rows = []
@@ -130,7 +131,7 @@ def run(batches: list, kind: str = "cpu", duration_s: float = 10.0, repeats: int
         progress(f"batch {b}: closed loop (compile + {repeats} runs) ...")
         cl = closed_loop(b, duration_s, repeats, device)
         progress(f"batch {b}: raw mjx.step ...")
-        ph = physics(b, rollout.n_ticks(duration_s) * rollout.SUBSTEPS, repeats, device)
+        ph = physics(b, rollout.n_ticks(duration_s) * SUBSTEPS, repeats, device)
         rows.append({"batch": b, "closed_loop_steps_per_s": cl["steps_per_s"],
                      "physics_steps_per_s": ph["steps_per_s"],
                      "serial_steps_per_s": ser["steps_per_s"],

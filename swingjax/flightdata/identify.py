@@ -258,10 +258,10 @@ def sensor_chain_figures(sensor_values: dict, log_hz: float, duration_s: float, 
     at log_hz), through the same estimator as the logs: what a noise part adds per unit level."""
     import jax
     import jax.numpy as jnp
-    from swingjax.sim import rollout, sensors
+    from swingjax.sim import sensors
 
     sn = P.with_values(P.SimParams(), sensor_values, where="identify noise").sensors
-    step_hz = rollout.PHYSICS_HZ
+    step_hz = P.PHYSICS_HZ
     every = max(1, int(round(step_hz / log_hz)))
     n = int(duration_s * step_hz) // every * every
 

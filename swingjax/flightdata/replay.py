@@ -91,13 +91,16 @@ def observer_settings(texts, where: str = "--set") -> dict:
 
 
 def observer_params(dt_s: float, settings: dict | None = None, where="--set") -> P.Observer:
-    """The authors' observer at the log's interval, with the fork's mass and thrust model."""
-    values = {"observer.dt_s": dt_s, "observer.mass_kg": FORK_MASS_KG,
+    """The authors' observer at the log's interval, with the fork's mass and thrust model.
+
+    The interval is set after the validation of the rest: a SimParams refuses any other than
+    the rollout's control period."""
+    P.check_leaf("observer.dt_s", dt_s, "the log's sample interval")
+    values = {"observer.mass_kg": FORK_MASS_KG,
               "observer.k_scale_kg": FORK_THRUST_SCALE_KG, "observer.k_offset_kg": FORK_THRUST_OFFSET_KG}
     values.update(settings or {})
     sources = {k: where for k in (settings or {})}
-    sources["observer.dt_s"] = "the log's sample interval"
-    return P.with_values(P.SimParams(), values, where=sources).observer
+    return P.replace(P.with_values(P.SimParams(), values, where=sources).observer, dt_s=dt_s)
 
 
 def log_inputs(log: dataflash.DataFlashLog) -> dict:

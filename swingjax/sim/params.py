@@ -32,6 +32,16 @@ import numpy as np
 # GRAVITY_MSS); the plant's MJCF, the flight stack and the analyses all take it from here.
 GRAVITY_M_S2 = 9.80665
 
+# Loop rates of the closed loop (rollout.py): the physics and the flight stack at ArduPilot
+# Copter's main loop rate (SCHED_LOOP_RATE 400); the IMU sample reaches the observer and the
+# damper at the authors' 100 Hz. Observer.dt_s must be DT_CTRL wherever the rollout runs it
+# (validate); replay runs the observer alone at a log's rate.
+PHYSICS_HZ = 400
+CONTROL_HZ = 100
+SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+DT = 1.0 / PHYSICS_HZ
+DT_CTRL = 1.0 / CONTROL_HZ
+
 
 class ParamError(ValueError):
     """A parameter value is invalid; the message names the value and where it came from."""
@@ -238,7 +248,8 @@ class Observer:
     k_offset_kg: float = field(float("nan"), "kg", "least-squares fit of the true curve (see sensors)",
                                lo=-100.0, hi=100.0)
     g_m_s2: float = field(9.7985, "m/s^2", "[fork] local g in the thrust model", lo=9.0, hi=10.5)
-    dt_s: float = field(0.01, "s", "[paper] 100 Hz observer", lo=0.0, lo_open=True, hi=0.1)
+    # The rollout's control period (validate refuses another); replay sets a log's interval.
+    dt_s: float = field(DT_CTRL, "s", "[paper] 100 Hz observer", lo=0.0, lo_open=True, hi=0.1)
     # Robustness gates of the fork's gated version (AP_Observer.cpp with EKF_EN_GAT..EKF_RB_NIS;
     # docs/research-notes.md A.1b, A.5 section 5; swingjax/sim/observer.py says what each does).
     # Each is a 0/1 flag, OFF by default (off = the paper's EKF, bit for bit); the fork's code
@@ -408,6 +419,14 @@ def validate(params: SimParams, where: str = "parameters") -> None:
     f = params.flight
     if (np.asarray(f.spin_min) >= np.asarray(f.spin_max)).any():
         raise ParamError(f"flight.spin_min must be below flight.spin_max ({where})")
+    _check_control_period(o.dt_s, where)
+
+
+def _check_control_period(dt_s, where):
+    dt = np.asarray(dt_s, dtype=np.float64)
+    if (np.abs(dt - DT_CTRL) > 1e-6 * DT_CTRL).any():
+        raise ParamError(f"observer.dt_s = {_fmt(dt)} s must be the rollout's control period "
+                         f"1/{CONTROL_HZ} Hz = {DT_CTRL:g} s: the rollout steps the observer at that rate ({where})")
 
 
 def _validate_leaf(group, name, value, meta, where):
@@ -448,11 +467,19 @@ def with_values(params: SimParams, values: dict, where: str | dict = "parameters
         if group not in GROUPS or name not in {f.name for f in dataclasses.fields(getattr(params, group))}:
             raise ParamError(f"unknown parameter {dotted!r} ({source})")
         _check_leaf(dotted, value, field_meta(group, name), source)
+        if dotted == "observer.dt_s":
+            _check_control_period(value, source)
         changes.setdefault(group, {})[name] = value
     for group, kv in changes.items():
         params = replace(params, **{group: replace(getattr(params, group), **kv)})
     validate(params, where if isinstance(where, str) else "combined values")
     return params
+
+
+def check_leaf(dotted: str, value, where: str = "parameters") -> None:
+    """Refuse one leaf's value outside its field's range, without the checks across fields."""
+    group, _, name = dotted.partition(".")
+    _check_leaf(dotted, value, field_meta(group, name), where)
 
 
 def _check_leaf(dotted, value, meta, source):

@@ -29,9 +29,8 @@ import numpy as np
 from swingjax.sim._mjx import mjx
 
 from swingjax.sim import params as P
-from swingjax.sim.params import GRAVITY_M_S2
+from swingjax.sim.params import DT, GRAVITY_M_S2
 
-TIMESTEP_S = 0.0025  # 400 Hz: ArduPilot Copter's main loop rate [AP]
 VEHICLE, CABLE, PAYLOAD = 1, 2, 3  # body ids, fixed by the MJCF below
 CABLE_MASS_KG = 1e-5  # stands in for "massless"; MuJoCo needs a mass on a jointed body
 # "No payload" (dropped, or not yet picked up): the cable end keeps the cable's stand-in mass, so
@@ -77,7 +76,7 @@ def mjcf(airframe: P.Airframe | None = None, payload: P.Payload | None = None) -
     ip = 0.4 * p.mass_kg * PAYLOAD_RADIUS_M ** 2
     return f"""<mujoco model="swingjax-quad-slung-load">
   <compiler inertiafromgeom="false" angle="radian"/>
-  <option timestep="{TIMESTEP_S}" integrator="Euler" gravity="0 0 {-GRAVITY_M_S2}">
+  <option timestep="{DT}" integrator="Euler" gravity="0 0 {-GRAVITY_M_S2}">
     <flag contact="disable"/>
   </option>
   <worldbody>

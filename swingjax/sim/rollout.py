@@ -17,12 +17,7 @@ from swingjax.sim._mjx import mjx
 
 from swingjax.sim import damper, flight, frames, mass_estimate, observer, plant, scenario, sensors
 from swingjax.sim import params as P
-
-PHYSICS_HZ = 400
-CONTROL_HZ = 100
-SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
-DT = 1.0 / PHYSICS_HZ
-DT_CTRL = 1.0 / CONTROL_HZ
+from swingjax.sim.params import CONTROL_HZ, DT, DT_CTRL, PHYSICS_HZ, SUBSTEPS
 
 
 def n_ticks(duration_s: float) -> int:
