@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import sys
@@ -11,6 +10,10 @@ from pathlib import Path
 from typing import Optional
 
 import typer
+
+from swingjax.engine import grid          # the sweep names, modes and scenarios (no JAX)
+from swingjax.engine.spec import SweepSpec, scenario_name
+from swingjax.sim.params import SimParams, field_meta   # every default (no JAX)
 
 # rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
 app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
@@ -26,20 +29,38 @@ EXIT_IO = 1          # the system refused: a file that cannot be read or written
 EXIT_INTERRUPTED = 130
 
 
-class FreqMode(str, Enum):
-    online = "online"
-    frozen = "frozen"
+DEFAULT = SimParams()
 
 
-class Inject(str, Enum):
-    attitude = "attitude"
-    accel = "accel"
+def _choice(name: str, values) -> type:
+    """A command-line choice of names the package defines (members spelt with _ for -)."""
+    return Enum(name, [(v.replace("-", "_"), v) for v in values], type=str)
 
 
-class CorrMode(str, Enum):
-    fork = "fork"
-    shaped = "shaped"
-    desired = "desired"
+FreqMode = _choice("FreqMode", grid.MODES["freq_mode"][1])
+Inject = _choice("Inject", grid.MODES["inject"][1])
+CorrMode = _choice("CorrMode", grid.MODES["corr_mode"][1])
+Scenario = _choice("Scenario", grid.SCENARIOS)
+Sample = _choice("Sample", grid.SAMPLES)
+
+
+def _default(name: str) -> float:
+    """SimParams()' value of a sweep name (in the unit the user types) or a dotted leaf."""
+    if name in grid.SWEEPABLE:
+        return float(grid.user_value(name, DEFAULT))
+    group, _, leaf = name.partition(".")
+    return float(getattr(getattr(DEFAULT, group), leaf))
+
+
+def _unit(name: str) -> str:
+    """The unit of a sweep name (grid.SWEEPABLE) or a dotted leaf (params.py)."""
+    return grid.SWEEPABLE[name].unit if name in grid.SWEEPABLE else field_meta(*name.split("."))["unit"]
+
+
+def _mode_default(mode: str) -> str:
+    """The named mode SimParams() runs (freq_mode: online)."""
+    dotted, choices = grid.MODES[mode]
+    return next(c for c, v in choices.items() if v == _default(dotted))
 
 
 def fail(message: str) -> None:
@@ -74,14 +95,14 @@ CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multip
 
 def _path_settings(inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
     """The settings of the injection path the flags name ({} when neither is given)."""
-    from swingjax.engine import spec as SP
+    from swingjax.engine.spec import PATH_SETTINGS
     if corr_mode is not None and inject == Inject.accel:
         fail(f"--corr-mode {corr_mode.value} is where an attitude correction enters; it contradicts --inject accel")
     if corr_mode is not None:
-        return dict(SP.PATH_SETTINGS[corr_mode.value])
+        return dict(PATH_SETTINGS[corr_mode.value])
     if inject is None:
         return {}
-    return dict(SP.PATH_SETTINGS["applet" if inject == Inject.accel else "fork"])
+    return dict(PATH_SETTINGS["applet" if inject == Inject.accel else "fork"])
 
 
 def _check_duration(duration: float, flag: str = "--duration") -> None:
@@ -93,42 +114,54 @@ def _check_duration(duration: float, flag: str = "--duration") -> None:
 
 def _confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:
     """Refuse a run estimated at over spec.CONFIRM_ABOVE_S unless --yes; say how long it would take."""
-    from swingjax.engine import spec as SP
+    from swingjax.engine import spec
     import jax  # the arguments are checked; the estimate needs the device kind
     devices = jax.local_devices()
     platform = devices[0].platform
-    seconds = SP.estimate_s(n_rollouts, duration_s, platform) / len(devices)
-    if seconds > SP.CONFIRM_ABOVE_S and not yes:
-        fail(f"{n_rollouts} rollouts of {duration_s:g} s take about {SP.duration_text(seconds)} on "
-             f"{len(devices)} {platform} device(s) (estimated at {SP.STEPS_PER_S['cpu' if platform == 'cpu' else 'gpu']:.2g} "
-             f"rollout-steps/s each, compile excluded), more than the {SP.duration_text(SP.CONFIRM_ABOVE_S)} "
+    seconds = spec.estimate_s(n_rollouts, duration_s, platform) / len(devices)
+    if seconds > spec.CONFIRM_ABOVE_S and not yes:
+        fail(f"{n_rollouts} rollouts of {duration_s:g} s take about {spec.duration_text(seconds)} on "
+             f"{len(devices)} {platform} device(s) (estimated at {spec.STEPS_PER_S['cpu' if platform == 'cpu' else 'gpu']:.2g} "
+             f"rollout-steps/s each, compile excluded), more than the {spec.duration_text(spec.CONFIRM_ABOVE_S)} "
              f"a run may take without --yes; pass --yes to run it")
     if seconds > 60:
-        typer.echo(f"estimated run time: about {SP.duration_text(seconds)} on {len(devices)} {platform} "
+        typer.echo(f"estimated run time: about {spec.duration_text(seconds)} on {len(devices)} {platform} "
                    f"device(s), compile excluded", err=True)
 
 
-AIRFRAME_HELP = ("airframe profile: a .toml file or a shipped name (airframes/: ardupilot-default, "
-                 "umemoto-pixhawk6c); default today's model")
+def _airframe_help() -> str:
+    from swingjax.vehicle.airframe import shipped
+    return f"airframe profile: a .toml file or a shipped name (airframes/: {', '.join(shipped())}); default today's model"
+
+
+AIRFRAME_HELP = _airframe_help()
 
 
 @app.command()
 def simulate(
-    length: float = typer.Option(1.04, help="cable length L [m]"),
-    mass: Optional[float] = typer.Option(None, help="payload mass m_L [kg] (default: the airframe's, 0.378)"),
-    vehicle_mass: Optional[float] = typer.Option(None, help="vehicle mass m_Q [kg] (default: the airframe's, 1.4)"),
+    length: float = typer.Option(_default("length"), help=f"cable length L [{_unit('length')}]"),
+    mass: Optional[float] = typer.Option(None, help=f"payload mass m_L [{_unit('mass')}] (default: the airframe's, "
+                                         f"{_default('mass'):g})"),
+    vehicle_mass: Optional[float] = typer.Option(None, help=f"vehicle mass m_Q [{_unit('vehicle_mass')}] (default: "
+                                                 f"the airframe's, {_default('vehicle_mass'):g})"),
     airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP),
-    duration: float = typer.Option(30.0, help="simulated time [s]"),
-    kc: float = typer.Option(0.0, help="damper gain k_c [rad/(m/s^2)]: correction angle per m/s^2 of "
+    duration: float = typer.Option(_default("scenario.duration_s"),
+                                   help=f"simulated time [{_unit('scenario.duration_s')}]"),
+    kc: float = typer.Option(_default("kc"), help=f"damper gain k_c [{_unit('kc')}]: correction angle per m/s^2 of "
                              "estimated swing acceleration; 0 = passive"),
-    qw: float = typer.Option(0.0005, help="observer process noise Q_W of omega [(rad/s)^2 per step]"),
-    w_init_hz: float = typer.Option(0.6, help="initial (or frozen) EKF frequency [Hz]"),
-    freq_mode: FreqMode = typer.Option(FreqMode.online, help="EKF frequency estimated or frozen"),
+    qw: float = typer.Option(_default("qw"), help=f"observer process noise Q_W of omega [{_unit('qw')} per step]"),
+    w_init_hz: Optional[float] = typer.Option(None, help=f"initial (or frozen) EKF frequency [{_unit('w_init')}] "
+                                              f"(default W_INIT, {_default('observer.w_init_rad_s'):g} rad/s = "
+                                              f"{_default('w_init'):.3g} Hz)"),
+    freq_mode: FreqMode = typer.Option(FreqMode(_mode_default("freq_mode")), help="EKF frequency estimated or frozen"),
     inject: Optional[Inject] = typer.Option(None, help=INJECT_HELP),
     corr_mode: Optional[CorrMode] = typer.Option(None, help=CORR_MODE_HELP),
-    control_on: float = typer.Option(5.0, help="time the correction is switched on [s]"),
-    kick: float = typer.Option(1.2, help="excitation force pulse on the payload [N]"),
-    vibration: float = typer.Option(None, help="vibration level [m/s^2 RMS]; default calibrated"),
+    control_on: float = typer.Option(_default("scenario.control_on_s"),
+                                     help=f"time the correction is switched on [{_unit('scenario.control_on_s')}]"),
+    kick: float = typer.Option(_default("scenario.kick_force_n"),
+                               help=f"excitation force pulse on the payload [{_unit('scenario.kick_force_n')}]"),
+    vibration: float = typer.Option(None, help=f"vibration level [{_unit('vibration')} RMS]; default calibrated "
+                                    f"({_default('vibration'):g})"),
     seed: int = typer.Option(0, help="random seed (noise, tone phases)"),
     out: Optional[Path] = typer.Option(None, help="write the 100 Hz trace to this .parquet"),
     plot: Optional[Path] = typer.Option(None, help="write a plot of the run to this .png"),
@@ -139,8 +172,8 @@ def simulate(
 
     The correction enters as the Lua applet's acceleration offset unless --inject attitude or
     --corr-mode choose the fork's (or another) attitude injection."""
-    from swingjax.sim import params as P
-    from swingjax.engine import spec as SP
+    from swingjax.sim.params import ParamError, with_values
+    from swingjax.engine.spec import DEFAULT_PATH_SETTINGS, injection_path, path_text
 
     _check_out(out, force, "--out", suffix=".parquet")
     _check_out(plot, force, "--plot", suffix=".png")
@@ -148,7 +181,7 @@ def simulate(
     if not (0.0 <= control_on < duration):
         fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
     base = _airframe_params(airframe)
-    path_settings = _path_settings(inject, corr_mode) or dict(SP.DEFAULT_PATH_SETTINGS)
+    path_settings = _path_settings(inject, corr_mode) or dict(DEFAULT_PATH_SETTINGS)
     flags = {"payload.cable_length_m": "--length", "payload.mass_kg": "--mass",
              "airframe.mass_kg": "--vehicle-mass", "observer.mass_kg": "--vehicle-mass",
              "scenario.duration_s": "--duration",
@@ -156,7 +189,7 @@ def simulate(
              "damper.kc": "--kc", "observer.q_w": "--qw", "observer.w_init_rad_s": "--w-init-hz",
              "sensors.vibration_rms_m_s2": "--vibration"}
     try:
-        params = P.with_values(base, {
+        params = with_values(base, {
             "payload.cable_length_m": length,
             **({} if mass is None else {"payload.mass_kg": mass}),
             # The observer believes the vehicle's mass, as the vehicle_mass sweep ties them.
@@ -168,13 +201,13 @@ def simulate(
             **_mode_settings(freq_mode, None, None),
             **path_settings,
             "observer.q_w": qw,
-            "observer.w_init_rad_s": 2.0 * math.pi * w_init_hz,
+            **({} if w_init_hz is None else {"observer.w_init_rad_s": w_init_hz * grid.SWEEPABLE["w_init"].scale}),
             **({} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}),
         }, where=flags)
-    except P.ParamError as e:
+    except ParamError as e:
         fail(str(e))
 
-    path = SP.injection_path(path_settings)
+    path = injection_path(path_settings)
     if not as_json:
         typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {float(params.payload.mass_kg):g} kg, k_c = {kc:g} "
                    f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
@@ -189,7 +222,7 @@ def simulate(
     if as_json:
         typer.echo(_json({**figures, "injection_path": path}))
     else:
-        typer.echo(f"injection path                     {SP.path_text(path)}")
+        typer.echo(f"injection path                     {path_text(path)}")
         typer.echo(simulation.format_figures(figures))
         for path in (out, plot):
             if path is not None:
@@ -198,33 +231,34 @@ def simulate(
 
 @app.command()
 def track(
-    length: Optional[float] = typer.Option(None, help="cable length L [m] (default 1.04); sets the swing "
-                                           "frequency sqrt(g/L)/2pi"),
+    length: Optional[float] = typer.Option(None, help=f"cable length L [{_unit('length')}] (default "
+                                           f"{_default('length'):g}); sets the swing frequency sqrt(g/L)/2pi"),
     freq_hz: Optional[float] = typer.Option(None, help="swing frequency [Hz] instead of the one of --length"),
     tau: str = typer.Option("inf,4,2,1.6,1", help="decay time constants of the swing to check [s], comma separated"),
-    rmeas: float = typer.Option(46.0, help="observer measurement noise R_MEAS [N^2]"),
-    q_d: float = typer.Option(9.5367432e-12, help="observer process noise Q_D [N^2]"),
-    q_dd: float = typer.Option(2.3841858e-11, help="observer process noise Q_DD [(N/s)^2]"),
-    q_c: float = typer.Option(4.7683716e-13, help="observer process noise Q_C [N^2]"),
-    pred_time: float = typer.Option(0.0, help="damper PRED_TIME [s] (force d + PRED_TIME d_dot + c)"),
+    rmeas: float = typer.Option(_default("rmeas"), help=f"observer measurement noise R_MEAS [{_unit('rmeas')}]"),
+    q_d: float = typer.Option(_default("q_d"), help=f"observer process noise Q_D [{_unit('q_d')}]"),
+    q_dd: float = typer.Option(_default("q_dd"), help=f"observer process noise Q_DD [{_unit('q_dd')}]"),
+    q_c: float = typer.Option(_default("q_c"), help=f"observer process noise Q_C [{_unit('q_c')}]"),
+    pred_time: float = typer.Option(_default("pred_time"), help=f"damper PRED_TIME [{_unit('pred_time')}] "
+                                    "(force d + PRED_TIME d_dot + c)"),
     as_json: bool = typer.Option(False, "--json", help="print the rows as JSON"),
 ):
     """How closely the observer's estimate follows a swing that decays (no simulation: its
     steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
     and the fastest decay it can follow."""
-    from swingjax.sim import params as P
+    from swingjax.sim.params import ParamError, with_values
 
     if length is not None and freq_hz is not None:
         fail(f"--length {length:g} and --freq-hz {freq_hz:g} both set the swing frequency; give one")
     if length is None:
-        length = float(P.SimParams().payload.cable_length_m)
+        length = _default("length")
     flags = {"observer.r_meas": "--rmeas", "observer.q_d": "--q-d", "observer.q_dd": "--q-dd",
              "observer.q_c": "--q-c", "damper.pred_time_s": "--pred-time", "payload.cable_length_m": "--length"}
     try:
-        params = P.with_values(P.SimParams(), {
+        params = with_values(DEFAULT, {
             "observer.r_meas": rmeas, "observer.q_d": q_d, "observer.q_dd": q_dd, "observer.q_c": q_c,
             "damper.pred_time_s": pred_time, "payload.cable_length_m": length}, where=flags)
-    except P.ParamError as e:
+    except ParamError as e:
         fail(str(e))
     if freq_hz is not None and not (math.isfinite(freq_hz) and 0.05 <= freq_hz <= 5.0):
         fail(f"--freq-hz {freq_hz:g} must be between 0.05 and 5 Hz")
@@ -260,38 +294,31 @@ def track(
         typer.echo(f"  {r['tau_s']:7.2f}  {r['gain']:5.2f}   {r['phase_deg']:+7.1f}{verdict}")
 
 
-class Scenario(str, Enum):
-    hover_kick = "hover-kick"
-    zigzag = "zigzag"
-
-
-class Sample(str, Enum):
-    grid = "grid"
-    random = "random"
-    sobol = "sobol"
-
-
 def _mode_settings(freq_mode: Optional[FreqMode], inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
-    from swingjax.engine import spec as S
     given = {"freq_mode": freq_mode, "inject": inject, "corr_mode": corr_mode}
-    return dict(S.mode_setting(k, v.value) for k, v in given.items() if v is not None)
+    return dict(grid.mode_setting(k, v.value) for k, v in given.items() if v is not None)
+
+
+WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
+               + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
 
 
 @app.command()
 def sweep(
     param: list[str] = typer.Option([], "--param", help="NAME, NAME=START:STOP:COUNT, NAME=log:START:STOP:COUNT "
                                     "or NAME=V1,V2,...; several form a full grid"),
-    seeds: int = typer.Option(8, help="random seeds per condition (noise, tone phases)"),
-    scenario: Scenario = typer.Option(Scenario.hover_kick, help="hover-kick or the paper's zigzag path"),
+    seeds: int = typer.Option(SweepSpec.seeds, help="random seeds per condition (noise, tone phases)"),
+    scenario: Scenario = typer.Option(Scenario(scenario_name({})), help="hover-kick, the paper's zigzag path, or "
+                                      "pump-release (the motion-capture flights' pumped swing)"),
     out: Path = typer.Option(Path("runs/sweep"), help="output folder (runs.parquet dataset, sweep.json); "
                                                       "runs/ is git-ignored, results/ is the studies'"),
     resume: bool = typer.Option(False, help="finish an interrupted sweep in --out without recomputing"),
     force: bool = typer.Option(False, help="start over, discarding a sweep already in --out"),
-    sample: Sample = typer.Option(Sample.grid, help="full grid, or draw --n points at random / by Sobol'"),
+    sample: Sample = typer.Option(Sample(grid.SAMPLES[0]), help="full grid, or draw --n points at random / by Sobol'"),
     n: Optional[int] = typer.Option(None, help="points to draw with --sample random|sobol (default 64)"),
-    duration: float = typer.Option(30.0, help="simulated time per rollout [s]"),
-    window: Optional[float] = typer.Option(None, help="evaluation window after control ON [s]; "
-                                           "default 20 (zigzag 8) or what the run leaves"),
+    duration: float = typer.Option(_default("scenario.duration_s"),
+                                   help=f"simulated time per rollout [{_unit('scenario.duration_s')}]"),
+    window: Optional[float] = typer.Option(None, help=WINDOW_HELP),
     freq_mode: Optional[FreqMode] = typer.Option(None, help="EKF frequency estimated or frozen"),
     inject: Optional[Inject] = typer.Option(None, help=INJECT_HELP),
     corr_mode: Optional[CorrMode] = typer.Option(None, help=CORR_MODE_HELP),
@@ -313,8 +340,7 @@ def sweep(
 
     The correction enters as the Lua applet's acceleration offset unless --inject, --corr-mode,
     --set or a swept inject_accel / corr_mode choose another path."""
-    from swingjax.engine import grid
-    from swingjax.engine import spec as SP
+    from swingjax.engine.spec import make_spec, path_text, spec_paths, with_default_path
 
     if not param:
         fail(f"--param: give at least one parameter to sweep; valid names: {grid.valid_names()}")
@@ -330,41 +356,43 @@ def sweep(
     _check_out(out, True, "--out", folder=True)
     try:
         axes = [grid.parse_axis(t) for t in param]
-        fixed = SP.fixed_settings(set_)
-        fixed.update(SP.scenario_settings(scenario.value, fixed.get("scenario.control_on_s")))
+        fixed = grid.fixed_settings(set_)
+        fixed.update(grid.scenario_settings(scenario.value, fixed.get("scenario.control_on_s")))
         fixed.update(_mode_settings(freq_mode, None, None))
         fixed.update(_path_settings(inject, corr_mode))
-        fixed = SP.with_default_path(fixed, tuple(a.name for a in axes))
+        fixed = with_default_path(fixed, tuple(a.name for a in axes))
         if airframe is not None:
-            from swingjax.vehicle import airframe as A
-            fixed = A.beneath(_airframe_settings(airframe), fixed, [a.name for a in axes])
-        if window is None and scenario.value in SP.SCENARIO_WINDOW_S:
-            window = SP.SCENARIO_WINDOW_S[scenario.value]
-        spec = SP.make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
-                            sample=sample.value, n=64 if n is None else n, where="sweep")
+            from swingjax.vehicle.airframe import beneath
+            fixed = beneath(_airframe_settings(airframe), fixed, [a.name for a in axes])
+        if window is None and scenario.value in grid.SCENARIO_WINDOW_S:
+            window = grid.SCENARIO_WINDOW_S[scenario.value]
+        spec = make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
+                         sample=sample.value, n=64 if n is None else n, where="sweep")
     except ValueError as e:
         fail(str(e))
-    paths = SP.spec_paths(spec)
+    paths = spec_paths(spec)
     if cluster is None and not resume:
         _confirm_size(spec.n_rollouts, spec.duration_s, yes)
-    from swingjax.engine import store, sweep as S
-    typer.echo(f"injection path: {'; '.join(SP.path_text(p) for p in paths)}", err=True)
+    from swingjax.engine import store
+    from swingjax.engine.sweep import SweepError, run as run_sweep
+    from swingjax.study.report import screen
+    typer.echo(f"injection path: {'; '.join(path_text(p) for p in paths)}", err=True)
     try:
         if cluster is None:
-            df = S.run(spec, out, resume=resume, force=force, chunk_size=chunk)
+            df = run_sweep(spec, out, resume=resume, force=force, chunk_size=chunk)
         else:
-            from swingjax.engine import cluster as C
-            df = C.run_ray(spec, out, resume=resume, force=force, chunk_size=chunk,
-                           address=C.parse_cluster(cluster), num_workers=workers,
-                           cpus_per_task=cpus_per_task, gpus_per_task=gpus_per_task)
-    except S.SweepError as e:
+            from swingjax.engine.cluster import parse_cluster, run_ray
+            df = run_ray(spec, out, resume=resume, force=force, chunk_size=chunk,
+                         address=parse_cluster(cluster), num_workers=workers,
+                         cpus_per_task=cpus_per_task, gpus_per_task=gpus_per_task)
+    except SweepError as e:
         fail(str(e))
     except KeyboardInterrupt:
         kept = len(store.done_chunks(out))
         typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {out / store.TABLE}; "
                    f"rerun with --resume to finish", err=True)
         raise typer.Exit(130)
-    table = S.summary(df, list(spec.names))
+    table = screen(df, list(spec.names))
     if as_json:
         for row in table.to_dict(orient="records"):
             typer.echo(_json({**row, **({"injection_path": paths[0]} if len(paths) == 1 else {})}))
@@ -375,12 +403,6 @@ def sweep(
             typer.echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
         typer.echo(f"wrote {out / store.TABLE} ({len(df)} rollouts); maps: swingjax regions {out}; "
                    f"constants: swingjax tune {out}")
-
-
-def same_spec(manifest: dict, spec_json: dict) -> bool:
-    """A run's manifest records this spec; compared as JSON, so a profile's NaN ("fit the curve") equals itself."""
-    return all(json.dumps(manifest.get(k), sort_keys=True) == json.dumps(v, sort_keys=True)
-               for k, v in spec_json.items())
 
 
 @app.command("run")
@@ -400,8 +422,8 @@ def run_study(
 
     A committed study's folder (results/<study>: sweep.json and the report, no runs) is computed
     again from scratch and its report rewritten."""
-    from swingjax.engine import spec as SP
-    from swingjax.study import study as S
+    from swingjax.engine.spec import SweepError, same_spec, spec_paths
+    from swingjax.study.study import StudyError, load as load_study
 
     if seeds is not None and seeds < 1:
         fail(f"--seeds {seeds}: must be a positive integer")
@@ -410,8 +432,8 @@ def run_study(
     if report_only and (force or resume):
         fail("--report-only computes nothing; it excludes --force and --resume")
     try:
-        st = S.load(study_file, seeds=seeds, airframe=airframe)
-    except S.StudyError as e:
+        st = load_study(study_file, seeds=seeds, airframe=airframe)
+    except StudyError as e:
         fail(str(e))
     dest = out if out is not None else Path("results") / st.name
     _check_out(dest, True, "--out", folder=True)
@@ -422,7 +444,7 @@ def run_study(
                  f"run 'swingjax run {study_file}' to compute them ({st.spec.n_rollouts} rollouts)")
     elif not resume:
         _confirm_size(st.spec.n_rollouts, st.spec.duration_s, yes)
-    typer.echo(f"study {st.name}: {st.title}; injection path: {', '.join(SP.spec_paths(st.spec))}", err=True)
+    typer.echo(f"study {st.name}: {st.title}; injection path: {', '.join(spec_paths(st.spec))}", err=True)
     from swingjax.study import runner
     from swingjax.engine import store
     try:
@@ -437,7 +459,7 @@ def run_study(
                                               f"from those runs with --report-only")
         else:
             res = runner.run(st, dest, force=force, resume=resume, traces=not no_traces)
-    except SP.SweepError as e:
+    except SweepError as e:
         fail(str(e))
     except KeyboardInterrupt:
         kept = len(store.done_chunks(dest))
@@ -456,16 +478,16 @@ def regions(
     force: bool = typer.Option(False, help="overwrite the maps already in DIR/regions"),
 ):
     """Turn a sweep into region maps: helps / hurts / diverged over k_c, convergence over Q_W x L."""
-    from swingjax.study import regions as R
+    from swingjax.study.regions import RegionError, existing_outputs, write as write_maps
 
     if not sweep_dir.is_dir():
         fail(f"{sweep_dir}: no such sweep folder")
-    existing = R.existing_outputs(sweep_dir)
+    existing = existing_outputs(sweep_dir)
     if existing and not force:
         fail(f"{existing[0]} exists; pass --force to overwrite the maps in {sweep_dir / 'regions'}")
     try:
-        written = R.write(sweep_dir, force=force)
-    except (R.RegionError, FileNotFoundError) as e:
+        written = write_maps(sweep_dir, force=force)
+    except (RegionError, FileNotFoundError) as e:
         fail(str(e))
     for p in written:
         typer.echo(f"wrote {p}")
@@ -474,8 +496,8 @@ def regions(
 @app.command()
 def tune(
     sweep_dir: Path = typer.Argument(..., help="a sweep folder (holds runs.parquet and sweep.json)"),
-    mass: Optional[str] = typer.Option(None, help="payload-mass band LO:HI [kg]"),
-    length: Optional[str] = typer.Option(None, help="cable-length band LO:HI [m]"),
+    mass: Optional[str] = typer.Option(None, help=f"payload-mass band LO:HI [{_unit('mass')}]"),
+    length: Optional[str] = typer.Option(None, help=f"cable-length band LO:HI [{_unit('length')}]"),
     margin: float = typer.Option(0.7, help="k_c at most this fraction of the largest k_c safe everywhere "
                                  "in the band [-]"),
     out: Optional[Path] = typer.Option(None, help="the file to write (default DIR/tuned.toml)"),
@@ -483,7 +505,8 @@ def tune(
 ):
     """Pick k_c and Q_W for a payload-mass and cable-length band; write DIR/tuned.toml with the
     sweep's whole configuration (what swingjax export writes)."""
-    from swingjax.study import regions as R, tune as T
+    from swingjax.study.regions import RegionError, read_table
+    from swingjax.study.tune import TuneError, configuration as sweep_configuration, parse_band, tune as pick, write_tuned
 
     if not (0.0 < margin <= 1.0):
         fail(f"--margin {margin:g}: must be in (0, 1]")
@@ -493,14 +516,14 @@ def tune(
     _check_out(dest, force, "--out" if out is not None else "tuned file")
     from swingjax.engine.spec import SweepError
     try:
-        mb = T.parse_band(mass, "--mass") if mass else None
-        lb = T.parse_band(length, "--length") if length else None
-        configuration = T.configuration(sweep_dir)
-        result = T.tune(R.read_table(sweep_dir), mb, lb, margin,
-                        kc_min=float(configuration["fixed"].get("damper.kc_min", 0.0)))
+        mb = parse_band(mass, "--mass") if mass else None
+        lb = parse_band(length, "--length") if length else None
+        configuration = sweep_configuration(sweep_dir)
+        result = pick(read_table(sweep_dir), mb, lb, margin,
+                      kc_min=float(configuration["fixed"].get("damper.kc_min", 0.0)))
         result["configuration"] = configuration
-        path = T.write_tuned(sweep_dir, result, dest, force=force)
-    except (T.TuneError, R.RegionError, SweepError) as e:
+        path = write_tuned(sweep_dir, result, dest, force=force)
+    except (TuneError, RegionError, SweepError) as e:
         fail(str(e))
     for k, v in result["values"].items():
         typer.echo(f"{k} = {v:g}")
@@ -516,52 +539,26 @@ def tune(
     typer.echo(f"wrote {path}; next: swingjax export --from {path} --out swing_damper.param")
 
 
-class ParamFormat(str, Enum):
-    missionplanner = "missionplanner"
-    mavproxy = "mavproxy"
+def _export_choices():
+    from swingjax.vehicle.param_file import FORMATS
+    from swingjax.vehicle.parameters import TARGETS
+    return _choice("ParamFormat", FORMATS), _choice("Target", TARGETS)
 
 
-class Target(str, Enum):
-    applet = "applet"
-    obs_fork = "obs-fork"
-
-
-def _export_settings(items: list[str]) -> dict:
-    """--set NAME=VALUE for export: a sweepable name, group.field, or applet.NAME (vehicle-only rows)."""
-    from swingjax.vehicle import export as E
-    from swingjax.engine import spec as SP
-    out, rest = {}, []
-    for text in items:
-        name, eq, value = text.partition("=")
-        if name.strip().startswith("applet."):
-            key = name.strip()
-            if key not in E.BY_KEY:
-                fail(f"--set {text}: {key!r} is not an exported setting; applet ones: "
-                     + ", ".join(k for k in E.BY_KEY if k.startswith("applet.")))
-            try:
-                out[key] = float(value)
-            except ValueError:
-                fail(f"--set {text}: {value!r} is not a number")
-        else:
-            rest.append(text)
-    try:
-        out.update(SP.fixed_settings(rest))
-    except SP.SweepError as e:
-        fail(str(e))
-    return out
+ParamFormat, Target = _export_choices()
 
 
 @app.command()
 def export(
     out: Path = typer.Option(..., help="the .param file to write"),
     from_: Optional[Path] = typer.Option(None, "--from", help="a tuned.toml written by swingjax tune"),
-    kc: Optional[float] = typer.Option(None, help="damper gain k_c [rad/(m/s^2)] without a sweep (instead of --from)"),
-    qw: Optional[float] = typer.Option(None, help="EKF Q_W [(rad/s)^2 per step] (instead of --from)"),
+    kc: Optional[float] = typer.Option(None, help=f"damper gain k_c [{_unit('kc')}] without a sweep (instead of --from)"),
+    qw: Optional[float] = typer.Option(None, help=f"EKF Q_W [{_unit('qw')} per step] (instead of --from)"),
     set_: list[str] = typer.Option([], "--set", help="NAME=VALUE on top (a sweepable name, group.field, or "
                                    "applet.rc_enable_fn and the other vehicle-only settings); with --from, a "
                                    "value other than the simulated one needs --force"),
-    payload_mass: Optional[float] = typer.Option(None, help="payload mass [kg] the lean-feedback check of "
-                                                 "--kc uses (default 0.378)"),
+    payload_mass: Optional[float] = typer.Option(None, help=f"payload mass [{_unit('mass')}] the lean-feedback check of "
+                                                 f"--kc uses (default {_default('mass'):g})"),
     fmt: ParamFormat = typer.Option(ParamFormat.missionplanner, "--format", help="NAME,VALUE or NAME VALUE"),
     target: Target = typer.Option(Target.applet, help="applet: the Lua applet's SWNG_ names (acceleration-offset "
                                   "path); obs-fork: the fork's OBS_ names (per-loop attitude path)"),
@@ -574,7 +571,7 @@ def export(
     tuned constants on top; refused (unless --force) when the target flies another injection path
     than the one simulated, or when a --set moves k_c out of the safe region or changes a simulated
     setting. From --kc: refused (unless --force) past the model's lean-feedback boundary."""
-    from swingjax.vehicle import export as E
+    from swingjax.vehicle.export import ExportError, export as write_export, export_settings
 
     if from_ is not None and (kc is not None or qw is not None):
         fail("--from and --kc/--qw exclude each other (change a tuned value with --set NAME=VALUE)")
@@ -582,7 +579,10 @@ def export(
         fail("--payload-mass goes with --kc; a tuned.toml has its own payload band")
     if payload_mass is not None and not (math.isfinite(payload_mass) and payload_mass > 0):
         fail(f"--payload-mass {payload_mass:g} kg must be > 0")
-    overrides = _export_settings(set_)
+    try:
+        overrides = export_settings(set_)
+    except ExportError as e:
+        fail(str(e))
     if from_ is None and kc is None and "damper.kc" not in overrides:
         fail("give --from DIR/tuned.toml (written by swingjax tune) or --kc K; without either the file "
              "would switch the damper off (KC 0; --kc 0 says so)")
@@ -598,10 +598,10 @@ def export(
                 source["damper.kc"] = kc
             if qw is not None:
                 source["observer.q_w"] = qw
-        written = E.export(source, out, fmt=fmt.value, target=target.value, force=force, overrides=overrides,
-                           payload_mass_kg=payload_mass,
-                           provenance=[f"swingjax export ({'from ' + str(from_) if from_ else 'values'})"])
-    except (E.ExportError, ValueError) as e:
+        written = write_export(source, out, fmt=fmt.value, target=target.value, force=force, overrides=overrides,
+                               payload_mass_kg=payload_mass,
+                               provenance=[f"swingjax export ({'from ' + str(from_) if from_ else 'values'})"])
+    except (ExportError, ValueError) as e:
         fail(str(e))
     typer.echo(f"wrote {out} ({len(written)} parameters, {target.value} names)")
 
@@ -685,7 +685,7 @@ def replay(
 @app.command()
 def episodes(
     records: list[Path] = typer.Argument(..., help="OptiTrack MoCap CSV records (rigid bodies 1 vehicle, 2 payload)"),
-    window: float = typer.Option(20.0, help="decay window after each release [s] (the simulator's tau window)"),
+    window: float = typer.Option(grid.WINDOW_S, help="decay window after each release [s] (the simulator's tau window)"),
     plot: Optional[Path] = typer.Option(None, help="write one PNG per episode into this folder"),
     force: bool = typer.Option(False, help="overwrite existing PNGs in --plot"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
@@ -742,7 +742,8 @@ def validate(
     records: list[Path] = typer.Argument(..., help="MoCap .csv records and DataFlash .BIN logs, or folders of them "
                                          "(a folder's *.csv but MANIFEST.csv, and its *.BIN)"),
     params_from: Optional[Path] = typer.Option(None, help="also simulate with the gains flown in this log's PARM"),
-    mass: float = typer.Option(0.378, help="payload mass of the MoCap flights [kg] (not recorded; the paper's)"),
+    mass: float = typer.Option(_default("mass"), help=f"payload mass of the MoCap flights [{_unit('mass')}] "
+                               "(not recorded; the paper's)"),
     out: Path = typer.Option(Path("validation"), help="folder for report.md, CSV tables and plots"),
     force: bool = typer.Option(False, help="overwrite an existing report in --out"),
     as_json: bool = typer.Option(False, "--json", help="print the summary table as JSON records"),

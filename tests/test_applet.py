@@ -60,13 +60,13 @@ import numpy as np
 import pytest
 
 from swingjax.sim import damper, flight, observer, sensors
-from swingjax.vehicle import export
+from swingjax.vehicle import applet_docs, param_file, parameters
 from swingjax.engine import simulation
 from swingjax.sim import params as P
 
 ROOT = Path(__file__).resolve().parents[1]
 BINDINGS = (ROOT / "tests" / "lua_bindings.lua").read_text()
-APPLET = export.APPLET_PATH.read_text()
+APPLET = applet_docs.APPLET_PATH.read_text()
 U32 = 2.0 ** -24      # float32 unit roundoff
 TOL_UNITS = 30.0      # allowed |Lua - JAX| in units of u32 sqrt(N) max|JAX| (module docstring)
 SWITCH_FN = 300       # RCx_OPTION Scripting1, the applet's RC_EN in these tests
@@ -147,8 +147,8 @@ class Applet:
 
 def applet_for(values: dict) -> Applet:
     """An applet whose parameter storage holds the exported applet values (SI in, SWNG_ out)."""
-    exported = {k: v for k, v in values.items() if k in export.BY_KEY}
-    preset = {name: v for name, v, _ in export.target_values({"applet.rc_enable_fn": SWITCH_FN, **exported})}
+    exported = {k: v for k, v in values.items() if k in parameters.BY_KEY}
+    preset = {name: v for name, v, _ in parameters.target_values({"applet.rc_enable_fn": SWITCH_FN, **exported})}
     return Applet(preset)
 
 
@@ -630,10 +630,10 @@ def test_missing_samples_warned_at_most_every_5_s():
 def test_exported_file_loads_into_the_applet(tmp_path):
     values = {"damper.kc": 0.25, "observer.q_w": 0.001, "observer.w_init_rad_s": 3.0707}
     path = tmp_path / "swing.param"
-    export.write_param_file(values, path, provenance=["test"])
-    app = Applet(export.read_param_file(path))
-    table = app.sim.tables[export.TABLE_KEY]
-    assert table.prefix == export.PREFIX and table.n == len(export.PARAMETERS)
-    for name, value in export.read_param_file(path).items():
+    param_file.write_param_file(values, path, provenance=["test"])
+    app = Applet(param_file.read_param_file(path))
+    table = app.sim.tables[parameters.TABLE_KEY]
+    assert table.prefix == parameters.PREFIX and table.n == len(parameters.PARAMETERS)
+    for name, value in param_file.read_param_file(path).items():
         assert app.param(name) == float(np.float32(value))
     assert app.param("SWNG_FRQ_INIT") == pytest.approx(3.0707 / (2 * np.pi), rel=1e-7)

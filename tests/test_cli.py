@@ -176,11 +176,11 @@ def test_arguments_are_checked_before_jax_loads():
 
 
 def test_an_io_failure_is_one_line_and_exit_1(capsys, tmp_path, monkeypatch):
-    from swingjax.vehicle import export as E
+    from swingjax.vehicle import param_file
 
     def full_disk(path, write):
         raise OSError(28, "No space left on device", str(path))
-    monkeypatch.setattr(E, "write_atomic", full_disk)
+    monkeypatch.setattr(param_file, "write_atomic", full_disk)
     code, out, err = main(capsys, "export", "--kc", "0.05", "--out", tmp_path / "x.param")
     assert code == 1 and err.strip() == f"swingjax: error: {tmp_path / 'x.param'}: No space left on device"
 
@@ -270,8 +270,8 @@ def test_tune_and_export_a_scheduled_sweep(capsys, tmp_path):
 
 
 def E_format(value):
-    from swingjax.vehicle import export as E
-    return E.format_value(value)
+    from swingjax.vehicle.parameters import format_value
+    return format_value(value)
 
 
 def tomllib_load(path):
@@ -291,7 +291,7 @@ CHAIN = ["--duration", "15", "--window", "10", "--chunk", "1", *CHAIN_SET]
 @pytest.mark.slow
 def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     from pymavlink import mavparm
-    from swingjax.vehicle import export as E
+    from swingjax.vehicle.parameters import PARAMETERS
     sw = tmp_path / "sw"
     r = swingjax("sweep", "--param", "kc=0,0.02,0.04", "--seeds", "2", "--out", str(sw), *CHAIN, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -305,7 +305,7 @@ def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     fixed = dict(manifest["fixed"])
     loaded = mavparm.MAVParmDict()
     assert loaded.load(str(param), use_excludes=False)
-    by_key = {row.key: row for row in E.PARAMETERS}
+    by_key = {row.key: row for row in PARAMETERS}
     exported = [k for k in fixed if k in by_key]
     assert {"observer.r_meas", "observer.q_d", "observer.q_dd", "damper.fade_th_n", "damper.pred_time_s"} <= set(exported)
     for key in exported:        # every fixed setting the vehicle has a parameter for, as simulated
@@ -364,6 +364,6 @@ def test_report_only_matches_a_spec_whose_profile_has_nan():
     """umemoto-pixhawk6c's thrust line is NaN ("fit the true curve"); its runs must match their own spec."""
     spec = {"fixed": [["observer.k_scale_kg", float("nan")], ["airframe.ixx_kgm2", 0.0045]], "seeds": 8}
     manifest = json.loads(json.dumps(spec))
-    assert cli.same_spec(manifest, spec)
-    assert not cli.same_spec({**manifest, "seeds": 2}, spec)
-    assert not cli.same_spec({**manifest, "fixed": [["observer.k_scale_kg", 1.0], ["airframe.ixx_kgm2", 0.0045]]}, spec)
+    assert SP.same_spec(manifest, spec)
+    assert not SP.same_spec({**manifest, "seeds": 2}, spec)
+    assert not SP.same_spec({**manifest, "fixed": [["observer.k_scale_kg", 1.0], ["airframe.ixx_kgm2", 0.0045]]}, spec)

@@ -1,4 +1,4 @@
-"""swingjax/vehicle/export.py: parameter files for the applet and the authors' fork, the reader, the docs."""
+"""The vehicle stage: the parameter table, .param files (writer, reader), the applet's generated docs, the export."""
 
 import dataclasses
 import math
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from pymavlink import mavparm
 
-from swingjax.vehicle import export as E
-from swingjax.sim import params as P
+from swingjax.sim import params
+from swingjax.vehicle import applet_docs, export, param_file, parameters
 
 # The fork's OBS_ names as DESIGN.md / docs/research-notes.md A.2 list them (independent of the table).
 FORK_NAMES = {
@@ -50,49 +50,49 @@ def _data_lines(text):
 
 
 def test_table_covers_the_brief_with_unique_names_and_indices():
-    keys = [row.key for row in E.PARAMETERS]
+    keys = [row.key for row in parameters.PARAMETERS]
     assert set(BRIEF_KEYS + GATE_KEYS) <= set(keys) and len(set(keys)) == len(keys)
-    indices = sorted(row.index for row in E.PARAMETERS)
-    assert indices == list(range(1, len(E.PARAMETERS) + 1))
-    for target in E.TARGETS:
-        names = [row.full_name(target) for row in E.PARAMETERS if row.full_name(target)]
+    indices = sorted(row.index for row in parameters.PARAMETERS)
+    assert indices == list(range(1, len(parameters.PARAMETERS) + 1))
+    for target in parameters.TARGETS:
+        names = [row.full_name(target) for row in parameters.PARAMETERS if row.full_name(target)]
         assert len(set(names)) == len(names)
         for name in names:
-            E.check_name(name, "table")
-    assert {r.key: r.fork_name for r in E.PARAMETERS if r.fork_name} == FORK_NAMES
+            parameters.check_name(name, "table")
+    assert {r.key: r.fork_name for r in parameters.PARAMETERS if r.fork_name} == FORK_NAMES
 
 
 def test_ranges_and_defaults_come_from_params_py():
     """Where params.py gives both bounds and the row does not override them, the exported
     range is params.py's; every default lies inside its range and equals params.py's."""
-    for row in E.PARAMETERS:
+    for row in parameters.PARAMETERS:
         lo, hi, lo_open = row.range_si("applet")
         d = row.default_si()
         assert (d > lo if lo_open else d >= lo) and d <= hi, row.key
         if row.key.startswith("applet."):
             continue
         group, _, name = row.key.partition(".")
-        meta = P.field_meta(group, name)
+        meta = params.field_meta(group, name)
         if row.lo is None and meta["lo"] is not None:
             assert (lo, lo_open) == (meta["lo"], meta["lo_open"]), row.key
         if row.hi is None:
             assert hi == meta["hi"], row.key
         if row.default is None:
-            assert d == getattr(getattr(P.SimParams(), group), name)
+            assert d == getattr(getattr(params.SimParams(), group), name)
 
 
 def test_fork_ranges_are_the_documented_ones():
-    by = {r.fork_name: E.target_range(r, "obs-fork") for r in E.PARAMETERS if r.fork_name}
+    by = {r.fork_name: parameters.target_range(r, "obs-fork") for r in parameters.PARAMETERS if r.fork_name}
     assert by["OBS_CORR_GAIN"][:2] == (0.0, 1.0)
     assert by["OBS_EKF_R_MEAS"][:2] == (1e-4, 1000.0)
     assert by["OBS_PRED_TIME"][:2] == (0.0, 0.5)
 
 
 def test_unit_conversions():
-    rows = {name: v for name, v, _ in E.target_values({"observer.w_init_rad_s": 3.0707,
+    rows = {name: v for name, v, _ in parameters.target_values({"observer.w_init_rad_s": 3.0707,
                                                        "observer.freq_online": 0.0})}
     assert rows["SWNG_FRQ_INIT"] == np.float32(3.0707 / (2 * math.pi))  # Hz on the applet
-    fork = {name: v for name, v, _ in E.target_values({"observer.w_init_rad_s": 3.0707,
+    fork = {name: v for name, v, _ in parameters.target_values({"observer.w_init_rad_s": 3.0707,
                                                        "observer.freq_online": 0.0}, "obs-fork")}
     assert fork["OBS_EKF_W_INIT"] == np.float32(3.0707)              # rad/s on the fork
     assert fork["OBS_W_FREEZE"] == 1.0                                 # = 1 - freq_online
@@ -102,10 +102,10 @@ def test_unit_conversions():
 
 
 @pytest.mark.parametrize("fmt,sep", [("missionplanner", ","), ("mavproxy", " ")])
-@pytest.mark.parametrize("target", E.TARGETS)
+@pytest.mark.parametrize("target", parameters.TARGETS)
 def test_file_format(tmp_path, fmt, sep, target):
     path = tmp_path / "out.param"
-    written = E.write_param_file(TUNED, path, fmt, target, provenance=["sweep results/x", "k_c pick"])
+    written = param_file.write_param_file(TUNED, path, fmt, target, provenance=["sweep results/x", "k_c pick"])
     text = path.read_text()
     comments = [line for line in text.splitlines() if line.startswith("#")]
     assert any("sweep results/x" in c for c in comments)
@@ -117,7 +117,7 @@ def test_file_format(tmp_path, fmt, sep, target):
     assert list(tmp_path.iterdir()) == [path]  # the temporary file is gone
 
 
-@pytest.mark.parametrize("fmt", E.FORMATS)
+@pytest.mark.parametrize("fmt", param_file.FORMATS)
 def test_round_trip_is_exact(tmp_path, fmt):
     """Random float32 values over many decades: what is read is what was written, its float32
     is the value exported, and writing it again gives the same file."""
@@ -130,35 +130,35 @@ def test_round_trip_is_exact(tmp_path, fmt):
         values["observer.inn_max_n"] = float(rng.uniform(1e-3, 100))
         values["observer.k_offset_kg"] = float(rng.uniform(-100, 100))
         a, b = tmp_path / f"a{trial}.param", tmp_path / f"b{trial}.param"
-        written = E.write_param_file(values, a, fmt)
-        read = E.read_param_file(a)
+        written = param_file.write_param_file(values, a, fmt)
+        read = param_file.read_param_file(a)
         assert read == written
-        for row in E.PARAMETERS:
+        for row in parameters.PARAMETERS:
             if row.key in values:
-                assert np.float32(read[E.PREFIX + row.name]) == np.float32(values[row.key])
-        E.write_param_file(E.values_from_file(a), b, fmt)
+                assert np.float32(read[parameters.PREFIX + row.name]) == np.float32(values[row.key])
+        param_file.write_param_file(param_file.values_from_file(a), b, fmt)
         assert _data_lines(a.read_text()) == _data_lines(b.read_text())
 
 
 def test_mavparm_loads_the_same_values(tmp_path):
-    for fmt in E.FORMATS:
-        for target in E.TARGETS:
+    for fmt in param_file.FORMATS:
+        for target in parameters.TARGETS:
             path = tmp_path / f"{fmt}-{target}.param"
-            written = E.write_param_file(TUNED, path, fmt, target, provenance=["a # in a comment"])
+            written = param_file.write_param_file(TUNED, path, fmt, target, provenance=["a # in a comment"])
             loaded = mavparm.MAVParmDict()
             assert loaded.load(str(path))
             assert dict(loaded) == written
 
 
 def test_rejects_a_17_character_name(tmp_path, monkeypatch):
-    with pytest.raises(E.ExportError, match="17 characters"):
-        E.check_name("SWNG_ABCDEFGHIJK", "test")  # 16: fine ...
-        E.check_name("SWNG_ABCDEFGHIJKL", "test")  # ... 17: not
-    long_row = dataclasses.replace(E.BY_KEY["damper.kc"], name="KC_TOO_LONG_")  # SWNG_ + 12
-    monkeypatch.setattr(E, "PARAMETERS", tuple(long_row if r.key == "damper.kc" else r
-                                               for r in E.PARAMETERS))
-    with pytest.raises(E.ExportError, match="'SWNG_KC_TOO_LONG_' has 17 characters"):
-        E.write_param_file({}, tmp_path / "x.param")
+    with pytest.raises(parameters.ExportError, match="17 characters"):
+        parameters.check_name("SWNG_ABCDEFGHIJK", "test")  # 16: fine ...
+        parameters.check_name("SWNG_ABCDEFGHIJKL", "test")  # ... 17: not
+    long_row = dataclasses.replace(parameters.BY_KEY["damper.kc"], name="KC_TOO_LONG_")  # SWNG_ + 12
+    monkeypatch.setattr(parameters, "PARAMETERS", tuple(long_row if r.key == "damper.kc" else r
+                                               for r in parameters.PARAMETERS))
+    with pytest.raises(parameters.ExportError, match="'SWNG_KC_TOO_LONG_' has 17 characters"):
+        param_file.write_param_file({}, tmp_path / "x.param")
     assert not (tmp_path / "x.param").exists()
 
 
@@ -177,15 +177,15 @@ def test_rejects_a_17_character_name(tmp_path, monkeypatch):
     ({"observer.mass_kg": 1.6}, "obs-fork", r"observer.mass_kg = 1.6 cannot be exported to the obs-fork"),
 ])
 def test_rejects_bad_values(tmp_path, values, target, message):
-    with pytest.raises(E.ExportError, match=message) as err:
-        E.write_param_file(values, tmp_path / "x.param", target=target)
-    assert isinstance(err.value, P.ParamError) and "\n" not in str(err.value)
+    with pytest.raises(parameters.ExportError, match=message) as err:
+        param_file.write_param_file(values, tmp_path / "x.param", target=target)
+    assert isinstance(err.value, params.ParamError) and "\n" not in str(err.value)
     assert not (tmp_path / "x.param").exists()
 
 
 def test_obs_fork_lists_what_it_cannot_take(tmp_path):
     path = tmp_path / "fork.param"
-    E.write_param_file({"observer.amp_freeze_n": 0.05}, path, target="obs-fork")
+    param_file.write_param_file({"observer.amp_freeze_n": 0.05}, path, target="obs-fork")
     comments = "\n".join(line for line in path.read_text().splitlines() if line.startswith("#"))
     assert "observer.amp_freeze_n = 0.05" in comments and "no amplitude freeze" in comments
     assert "OBS_" in path.read_text() and "SWNG_" not in "\n".join(_data_lines(path.read_text()))
@@ -195,24 +195,24 @@ def test_gates_exported_with_params_py_ranges_and_0_1_switches(tmp_path):
     """Every gate switch and threshold is an applet parameter with the range, default and unit
     of params.py; a switch takes 0 or 1 only; the values reach the file as given."""
     for key in GATE_KEYS:
-        row = E.BY_KEY[key]
-        meta = P.field_meta(*key.split("."))
-        assert len(E.PREFIX + row.name) <= 16
+        row = parameters.BY_KEY[key]
+        meta = params.field_meta(*key.split("."))
+        assert len(parameters.PREFIX + row.name) <= 16
         assert row.range_si() == (meta["lo"], meta["hi"], bool(meta.get("lo_open"))), key
         if meta["unit"] == "flag":
             assert row.values == ((0, "Off"), (1, "On")) and row.default_si() == 0.0, key
         elif meta["unit"] in ("N", "s", "Hz"):
-            assert E.target_unit(row, "applet") == meta["unit"], key
+            assert parameters.target_unit(row, "applet") == meta["unit"], key
     values = {"observer.gate_energy": 1.0, "observer.en_on_n": 0.3, "observer.en_fast_hz": 1.2,
               "observer.gate_nis": 1.0, "observer.rb_nis": 2.5, "observer.shared_w": 1.0}
-    written = E.write_param_file(values, tmp_path / "g.param")
-    by_name = {E.PREFIX + E.BY_KEY[k].name: v for k, v in values.items()}
+    written = param_file.write_param_file(values, tmp_path / "g.param")
+    by_name = {parameters.PREFIX + parameters.BY_KEY[k].name: v for k, v in values.items()}
     assert {n: written[n] for n in by_name} == by_name
-    assert E.values_from_file(tmp_path / "g.param")["observer.en_fast_hz"] == pytest.approx(1.2)
-    with pytest.raises(E.ExportError, match=r"SWNG_EN_GATE = 0.5 must be one of 0, 1"):
-        E.write_param_file({"observer.gate_energy": 0.5}, tmp_path / "h.param")
-    with pytest.raises(E.ExportError, match=r"SWNG_F_REJ = 60 is outside its range \[0, 50\] N"):
-        E.write_param_file({"observer.f_rej_n": 60.0}, tmp_path / "h.param")
+    assert param_file.values_from_file(tmp_path / "g.param")["observer.en_fast_hz"] == pytest.approx(1.2)
+    with pytest.raises(parameters.ExportError, match=r"SWNG_EN_GATE = 0.5 must be one of 0, 1"):
+        param_file.write_param_file({"observer.gate_energy": 0.5}, tmp_path / "h.param")
+    with pytest.raises(parameters.ExportError, match=r"SWNG_F_REJ = 60 is outside its range \[0, 50\] N"):
+        param_file.write_param_file({"observer.f_rej_n": 60.0}, tmp_path / "h.param")
 
 
 def test_obs_fork_gets_the_gated_version_names_and_notes(tmp_path):
@@ -223,7 +223,7 @@ def test_obs_fork_gets_the_gated_version_names_and_notes(tmp_path):
     path = tmp_path / "fork.param"
     values = {"observer.gate_energy": 1.0, "observer.en_off_n": 0.12, "observer.gate_amp": 1.0,
               "observer.f_hold_n": 0.2, "observer.gate_nis": 1.0, "observer.shared_w": 1.0}
-    written = E.write_param_file(values, path, target="obs-fork")
+    written = param_file.write_param_file(values, path, target="obs-fork")
     assert written["OBS_EKF_EN_GAT"] == 1.0 and written["OBS_EKF_EN_OFF"] == np.float32(0.12)
     assert written["OBS_EKF_FHOLD"] == np.float32(0.2) and written["OBS_EKF_RB_EN"] == 1.0
     comments = "\n".join(line for line in path.read_text().splitlines() if line.startswith("#"))
@@ -231,22 +231,22 @@ def test_obs_fork_gets_the_gated_version_names_and_notes(tmp_path):
     assert "observer.shared_w = 1 (the fork estimates the frequency of each axis on its own)" in comments
     assert "observer.gate_nan = 0 (the fork always applies its NaN guard)" in comments
     assert "OBS_EKF_RB_EN: 0 also turns the fork's innovation clip off" in comments
-    gated = [r.fork_name for r in E.PARAMETERS if r.key in GATE_KEYS and r.fork_name]
-    assert sorted(gated) == sorted(E.FORK_GATED_ONLY)
-    assert all(name in comments for name in E.FORK_GATED_ONLY) and "only in the fork's gated" in comments
+    gated = [r.fork_name for r in parameters.PARAMETERS if r.key in GATE_KEYS and r.fork_name]
+    assert sorted(gated) == sorted(parameters.FORK_GATED_ONLY)
+    assert all(name in comments for name in parameters.FORK_GATED_ONLY) and "only in the fork's gated" in comments
     for key in ("observer.en_fast_hz", "observer.en_slow_hz"):
-        with pytest.raises(E.ExportError, match=f"{key} = 0.5 cannot be exported to the obs-fork"):
-            E.write_param_file({key: 0.5}, tmp_path / "x.param", target="obs-fork")
+        with pytest.raises(parameters.ExportError, match=f"{key} = 0.5 cannot be exported to the obs-fork"):
+            param_file.write_param_file({key: 0.5}, tmp_path / "x.param", target="obs-fork")
     assert not (tmp_path / "x.param").exists()
 
 
 def test_keeps_an_existing_file_unless_forced(tmp_path):
     path = tmp_path / "x.param"
     path.write_text("KEEP 1\n")
-    with pytest.raises(E.ExportError, match="exists"):
-        E.write_param_file({}, path)
+    with pytest.raises(parameters.ExportError, match="exists"):
+        param_file.write_param_file({}, path)
     assert path.read_text() == "KEEP 1\n"
-    E.write_param_file({}, path, force=True)
+    param_file.write_param_file({}, path, force=True)
     assert "SWNG_KC" in path.read_text()
 
 
@@ -256,10 +256,10 @@ def test_export_from_tuned_toml(tmp_path):
                     '\n[source]\nrun_dir = "/runs/a"\ntable_digest = "00ff"\n')
     out = tmp_path / "out.param"
     # Without the [configuration] of a current `swingjax tune` the sweep's settings are unknown.
-    with pytest.raises(E.ExportError, match=r"no \[configuration\] table .*pass --force"):
-        E.export(toml, out, fmt="mavproxy")
+    with pytest.raises(parameters.ExportError, match=r"no \[configuration\] table .*pass --force"):
+        export.export(toml, out, fmt="mavproxy")
     assert not out.exists()
-    written = E.export(toml, out, fmt="mavproxy", force=True)
+    written = export.export(toml, out, fmt="mavproxy", force=True)
     assert written["SWNG_KC"] == 0.25 and written["SWNG_Q_W"] == 0.002
     assert written["SWNG_FRQ_INIT"] == 0.5  # w_init in Hz -> rad/s -> Hz
     text = out.read_text()
@@ -267,11 +267,11 @@ def test_export_from_tuned_toml(tmp_path):
     assert "# WARNING (written with --force):" in text
     bad = tmp_path / "bad.toml"
     bad.write_text("[values]\nlength = 1.0\n")
-    with pytest.raises(E.ExportError, match="'length' is not an exported parameter"):
-        E.export(bad, tmp_path / "o2.param")
+    with pytest.raises(parameters.ExportError, match="'length' is not an exported parameter"):
+        export.export(bad, tmp_path / "o2.param")
     bad.write_text("[band]\nx = 1\n")
-    with pytest.raises(E.ExportError, match=r"no \[values\] table"):
-        E.export(bad, tmp_path / "o3.param")
+    with pytest.raises(parameters.ExportError, match=r"no \[values\] table"):
+        export.export(bad, tmp_path / "o3.param")
 
 
 # --- reading ----------------------------------------------------------------------------------
@@ -281,7 +281,7 @@ def test_reader_takes_both_formats_and_comments(tmp_path):
     path = tmp_path / "in.param"
     path.write_text("# header\n\nSWNG_KC,0.3\nSWNG_Q_W 5e-4\n  OBS_EKF_R_MEAS\t46   # trailing\n"
                     "SWNG_PRED_T, -0.05\n")
-    assert E.read_param_file(path) == {"SWNG_KC": 0.3, "SWNG_Q_W": 5e-4, "OBS_EKF_R_MEAS": 46.0,
+    assert param_file.read_param_file(path) == {"SWNG_KC": 0.3, "SWNG_Q_W": 5e-4, "OBS_EKF_R_MEAS": 46.0,
                                        "SWNG_PRED_T": -0.05}
 
 
@@ -299,57 +299,57 @@ def test_reader_takes_both_formats_and_comments(tmp_path):
 def test_reader_refuses_malformed_lines(tmp_path, line, message):
     path = tmp_path / "in.param"
     path.write_text(f"# ok\nSWNG_Q_W,0.001\n{line}\n")
-    with pytest.raises(E.ExportError, match=re.escape(message)) as err:
-        E.read_param_file(path)
+    with pytest.raises(parameters.ExportError, match=re.escape(message)) as err:
+        param_file.read_param_file(path)
     assert f"{path}:3" in str(err.value)
 
 
 def test_reader_refuses_duplicates_and_missing_files(tmp_path):
     path = tmp_path / "in.param"
     path.write_text("SWNG_KC,0.3\nSWNG_Q_W,1\nSWNG_KC,0.4\n")
-    with pytest.raises(E.ExportError, match=r"SWNG_KC is given twice \(lines 1 and 3\)"):
-        E.read_param_file(path)
-    with pytest.raises(E.ExportError, match="cannot read parameter file"):
-        E.read_param_file(tmp_path / "missing.param")
+    with pytest.raises(parameters.ExportError, match=r"SWNG_KC is given twice \(lines 1 and 3\)"):
+        param_file.read_param_file(path)
+    with pytest.raises(parameters.ExportError, match="cannot read parameter file"):
+        param_file.read_param_file(tmp_path / "missing.param")
 
 
 # --- the applet's generated parameter section ---------------------------------------------------
 
 
 def test_applet_parameter_section_is_in_sync():
-    """If this fails: python -c 'from swingjax.vehicle import export; export.sync_applet_docs()'."""
-    assert E.applet_docs_in_sync()
+    """If this fails: python -c 'from swingjax.vehicle import applet_docs; applet_docs.sync_applet_docs()'."""
+    assert applet_docs.applet_docs_in_sync()
 
 
 def test_generated_docs_have_every_parameter(tmp_path):
-    docs = E.generate_param_docs()
+    docs = applet_docs.generate_param_docs()
     pattern = r"// @Param: (\w+)\n(.*?)--\]\]\nP\.(\w+) = bind_add_param\(\"(\w+)\", (\d+), ([^,]+),"
     blocks = re.findall(pattern, docs, flags=re.S)
-    assert len(blocks) == len(E.PARAMETERS)
-    rows = sorted(E.PARAMETERS, key=lambda r: r.index)
+    assert len(blocks) == len(parameters.PARAMETERS)
+    rows = sorted(parameters.PARAMETERS, key=lambda r: r.index)
     for (full, body, var, name, idx, default), row in zip(blocks, rows):
-        assert full == E.PREFIX + row.name == E.PREFIX + var == E.PREFIX + name and int(idx) == row.index
+        assert full == parameters.PREFIX + row.name == parameters.PREFIX + var == parameters.PREFIX + name and int(idx) == row.index
         assert "@DisplayName:" in body and "@Description:" in body and "@User:" in body
         assert ("@Values:" in body) if row.values else ("@Range:" in body)
         assert np.float32(default) == np.float32(row.to_target(row.default_si(), "applet"))
-    assert f"add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, {len(E.PARAMETERS)})" in docs
+    assert f"add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, {len(parameters.PARAMETERS)})" in docs
     # sync rewrites a stale copy and leaves the rest of the file alone
     stale = tmp_path / "applet.lua"
-    stale.write_text(f"-- head\n{E.DOCS_BEGIN}\nold\n{E.DOCS_END}\n-- tail\n")
-    assert E.sync_applet_docs(stale) and E.applet_docs_in_sync(stale)
+    stale.write_text(f"-- head\n{applet_docs.DOCS_BEGIN}\nold\n{applet_docs.DOCS_END}\n-- tail\n")
+    assert applet_docs.sync_applet_docs(stale) and applet_docs.applet_docs_in_sync(stale)
     assert stale.read_text().startswith("-- head\n") and stale.read_text().endswith("-- tail\n")
-    assert not E.sync_applet_docs(stale)
+    assert not applet_docs.sync_applet_docs(stale)
 
 
 def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated_boundary():
     # G = k_c m_L g / m_Q: k_c 0.1 on a 1.4 kg vehicle is 0.70 per kg, so G 0.4 at 0.571 kg;
     # the fork's per-loop injection settles the vehicle at (0.15 - 1/4.5) x 400 = -28.9 times it:
     # -20.2 per kg, |G| 0.4 at 0.0198 kg.
-    text = E.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4})
+    text = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4})
     assert "0.7 per kg" in text and "up to 0.571 kg" in text
-    fork = E.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork")
+    fork = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork")
     assert "-20.2 per kg" in fork and "x-28.9" in fork and "up to 0.0198 kg" in fork
-    assert "lean feedback" not in E.render_param_file({"damper.kc": 0.0})
+    assert "lean feedback" not in param_file.render_param_file({"damper.kc": 0.0})
 
 
 # --- the gain schedule (issue 18) ---------------------------------------------------------------
@@ -386,14 +386,14 @@ def test_schedule_rows_are_applet_parameters_with_params_py_ranges(tmp_path):
             "damper.mest_lift_kg", "damper.mest_stale_s", "damper.mest_settle_kg", "damper.mest_settle_rel",
             "damper.mest_settle_n")
     for key in keys:
-        row = E.BY_KEY[key]
-        meta = P.field_meta(*key.split("."))
-        assert row.index > 40 and len(E.PREFIX + row.name) <= 16 and row.fork_name is None, key
+        row = parameters.BY_KEY[key]
+        meta = params.field_meta(*key.split("."))
+        assert row.index > 40 and len(parameters.PREFIX + row.name) <= 16 and row.fork_name is None, key
         assert row.range_si() == (meta["lo"], meta["hi"], bool(meta.get("lo_open"))), key
-        assert row.default_si() == getattr(P.Damper(), key.split(".")[1]), key
-    assert E.BY_KEY["damper.kc_mode"].values == ((0, "Fixed KC"), (1, "Scheduled from payload mass"))
-    with pytest.raises(E.ExportError, match=r"damper.kc_min = 0.3 must not exceed damper.kc_max = 0.2"):
-        E.write_param_file({"damper.kc_min": 0.3, "damper.kc_max": 0.2}, tmp_path / "x.param")
+        assert row.default_si() == getattr(params.Damper(), key.split(".")[1]), key
+    assert parameters.BY_KEY["damper.kc_mode"].values == ((0, "Fixed KC"), (1, "Scheduled from payload mass"))
+    with pytest.raises(parameters.ExportError, match=r"damper.kc_min = 0.3 must not exceed damper.kc_max = 0.2"):
+        param_file.write_param_file({"damper.kc_min": 0.3, "damper.kc_max": 0.2}, tmp_path / "x.param")
 
 
 def test_export_of_a_tuned_g_target(tmp_path):
@@ -402,28 +402,28 @@ def test_export_of_a_tuned_g_target(tmp_path):
     toml = tmp_path / "tuned.toml"
     toml.write_text(SCHEDULE_TUNED)
     out = tmp_path / "applet.param"
-    written = E.export(toml, out)
+    written = export.export(toml, out)
     assert written["SWNG_KC_MODE"] == 1.0 and written["SWNG_G_TGT"] == np.float32(0.3)
     assert written["SWNG_KC"] == 0.0 and written["SWNG_KC_MAX"] == np.float32(0.6)
     text = out.read_text()
     assert "G* 0.3 (g_target, gain scheduled: KC_MODE 1): safe up to G* 0.45" in text
     assert "k_c scheduled (KC_MODE 1)" in text and "THR_SCALE and THR_OFS must fit this vehicle" in text
     # --set G* beyond what the sweep found safe: refused unless forced, as for k_c
-    with pytest.raises(E.ExportError, match=r"G\* = 0.5 \(--set\) is outside the region the sweep found safe"):
-        E.export(toml, tmp_path / "b.param", overrides={"damper.g_target": 0.5})
+    with pytest.raises(parameters.ExportError, match=r"G\* = 0.5 \(--set\) is outside the region the sweep found safe"):
+        export.export(toml, tmp_path / "b.param", overrides={"damper.g_target": 0.5})
     # the fork: a one-line refusal, for a file that says kc_mode 1 and for a typed kc_mode 1
-    with pytest.raises(E.ExportError, match=r"^damper.kc_mode = 1 cannot be exported to the obs-fork target: "
+    with pytest.raises(parameters.ExportError, match=r"^damper.kc_mode = 1 cannot be exported to the obs-fork target: "
                                             r"the fork has no gain schedule"):
-        E.write_param_file({"damper.kc_mode": 1.0}, tmp_path / "f.param", target="obs-fork")
+        param_file.write_param_file({"damper.kc_mode": 1.0}, tmp_path / "f.param", target="obs-fork")
     fork = tmp_path / "fork.param"
-    E.write_param_file({"damper.kc": 0.1}, fork, target="obs-fork")
+    param_file.write_param_file({"damper.kc": 0.1}, fork, target="obs-fork")
     comments = [line for line in fork.read_text().splitlines() if line.startswith("#")]
     assert sum("no gain schedule" in line for line in comments) == 1
     assert any(line.startswith("# not on the fork: damper.kc_mode = 0, damper.g_target = 0.34") for line in comments)
 
 
 def test_given_g_target_past_the_boundary_is_refused(tmp_path):
-    with pytest.raises(E.ExportError, match=r"G\* = 0.6 \(g_target, KC_MODE 1\) is past the \|G\| ~ 0.4"):
-        E.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.6}, tmp_path / "x.param")
-    written = E.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.34}, tmp_path / "y.param")
+    with pytest.raises(parameters.ExportError, match=r"G\* = 0.6 \(g_target, KC_MODE 1\) is past the \|G\| ~ 0.4"):
+        export.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.6}, tmp_path / "x.param")
+    written = export.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.34}, tmp_path / "y.param")
     assert written["SWNG_KC_MODE"] == 1.0

@@ -77,9 +77,9 @@ def test_replay_input_is_the_forks_disturbance_force(swing):
 
 
 def test_fork_constants_are_the_exported_ones():
-    from swingjax.vehicle import export
+    from swingjax.vehicle import parameters
     assert (R.FORK_MASS_KG, R.FORK_THRUST_SCALE_KG, R.FORK_THRUST_OFFSET_KG) == \
-        (export.FORK_MASS_KG, export.FORK_THRUST_SCALE_KG, export.FORK_THRUST_OFFSET_KG)
+        (parameters.FORK_MASS_KG, parameters.FORK_THRUST_SCALE_KG, parameters.FORK_THRUST_OFFSET_KG)
 
 
 def test_observer_settings_names_units_and_refusals():

@@ -200,6 +200,9 @@ def full_grid(axes: list[Axis]) -> np.ndarray:
     return np.stack([m.ravel() for m in mesh], axis=1)
 
 
+SAMPLES = ("grid", "random", "sobol")   # a full grid, or n points drawn by sampled()
+
+
 def sampled(axes: list[Axis], method: str, n: int, seed: int = 0) -> np.ndarray:
     """n points drawn in the axes' box (uniform, or Sobol' low-discrepancy), log axes in log10."""
     if not axes:
@@ -213,7 +216,7 @@ def sampled(axes: list[Axis], method: str, n: int, seed: int = 0) -> np.ndarray:
         from scipy.stats import qmc
         u = qmc.Sobol(d, scramble=True, seed=seed).random(n)
     else:
-        raise GridError(f"--sample {method!r}: expected grid, random or sobol")
+        raise GridError(f"--sample {method!r}: expected {', '.join(SAMPLES[:-1])} or {SAMPLES[-1]}")
     cols = []
     for j, a in enumerate(axes):
         if a.lo == a.hi:
@@ -237,3 +240,87 @@ def user_value(name: str, params: P.SimParams):
     sw = SWEEPABLE[name]
     group, _, leaf = sw.dotted.partition(".")
     return np.asarray(getattr(getattr(params, group), leaf), dtype=np.float64) / sw.scale
+
+
+# ---------------------------------------------------------------- named modes, scenarios, fixed settings
+
+# Named modes -> the traced leaf and its value (a study file's and the command line's words).
+MODES = {
+    "freq_mode": ("observer.freq_online", {"online": 1.0, "frozen": 0.0}),
+    "inject": ("damper.inject_accel", {"attitude": 0.0, "accel": 1.0}),
+    "corr_mode": ("flight.corr_mode", {"fork": 0.0, "shaped": 1.0, "desired": 2.0}),
+}
+
+
+def mode_setting(mode: str, choice: str) -> tuple[str, float]:
+    dotted, choices = MODES[mode]
+    return dotted, choices[choice]
+
+
+SCENARIOS = {
+    # The paper's hover experiments: a kick on the payload at 1 s, control ON at 5 s.
+    "hover-kick": {"scenario.path": 0.0},
+    # III-F: the triangular-wave path from control ON on, no kick; the paper's 8 s window.
+    "zigzag": {"scenario.path": 1.0, "scenario.kick_force_n": 0.0},
+    # The MoCap flights' excitation: the vehicle pumps the swing up to release_amp_m, then holds.
+    "pump-release": {"scenario.path": 2.0, "scenario.kick_force_n": 0.0},
+}
+# The evaluation window after control ON: the paper's 20 s, its 8 s for the zigzag path.
+WINDOW_S = 20.0
+SCENARIO_WINDOW_S = {"zigzag": 8.0}
+
+
+def scenario_settings(name: str, control_on_s: float | None = None, where: str = "--scenario") -> dict:
+    if name not in SCENARIOS:
+        raise GridError(f"{where} {name!r}: expected one of {', '.join(SCENARIOS)}")
+    out = dict(SCENARIOS[name])
+    if name == "zigzag":
+        on = float(P.Scenario().control_on_s if control_on_s is None else control_on_s)
+        out["scenario.zigzag_start_s"] = on
+    return out
+
+
+def parse_setting(text: str, where: str = "--set") -> tuple[str, float]:
+    """`NAME=VALUE` with NAME a sweepable short name or a dotted leaf ("damper.fade_th_n")."""
+    name, eq, value = text.partition("=")
+    name = name.strip()
+    if not eq:
+        raise GridError(f"{where} {text}: expected NAME=VALUE")
+    try:
+        v = float(value)
+    except ValueError:
+        raise GridError(f"{where} {text}: {value!r} is not a number") from None
+    return _leaf(name, v, f"{where} {text}")
+
+
+def _leaf(name: str, value: float, where: str) -> tuple[str, float]:
+    if name in SWEEPABLE:
+        return SWEEPABLE[name].dotted, value * SWEEPABLE[name].scale
+    group, _, leaf = name.partition(".")
+    if group not in P.GROUPS:
+        raise GridError(f"{where}: unknown name {name!r}; use a sweepable name "
+                        f"({valid_names()}) or group.field with group in {', '.join(P.GROUPS)}")
+    return name, value
+
+
+def _tied(dotted: str, value: float) -> dict:
+    """{dotted: value} and the leaves tied to it (vehicle_mass: the observer's m_Q)."""
+    out = {dotted: value}
+    for sw in SWEEPABLE.values():
+        if sw.dotted == dotted:
+            out.update({d: value for d in sw.also})
+    return out
+
+
+def setting(name: str, value: float, where: str = "--set") -> dict:
+    """One fixed setting (a sweepable name in its user unit, or a dotted leaf) -> {dotted: value},
+    tied leaves included."""
+    return _tied(*_leaf(name, float(value), where))
+
+
+def fixed_settings(settings: list, where: str = "--set") -> dict:
+    """Several NAME=VALUE settings -> {dotted: value}, tied leaves included (vehicle_mass)."""
+    out = {}
+    for text in settings:
+        out.update(_tied(*parse_setting(text, where)))
+    return out

@@ -10,9 +10,10 @@ import numpy as np
 import pandas as pd
 
 from swingjax.analysis import evaluate
-from swingjax.sim import rollout
-from swingjax.sim import params as P
 from swingjax.engine.store import write_atomic
+from swingjax.engine.grid import WINDOW_S
+from swingjax.sim import rollout
+from swingjax.sim.params import SimParams
 
 
 @functools.lru_cache(maxsize=8)
@@ -24,13 +25,13 @@ def _compiled(duration_s: float, window_s: float):
     return jax.jit(run)
 
 
-def evaluation_window_s(params: P.SimParams) -> float:
-    """The paper's 20 s window after control ON, shortened to what the run has left."""
+def evaluation_window_s(params: SimParams) -> float:
+    """The paper's window after control ON (grid.WINDOW_S), shortened to what the run has left."""
     sc = params.scenario
-    return float(min(20.0, float(sc.duration_s) - float(sc.control_on_s)))
+    return float(min(WINDOW_S, float(sc.duration_s) - float(sc.control_on_s)))
 
 
-def run_one(params: P.SimParams, seed: int = 0):
+def run_one(params: SimParams, seed: int = 0):
     """Simulate one rollout; returns (trace as numpy arrays, figures as Python scalars)."""
     duration = float(params.scenario.duration_s)
     fn = _compiled(duration, evaluation_window_s(params))
@@ -69,7 +70,7 @@ def write_trace(trace: dict, path: Path) -> None:
 
 
 def format_figures(f: dict) -> str:
-    from swingjax.vehicle.export import LEAN_FEEDBACK_DAMPS_UP_TO
+    from swingjax.vehicle.lean_feedback import LEAN_FEEDBACK_DAMPS_UP_TO
     def num(key, fmt="{:.4f}", unit=""):
         v = f.get(key)
         return "n/a" if v is None else (fmt.format(v) + unit)

@@ -43,7 +43,7 @@ class SweepSpec:
     seeds: int = 8
     fixed: tuple = ()              # ((dotted, value), ...) applied to every rollout
     duration_s: float = 30.0
-    window_s: float = 20.0
+    window_s: float = grid.WINDOW_S
     sample: str = "grid"
 
     @property
@@ -91,7 +91,7 @@ def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s:
     base = base_params(tuple(fixed.items()), where)
     sc = base.scenario
     if window_s is None:
-        window_s = min(20.0, float(sc.duration_s) - float(sc.control_on_s))
+        window_s = min(grid.WINDOW_S, float(sc.duration_s) - float(sc.control_on_s))
     if not (0.0 < window_s <= float(sc.duration_s) - float(sc.control_on_s) + 1e-9):
         raise SweepError(f"{where}: window {window_s:g} s must fit between control ON "
                          f"({float(sc.control_on_s):g} s) and the end of the run ({float(sc.duration_s):g} s)")
@@ -106,75 +106,6 @@ def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s:
 @functools.lru_cache(maxsize=16)
 def base_params(fixed: tuple, where: str = "sweep") -> P.SimParams:
     return P.with_values(P.SimParams(), dict(fixed), where=where)
-
-
-
-
-# ---------------------------------------------------------------- fixed settings and scenarios
-
-# Named modes -> the traced leaf and its value (a study file's and the command line's words).
-MODES = {
-    "freq_mode": ("observer.freq_online", {"online": 1.0, "frozen": 0.0}),
-    "inject": ("damper.inject_accel", {"attitude": 0.0, "accel": 1.0}),
-    "corr_mode": ("flight.corr_mode", {"fork": 0.0, "shaped": 1.0, "desired": 2.0}),
-}
-
-
-def mode_setting(mode: str, choice: str) -> tuple[str, float]:
-    dotted, choices = MODES[mode]
-    return dotted, choices[choice]
-
-
-SCENARIOS = {
-    # The paper's hover experiments: a kick on the payload at 1 s, control ON at 5 s.
-    "hover-kick": {"scenario.path": 0.0},
-    # III-F: the triangular-wave path from control ON on, no kick; the paper's 8 s window.
-    "zigzag": {"scenario.path": 1.0, "scenario.kick_force_n": 0.0},
-    # The MoCap flights' excitation: the vehicle pumps the swing up to release_amp_m, then holds.
-    "pump-release": {"scenario.path": 2.0, "scenario.kick_force_n": 0.0},
-}
-SCENARIO_WINDOW_S = {"zigzag": 8.0}
-
-
-def scenario_settings(name: str, control_on_s: float | None = None, where: str = "--scenario") -> dict:
-    if name not in SCENARIOS:
-        raise SweepError(f"{where} {name!r}: expected one of {', '.join(SCENARIOS)}")
-    out = dict(SCENARIOS[name])
-    if name == "zigzag":
-        on = float(P.Scenario().control_on_s if control_on_s is None else control_on_s)
-        out["scenario.zigzag_start_s"] = on
-    return out
-
-
-def parse_setting(text: str, where: str = "--set") -> tuple[str, float]:
-    """`NAME=VALUE` with NAME a sweepable short name or a dotted leaf ("damper.fade_th_n")."""
-    name, eq, value = text.partition("=")
-    name = name.strip()
-    if not eq:
-        raise SweepError(f"{where} {text}: expected NAME=VALUE")
-    try:
-        v = float(value)
-    except ValueError:
-        raise SweepError(f"{where} {text}: {value!r} is not a number") from None
-    if name in grid.SWEEPABLE:
-        return next(iter(grid.leaf_values(name, [v]).items()))[0], v * grid.SWEEPABLE[name].scale
-    group, _, leaf = name.partition(".")
-    if group not in P.GROUPS:
-        raise SweepError(f"{where} {text}: unknown name {name!r}; use a sweepable name "
-                         f"({grid.valid_names()}) or group.field with group in {', '.join(P.GROUPS)}")
-    return name, v
-
-
-def fixed_settings(settings: list, where: str = "--set") -> dict:
-    """Several NAME=VALUE settings -> {dotted: value}, tied leaves included (vehicle_mass)."""
-    out = {}
-    for text in settings:
-        dotted, v = parse_setting(text, where)
-        out[dotted] = v
-        for short, sw in grid.SWEEPABLE.items():
-            if sw.dotted == dotted:
-                out.update({d: v for d in sw.also})
-    return out
 
 
 # ---------------------------------------------------------------- injection paths
@@ -245,12 +176,11 @@ def with_default_path(fixed: dict, swept: tuple = ()) -> dict:
 
 # ---------------------------------------------------------------- identity and size
 
-SCENARIO_NAMES = {0.0: "hover-kick", 1.0: "zigzag", 2.0: "pump-release"}
-
-
 def scenario_name(settings: dict) -> str:
+    """The scenario (grid.SCENARIOS) that dotted settings select."""
     path = float(settings.get("scenario.path", P.SimParams().scenario.path))
-    return SCENARIO_NAMES.get(path, f"scenario.path {path:g}")
+    names = {float(v["scenario.path"]): k for k, v in grid.SCENARIOS.items()}
+    return names.get(path, f"scenario.path {path:g}")
 
 
 def spec_from_manifest(manifest: dict, where: str = "sweep.json") -> SweepSpec:
@@ -270,6 +200,12 @@ def spec_from_manifest(manifest: dict, where: str = "sweep.json") -> SweepSpec:
                          float(manifest["window_s"]), sample)
     except (KeyError, TypeError, ValueError) as e:
         raise SweepError(f"{where}: not a sweep manifest of this swingjax ({e!r} missing or malformed)") from None
+
+
+def same_spec(manifest: dict, spec_json: dict) -> bool:
+    """A run's manifest records this spec; compared as JSON, so a profile's NaN ("fit the curve") equals itself."""
+    return all(json.dumps(manifest.get(k), sort_keys=True) == json.dumps(v, sort_keys=True)
+               for k, v in spec_json.items())
 
 
 def spec_hash(manifest: dict) -> str:

@@ -29,10 +29,9 @@ import dataclasses
 import math
 from pathlib import Path
 
-from swingjax.engine import grid
-from swingjax.engine import spec as SP
-from swingjax.engine import files
-from swingjax.sim import params as P
+from swingjax.engine import files, grid
+from swingjax.engine.spec import DURATION_RANGE_S, SweepError, SweepSpec, base_params, make_spec
+from swingjax.sim.params import ParamError, SimParams, field_meta, with_values
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
 STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings",
@@ -44,7 +43,6 @@ REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
 PLOT_AXIS_FIGURES = {"lean_feedback_gain"}
 CHECK_KINDS = {"argmin_in", "ratio_below", "ratio_above", "not_below", "rate_at_least",
                "rate_below", "increases", "decreases"}
-MODES = SP.MODES
 
 
 def matches(column, value):
@@ -68,7 +66,7 @@ class Study:
     title: str
     paper: str
     scenario: str
-    spec: SP.SweepSpec
+    spec: SweepSpec
     reference: dict
     report: dict
     checks: tuple
@@ -98,7 +96,7 @@ class Study:
         return out
 
     def _default(self, name):
-        return float(grid.user_value(name, SP.base_params(self.spec.fixed)))
+        return float(grid.user_value(name, base_params(self.spec.fixed)))
 
 
 def _err(path, key, reason):
@@ -129,22 +127,22 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     if not name or not all(c.isalnum() or c in "_-" for c in name):
         raise _err(path, "study.name", f"{name!r} must be letters, digits, '_' or '-'")
     scenario = _expect(path, "study.scenario", st.get("scenario", "hover-kick"), str, "a string")
-    if scenario not in SP.SCENARIOS:
-        raise _err(path, "study.scenario", f"{scenario!r}: expected one of {', '.join(SP.SCENARIOS)}")
+    if scenario not in grid.SCENARIOS:
+        raise _err(path, "study.scenario", f"{scenario!r}: expected one of {', '.join(grid.SCENARIOS)}")
     n_seeds = seeds if seeds is not None else _expect(path, "study.seeds", st.get("seeds", 32), int, "an integer")
     if n_seeds < 1:
         raise _err(path, "study.seeds", f"{n_seeds} must be a positive integer")
     duration = float(_expect(path, "study.duration_s", st.get("duration_s", 30.0), (int, float), "a number"))
-    lo, hi = SP.DURATION_RANGE_S
+    lo, hi = DURATION_RANGE_S
     if not (math.isfinite(duration) and lo <= duration <= hi):
         raise _err(path, "study.duration_s", f"{duration:g} must be between {lo:g} and {hi:g} s")
-    window = st.get("window_s", SP.SCENARIO_WINDOW_S.get(scenario))
+    window = st.get("window_s", grid.SCENARIO_WINDOW_S.get(scenario))
     if window is not None:
         window = float(_expect(path, "study.window_s", window, (int, float), "a number"))
 
     axes = _axes(path, _expect(path, "grid", raw.get("grid", {}), dict, "a table"))
     fixed = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
-    fixed.update(SP.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
+    fixed.update(grid.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
     variants = _variants(path, raw.get("variant", []), axes, fixed)
     af = airframe if airframe is not None else st.get("airframe")
     if af is not None:
@@ -154,9 +152,9 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     if variants:
         axes, points = _variant_points(axes, variants, fixed, duration)
     try:
-        spec = SP.make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=duration, window_s=window,
+        spec = make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=duration, window_s=window,
                                where=str(path), points=points)
-    except (SP.SweepError, P.ParamError, grid.GridError) as e:
+    except (SweepError, ParamError, grid.GridError) as e:
         raise StudyError(f"{path}: {e}") from None
 
     names = list(spec.names) + (["variant"] if variants else [])
@@ -170,7 +168,7 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
 
 def _with_airframe(path, name, fixed, swept, given) -> dict:
     """The profile's settings beneath the study's own (airframe.beneath)."""
-    from swingjax.vehicle import airframe as A
+    from swingjax.vehicle import airframe
     key = "--airframe" if given else "study.airframe"
     if not isinstance(name, str) or not name:
         raise _err(path, key, f"expected a profile name or path, got {name!r}")
@@ -178,10 +176,10 @@ def _with_airframe(path, name, fixed, swept, given) -> dict:
     if not given and (ref.suffix or len(ref.parts) > 1) and not ref.is_absolute():
         ref = path.parent / ref
     try:
-        profile = A.load(ref)
-    except A.AirframeError as e:
+        profile = airframe.load(ref)
+    except airframe.AirframeError as e:
         raise _err(path, key, str(e)) from None
-    return A.beneath(profile.settings, fixed, swept)
+    return airframe.beneath(profile.settings, fixed, swept)
 
 
 def _variants(path, items, axes, fixed) -> tuple:
@@ -216,7 +214,7 @@ def _variants(path, items, axes, fixed) -> tuple:
 def _variant_points(axes, variants, fixed, duration):
     """Grid points x variants as explicit points; a variant's unset names keep the base value."""
     vnames = sorted({k for _, v in variants for k in v})
-    base = SP.base_params(tuple(sorted({**fixed, "scenario.duration_s": float(duration)}.items())))
+    base = base_params(tuple(sorted({**fixed, "scenario.duration_s": float(duration)}.items())))
     default = {k: float(grid.user_value(k, base)) for k in vnames}
     rows = []
     for p in grid.full_grid(axes):
@@ -256,8 +254,8 @@ def _fixed(path, table) -> dict:
     out = {}
     for name, value in table.items():
         key = f"fixed.{name}"
-        if name in MODES:
-            dotted, choices = MODES[name]
+        if name in grid.MODES:
+            dotted, choices = grid.MODES[name]
             if value not in choices:
                 raise _err(path, key, f"{value!r}: expected one of {', '.join(choices)}")
             out[dotted] = choices[value]
@@ -266,15 +264,15 @@ def _fixed(path, table) -> dict:
         if name not in grid.SWEEPABLE:
             group, _, leaf = name.partition(".")
             try:
-                P.field_meta(group, leaf)
+                field_meta(group, leaf)
             except (KeyError, AttributeError):
                 raise _err(path, key, f"unknown name; use a swept name ({grid.valid_names()}), a mode "
-                           f"({', '.join(MODES)}) or group.field") from None
+                           f"({', '.join(grid.MODES)}) or group.field") from None
         try:
-            settings = SP.fixed_settings([f"{name}={float(value)!r}"], where=key)
+            settings = grid.setting(name, float(value), where=key)
             for dotted, v in settings.items():
-                P.with_values(P.SimParams(), {dotted: v}, where=key)
-        except (SP.SweepError, P.ParamError) as e:
+                with_values(SimParams(), {dotted: v}, where=key)
+        except (grid.GridError, ParamError) as e:
             raise StudyError(f"{path}: {e}") from None
         out.update(settings)
     return out

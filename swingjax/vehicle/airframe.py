@@ -68,6 +68,11 @@ def _err(path, key, reason) -> AirframeError:
     return AirframeError(f"{path}: {key}: {reason}")
 
 
+def shipped() -> list[str]:
+    """The names of the shipped profiles (airframes/*.toml)."""
+    return sorted(q.stem for q in SHIPPED_DIR.glob("*.toml")) if SHIPPED_DIR.is_dir() else []
+
+
 def resolve(name_or_path) -> Path:
     """A path as given, or a shipped profile's name (no folder, no suffix) -> its file."""
     p = Path(name_or_path)
@@ -76,8 +81,7 @@ def resolve(name_or_path) -> Path:
     for folder in (SHIPPED_DIR, Path.cwd() / "airframes"):
         if (folder / f"{p.name}.toml").is_file():
             return folder / f"{p.name}.toml"
-    shipped = sorted(q.stem for q in SHIPPED_DIR.glob("*.toml")) if SHIPPED_DIR.is_dir() else []
-    raise AirframeError(f"{name_or_path}: no such airframe profile (shipped: {', '.join(shipped) or 'none found'})")
+    raise AirframeError(f"{name_or_path}: no such airframe profile (shipped: {', '.join(shipped()) or 'none found'})")
 
 
 def load(name_or_path, _children: tuple = ()) -> Profile:

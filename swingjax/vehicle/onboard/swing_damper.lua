@@ -16,7 +16,7 @@
   estimated from the hover thrust, swingjax/sim/mass_estimate.py, holds the lean feedback at
   SWNG_G_TGT), and a test runs this file in Lua 5.3 against them, every option on traces where
   it acts (tests/test_applet.py, tests/test_applet_schedule.py). The parameter section between the
-  GENERATED markers is written by swingjax.vehicle.export.sync_applet_docs from the same table as the
+  GENERATED markers is written by swingjax.vehicle.applet_docs.sync_applet_docs from the same table as the
   exported .param files. One call stays well inside ArduPilot's budget of SCR_VM_I_COUNT
   (10000) VM instructions: about 4000 with every gate on (tested).
 
@@ -57,7 +57,7 @@ local OMEGA_HELD = 128                  -- omega held in the prediction (any rea
 local SUPPORTED_MODES = {[3] = true, [4] = true, [5] = true, [17] = true}
 local SWITCH_HIGH = 2                   -- RC_Channel:get_aux_switch_pos() of the high position
 
--- BEGIN GENERATED PARAMETERS (swingjax.vehicle.export.sync_applet_docs; do not edit by hand)
+-- BEGIN GENERATED PARAMETERS (swingjax.vehicle.applet_docs.sync_applet_docs; do not edit by hand)
 local PARAM_TABLE_KEY = 167
 local PARAM_TABLE_PREFIX = "SWNG_"
 assert(param:add_table(PARAM_TABLE_KEY, PARAM_TABLE_PREFIX, 54), "could not add param table")
