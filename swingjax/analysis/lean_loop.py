@@ -27,11 +27,14 @@ import numpy as np
 
 from swingjax.sim import params as P
 
-_FLIGHT = P.SimParams().flight  # ArduPilot's defaults, from the one place that holds them
+_DEFAULTS = P.SimParams()  # the simulator's defaults, from the one place that holds them
+_FLIGHT = _DEFAULTS.flight
 
 
-def system_matrix(G, input_tc_s=_FLIGHT.input_tc_s, m_vehicle_kg=1.4, m_payload_kg=0.378,
-                  length_m=1.09, pos_p=_FLIGHT.pos_p, vel_p=_FLIGHT.vel_p, vel_d=_FLIGHT.vel_d,
+def system_matrix(G, input_tc_s=_FLIGHT.input_tc_s, m_vehicle_kg=_DEFAULTS.airframe.mass_kg,
+                  m_payload_kg=_DEFAULTS.payload.mass_kg,
+                  length_m=_DEFAULTS.payload.cable_length_m + _DEFAULTS.airframe.hook_below_cg_m,
+                  pos_p=_FLIGHT.pos_p, vel_p=_FLIGHT.vel_p, vel_d=_FLIGHT.vel_d,
                   vel_filt_e_hz=_FLIGHT.vel_filt_e_hz, vel_filt_d_hz=_FLIGHT.vel_filt_d_hz) -> np.ndarray:
     """A (8x8) of d/dt [x, x', alpha, alpha', l, l', e_f, d_f] = A [...]. length_m: hook to payload."""
     g, M, m, L, tc = P.GRAVITY_M_S2, float(m_vehicle_kg), float(m_payload_kg), float(length_m), float(input_tc_s)
