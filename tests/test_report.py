@@ -52,6 +52,22 @@ def test_diverged_and_non_decaying_rollouts_are_left_out_of_tau_and_counted():
     assert s.loc[0.5, "drel_rms_m.n"] == 30 and s.loc[0.3, "lean_feedback_gain.n"] == 32
 
 
+def test_the_sweep_screen_is_columns_of_the_summary():
+    df = runs({0.0: {"tau": [4.0]}, 0.3: {"tau": [5.0, 6.0, 7.0, 8.0], "diverged": 2, "no_decay": 1}}, n=4)
+    df["pivot_damping_1_s"] = 0.2
+    df["ekf_fft_diff_pct"] = np.tile([-3.0, 1.0, 2.0, -1.5], 2)
+    full = report.summarize(df, ["kc"])
+    shown = report.screen(df, ["kc"])
+    assert list(shown.columns) == ["kc", "n", "tau_s", "no_decay", "converged", "conv_time_s", "ekf_err_pct",
+                                   "drel_rms_m", "pivot_damping_1_s", "diverged"]
+    for column, name in report.SCREEN_COLUMNS.items():
+        np.testing.assert_array_equal(shown[name], full[column])
+    row = shown.set_index("kc").loc[0.3]
+    # two seeds diverged and one did not decay: tau is the one left, |EKF-FFT| over the two that flew
+    assert row["n"] == 4 and row["diverged"] == 0.5 and row["no_decay"] == 1 and row["tau_s"] == 8.0
+    assert row["ekf_err_pct"] == pytest.approx(1.75)
+
+
 def test_quantiles_next_to_never_are_never_not_nan():
     df = runs({0.0: {"conv": [2.0, 3.0, np.nan, np.nan]}}, n=4)
     s = report.summarize(df, ["kc"]).iloc[0]

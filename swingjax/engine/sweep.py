@@ -336,20 +336,3 @@ def run(spec: SweepSpec, out_dir: Path, resume: bool = False, force: bool = Fals
         if on_chunk is not None:
             on_chunk(c)
     return store.load_table(out_dir)
-
-
-def summary(df: pd.DataFrame, names: list) -> pd.DataFrame:
-    """Per condition: medians and rates over seeds (the sweep's one-screen answer)."""
-    keys = list(names) or ["point"]
-    g = df.groupby(keys, sort=True)
-    out = pd.DataFrame({
-        "n": g.size(),
-        "tau_s": g["tau_s"].median(),
-        "converged": g["converged"].mean(),
-        "conv_time_s": g["convergence_time_s"].median(),
-        "ekf_err_pct": g["ekf_fft_diff_pct"].apply(lambda s: float(np.nanmedian(np.abs(s))) if s.notna().any() else np.nan),
-        "drel_rms_m": g["drel_rms_m"].median(),
-        "pivot_damping_1_s": g["pivot_damping_1_s"].median(),
-        "diverged": g["diverged"].mean(),
-    })
-    return out.reset_index()

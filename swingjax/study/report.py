@@ -121,6 +121,21 @@ def summarize(df: pd.DataFrame, names: list) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+# The sweep command's one-screen answer: these columns of `summarize`, under the names it prints.
+SCREEN_COLUMNS = {"n": "n", "tau_s.median": "tau_s", "tau_s.no_decay": "no_decay", "converged.rate": "converged",
+                  "convergence_time_s.median": "conv_time_s", "ekf_fft_abs_diff_pct.median": "ekf_err_pct",
+                  "drel_rms_m.median": "drel_rms_m", "pivot_damping_1_s.median": "pivot_damping_1_s",
+                  "diverged.rate": "diverged"}
+
+
+def screen(df: pd.DataFrame, names: list) -> pd.DataFrame:
+    """Per condition, what `swingjax sweep` prints: a column selection of `summarize`."""
+    keys = list(names) or ["point"]
+    table = summarize(df, keys)
+    shown = {k: v for k, v in SCREEN_COLUMNS.items() if k in table}
+    return table[keys + list(shown)].rename(columns=shown)
+
+
 def excluded(row, metric: str) -> tuple:
     """(count, words) of a summary row's rollouts left out of `metric`'s statistics."""
     if metric in PARAMETER_FIGURES:
