@@ -47,8 +47,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch
 
 from swingjax.engine import grid
 from swingjax.engine.spec import SweepError, path_text, spec_from_manifest, spec_paths
@@ -79,8 +77,6 @@ SAFE_REGIONS = ("helps", "neutral")
 PAPER_QW = 0.0005             # the paper's Q_W of the variable-length experiment (Table 5)
 
 _SEVERITY = {name: i for i, name in enumerate(REGIONS)}
-_REGION_COLORS = {"helps": "#2166ac", "neutral": "#f7f7f7", "hurts": "#b2182b",
-                  "no decay": "#bdbdbd", "diverged": "#252525"}
 
 
 # ------------------------------------------------------------------------------------------
@@ -323,192 +319,6 @@ def length_boundary(conv: pd.DataFrame, along: str = "qw",
 
 
 # ------------------------------------------------------------------------------------------
-# pictures
-# ------------------------------------------------------------------------------------------
-
-_RATIO_LOG2_SPAN = 2.0        # colour scale of the ratio: 1/4 ... 4 (log2 -2 ... 2)
-_ANNOTATE_MAX_CELLS = 200     # above this the numbers in the cells are unreadable
-
-
-def _grid(cells: pd.DataFrame, x: str, y: str, value: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    table = cells.pivot(index=y, columns=x, values=value).sort_index().sort_index(axis=1)
-    return table.columns.to_numpy(float), table.index.to_numpy(float), table.to_numpy()
-
-
-def _ticks(ax, xs, ys, x: str, y: str) -> None:
-    ax.set_xticks(range(len(xs)), [f"{v:.3g}" for v in xs], rotation=45 if len(xs) > 8 else 0)
-    ax.set_yticks(range(len(ys)), [f"{v:.3g}" for v in ys])
-    ax.set_xlabel(label(x))
-    ax.set_ylabel(label(y))
-    ax.set_xlim(-0.5, len(xs) - 0.5)
-    ax.set_ylim(-0.5, len(ys) - 0.5)
-
-
-def _contour(ax, field: np.ndarray, level: float, **style) -> bool:
-    """Contour at `level` in cell-index coordinates, when the level lies inside the field."""
-    finite = field[np.isfinite(field)]
-    if field.shape[0] < 2 or field.shape[1] < 2 or finite.size == 0:
-        return False
-    if not (finite.min() < level < finite.max()):
-        return False
-    ax.contour(np.arange(field.shape[1]), np.arange(field.shape[0]), field, levels=[level], **style)
-    return True
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    fig.tight_layout()
-    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    return path
-
-
-def _ratio_heatmap(ratios: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path) -> Path:
-    cells = worst_case(ratios, ["kc", axis])
-    xs, ys, ratio = _grid(cells, "kc", axis, "ratio")
-    _, _, region = _grid(cells, "kc", axis, "region")
-    shade = np.clip(np.log2(np.where(np.isnan(ratio), np.inf, ratio)), -_RATIO_LOG2_SPAN, _RATIO_LOG2_SPAN)
-    fig = Figure(figsize=(1.2 + 0.75 * max(len(xs), 4), 1.6 + 0.5 * max(len(ys), 3)))
-    ax = fig.add_subplot()
-    image = ax.imshow(np.where(np.isin(region, ["diverged", "no decay"]), np.nan, shade), origin="lower",
-                      cmap="RdBu_r", vmin=-_RATIO_LOG2_SPAN, vmax=_RATIO_LOG2_SPAN, aspect="auto")
-    for name in ("diverged", "no decay"):
-        mask = np.where(region == name, 1.0, np.nan)
-        ax.imshow(mask, origin="lower", cmap=_single_color(_REGION_COLORS[name]), aspect="auto",
-                  vmin=0, vmax=1)
-    if ratio.size <= _ANNOTATE_MAX_CELLS:
-        for (j, i), r in np.ndenumerate(ratio):
-            text = "div" if region[j, i] == "diverged" else ("none" if np.isnan(r) else f"{r:.2g}")
-            color = "w" if region[j, i] == "diverged" else _text_color(image, shade[j, i])
-            ax.text(i, j, text, ha="center", va="center", fontsize=7, color=color)
-    # Diverged and no-decay cells count as "hurts" for the line, so it encloses where the damper helps.
-    _contour(ax, np.where(np.isin(region, ["diverged", "no decay"]), _RATIO_LOG2_SPAN, shade), 0.0,
-             colors="k", linewidths=1.5)
-    # The extracted boundary: a step line just right of the largest safe k_c of each row.
-    safe_idx = [np.searchsorted(xs, v) if np.isfinite(v) else -1 for v in bound["largest_safe_kc"]]
-    rows_idx = [np.searchsorted(ys, v) for v in bound[axis]]
-    for i, j in zip(safe_idx, rows_idx):
-        ax.plot([i + 0.5, i + 0.5], [j - 0.5, j + 0.5], color="#ffb000", lw=3)
-    _ticks(ax, xs, ys, "kc", axis)
-    bar = fig.colorbar(image, ax=ax, ticks=[-2, -1, 0, 1, 2])
-    bar.ax.set_yticklabels(["1/4", "1/2", "1", "2", "4"])
-    bar.set_label("tau_on / tau_off")
-    handles = [Patch(color=_REGION_COLORS[n], label=n) for n in ("helps", "hurts", "diverged", "no decay")]
-    handles += [Patch(facecolor="none", edgecolor="k", label="ratio = 1"),
-                Patch(color="#ffb000", label="largest safe k_c")]
-    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.25, 1.0), frameon=False)
-    aggregated = cells["aggregated"].iloc[0]
-    ax.set_title(f"tau ratio over k_c and {label(axis)}" + (f"\nworst case over {aggregated}" if aggregated else ""),
-                 fontsize=9)
-    return _save(fig, path)
-
-
-def _text_color(image, value) -> str:
-    """Black on light cells, white on dark ones (luminance of the cell's colour)."""
-    if not np.isfinite(value):
-        return "k"
-    r, g, b, _ = image.cmap(image.norm(value))
-    return "k" if 0.299 * r + 0.587 * g + 0.114 * b > 0.5 else "w"
-
-
-def _single_color(color: str):
-    from matplotlib.colors import ListedColormap
-    return ListedColormap([color])
-
-
-def _ratio_line(ratios: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
-    curve = worst_case(ratios, ["kc"])
-    kc = curve["kc"].to_numpy(float)
-    shown = np.clip(np.where(np.isnan(curve["ratio"]), np.inf, curve["ratio"]), 0.0, 4.0)
-    fig = Figure(figsize=(6.5, 4.0))
-    ax = fig.add_subplot()
-    ax.axhspan(1 - NEUTRAL_BAND, 1 + NEUTRAL_BAND, color="k", alpha=0.08, label="neutral band")
-    ax.axhline(1.0, color="k", lw=1)
-    ax.plot(kc, shown, "o-", color="C0", label="tau_on / tau_off (values > 4 drawn at 4)")
-    for name in ("hurts", "diverged", "no decay"):
-        sel = (curve["region"] == name).to_numpy()
-        if sel.any():
-            ax.plot(kc[sel], shown[sel], "X", ms=9, color=_REGION_COLORS[name], label=name, ls="none")
-    safe = float(bound["largest_safe_kc"].iloc[0])
-    if np.isfinite(safe):
-        ax.axvline(safe, color="#ffb000", lw=2, ls="--", label=f"largest safe k_c = {safe:g}")
-    ax.set_xlabel(label("kc"))
-    ax.set_ylabel("tau_on / tau_off")
-    aggregated = curve["aggregated"].iloc[0]
-    ax.set_title("tau ratio over k_c" + (f" (worst case over {aggregated})" if aggregated else ""), fontsize=9)
-    ax.legend(fontsize=7)
-    return _save(fig, path)
-
-
-def _convergence_heatmap(conv: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
-    cells = convergence_worst(conv, ["qw", "length"])
-    xs, ys, rate = _grid(cells, "qw", "length", "convergence_rate")
-    _, _, time = _grid(cells, "qw", "length", "median_convergence_time_s")
-    _, _, err = _grid(cells, "qw", "length", "median_abs_error_pct")
-    time = np.where(np.isfinite(time), time, np.nan)
-    err = np.where(np.isfinite(err), err, np.nan)
-    panels = [("convergence rate", rate, rate, dict(cmap="viridis", vmin=0, vmax=1), "{:.2f}"),
-              ("median convergence time [s] (grey: never)", time, time, dict(cmap="magma_r"), "{:.3g}"),
-              ("median |EKF - FFT| [%] (log colour)", np.log10(np.clip(err, 1e-2, None)), err,
-               dict(cmap="magma_r"), "{:.2g}")]
-    fig = Figure(figsize=(3 * (1.6 + 0.55 * max(len(xs), 4)), 1.8 + 0.45 * max(len(ys), 3)))
-    for k, (title, shade, shown, style, fmt) in enumerate(panels):
-        ax = fig.add_subplot(1, 3, k + 1)
-        ax.set_facecolor(_REGION_COLORS["no decay"])
-        image = ax.imshow(shade, origin="lower", aspect="auto", **style)
-        bar = fig.colorbar(image, ax=ax, fraction=0.05)
-        if k == 2:
-            bar.set_label("log10 %")
-        if shown.size <= _ANNOTATE_MAX_CELLS:
-            for (j, i), v in np.ndenumerate(shown):
-                ax.text(i, j, "never" if np.isnan(v) else fmt.format(v), ha="center", va="center",
-                        fontsize=6, color=_text_color(image, shade[j, i]))
-        _contour(ax, rate, CONVERGED_RATE_MIN, colors="w" if k == 0 else "k", linewidths=1.5)
-        for value, shortest in zip(bound["qw"], bound["shortest_converging_length_m"]):
-            i = np.searchsorted(xs, value)
-            j = np.searchsorted(ys, shortest) if np.isfinite(shortest) else len(ys)
-            ax.plot([i - 0.5, i + 0.5], [j - 0.5, j - 0.5], color="#ffb000", lw=3)
-        _ticks(ax, xs, ys, "qw", "length")
-        ax.set_title(title, fontsize=8)
-    aggregated = bound["aggregated"].iloc[0] if len(bound) else ""
-    fig.suptitle("EKF convergence over Q_W and L; orange: shortest L converging in >= 50 % of seeds"
-                 + (f"; worst case over {aggregated}" if aggregated else ""), fontsize=9)
-    return _save(fig, path)
-
-
-def _convergence_line(conv: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path) -> Path:
-    cells = convergence_worst(conv, [axis])
-    x = cells[axis].to_numpy(float)
-    fig = Figure(figsize=(11, 3.4))
-    series = [("convergence rate", cells["convergence_rate"]),
-              ("median convergence time [s]", cells["median_convergence_time_s"]),
-              ("median |EKF - FFT| [%]", cells["median_abs_error_pct"])]
-    for k, (title, y) in enumerate(series):
-        ax = fig.add_subplot(1, 3, k + 1)
-        y = y.to_numpy(float)
-        ax.plot(x, np.where(np.isfinite(y), y, np.nan), "o-")
-        never = ~np.isfinite(y)
-        if never.any():
-            top = np.nanmax(np.where(never, np.nan, y)) * 1.1 if (~never).any() else 1.0
-            ax.plot(x[never], np.full(never.sum(), top), "X", color="C3", ls="none",
-                    label="never converged (drawn at the top)")
-            ax.legend(fontsize=7)
-        if k == 0:
-            ax.axhline(CONVERGED_RATE_MIN, color="#ffb000", lw=2, ls="--")
-            ax.set_ylim(-0.05, 1.05)
-            shortest = bound["shortest_converging_length_m"].to_numpy(float)
-            if axis == "length" and len(shortest) == 1 and np.isfinite(shortest[0]):
-                ax.axvline(shortest[0], color="#ffb000", lw=2, label=f"shortest converging L = {shortest[0]:g} m")
-                ax.legend(fontsize=7)
-        if axis == "qw":
-            ax.set_xscale("log")
-        ax.set_xlabel(label(axis))
-        ax.set_title(title, fontsize=9)
-    aggregated = [c for c in conv.columns if c in sweep_names() and c != axis and conv[c].nunique() > 1]
-    fig.suptitle(f"EKF convergence over {label(axis)}"
-                 + (f" (worst case over {','.join(aggregated)})" if aggregated else ""), fontsize=9)
-    return _save(fig, path)
-
-
-# ------------------------------------------------------------------------------------------
 # the writer
 # ------------------------------------------------------------------------------------------
 
@@ -566,6 +376,7 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
     """Draw the region maps of a sweep and write DIR/regions/{*.png, boundaries.csv, summary.md,
     tau_ratio.csv, convergence.csv}. Returns the paths written (files are replaced atomically).
     Maps already there are kept unless force."""
+    from swingjax.study import plots   # matplotlib loads only when maps are drawn
     run_dir = Path(run_dir)
     existing = existing_outputs(run_dir)
     if existing and not force:
@@ -601,9 +412,9 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
             bound = kc_boundary(ratios, along=axis)
             name = f"kc_{axis}" if axis else "kc"
             if axis:
-                paths.append(_ratio_heatmap(ratios, axis, bound, out / f"tau_ratio_{name}.png"))
+                paths.append(plots.ratio_heatmap(ratios, axis, bound, out / f"tau_ratio_{name}.png"))
             else:
-                paths.append(_ratio_line(ratios, bound, out / "tau_ratio_kc.png"))
+                paths.append(plots.ratio_line(ratios, bound, out / "tau_ratio_kc.png"))
             over = bound["aggregated"].iloc[0]
             summary += [("k_c x " + label(axis) if axis else "k_c")
                         + (f" (worst case over {over.replace(',', ', ')}):" if over else ":"), ""]
@@ -628,9 +439,9 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
         bound = length_boundary(conv, along="qw")
         summary += ["## EKF convergence" + (" (k_c = 0 rows)" if damping else ""), ""]
         if len(conv_axes) == 2:
-            paths.append(_convergence_heatmap(conv, bound, out / "convergence_qw_length.png"))
+            paths.append(plots.convergence_map(conv, bound, out / "convergence_qw_length.png"))
         else:
-            paths.append(_convergence_line(conv, conv_axes[0], bound, out / f"convergence_{conv_axes[0]}.png"))
+            paths.append(plots.convergence_line(conv, conv_axes[0], bound, out / f"convergence_{conv_axes[0]}.png"))
         over = bound["aggregated"].iloc[0]
         if over:
             summary += [f"(worst case over {over.replace(',', ', ')})", ""]
