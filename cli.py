@@ -129,6 +129,19 @@ def _confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:
                    f"device(s), compile excluded", err=True)
 
 
+LEAN_FEEDBACK_HELP = ("a lean_feedback study's results folder (its summary.csv: swingjax run "
+                      "studies/lean_feedback.toml) that gives the |G| up to which the model damps; "
+                      "default the committed results/lean_feedback")
+
+
+def _lean_boundary(folder: Optional[Path]):
+    from swingjax.vehicle.lean_feedback import BoundaryError, read_boundary
+    try:
+        return read_boundary(folder)
+    except BoundaryError as e:
+        fail(f"--lean-feedback {e}" if folder is not None else str(e))
+
+
 def _airframe_help() -> str:
     from swingjax.vehicle.airframe import shipped
     return f"airframe profile: a .toml file or a shipped name (airframes/: {', '.join(shipped())}); default today's model"
@@ -167,6 +180,7 @@ def simulate(
     plot: Optional[Path] = typer.Option(None, help="write a plot of the run to this .png"),
     force: bool = typer.Option(False, help="overwrite existing output files"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
+    lean_feedback: Optional[Path] = typer.Option(None, help=LEAN_FEEDBACK_HELP),
 ):
     """Simulate one hover-and-kick rollout; print swing frequency, decay and EKF figures.
 
@@ -180,6 +194,7 @@ def simulate(
     _check_duration(duration)
     if not (0.0 <= control_on < duration):
         fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
+    boundary = _lean_boundary(lean_feedback)
     base = _airframe_params(airframe)
     path_settings = _path_settings(inject, corr_mode) or dict(DEFAULT_PATH_SETTINGS)
     flags = {"payload.cable_length_m": "--length", "payload.mass_kg": "--mass",
@@ -223,7 +238,7 @@ def simulate(
         typer.echo(_json({**figures, "injection_path": path}))
     else:
         typer.echo(f"injection path                     {path_text(path)}")
-        typer.echo(simulation.format_figures(figures))
+        typer.echo(simulation.format_figures(figures, boundary.damps_up_to, boundary.source))
         for path in (out, plot):
             if path is not None:
                 typer.echo(f"wrote {path}")
@@ -564,6 +579,7 @@ def export(
                                   "path); obs-fork: the fork's OBS_ names (per-loop attitude path)"),
     force: bool = typer.Option(False, help="overwrite an existing file, and write despite a refused check "
                                "(the warning goes into the header)"),
+    lean_feedback: Optional[Path] = typer.Option(None, help=LEAN_FEEDBACK_HELP),
 ):
     """Write an ArduPilot .param file for the onboard applet (or the authors' OBS_ fork).
 
@@ -589,6 +605,7 @@ def export(
     if from_ is not None and not from_.is_file():
         fail(f"--from {from_}: no such file" if not from_.exists() else f"--from {from_}: not a file")
     _check_out(out, force, "--out")
+    boundary = _lean_boundary(lean_feedback)
     try:
         if from_ is not None:
             source = from_
@@ -599,7 +616,7 @@ def export(
             if qw is not None:
                 source["observer.q_w"] = qw
         written = write_export(source, out, fmt=fmt.value, target=target.value, force=force, overrides=overrides,
-                               payload_mass_kg=payload_mass,
+                               payload_mass_kg=payload_mass, boundary=boundary,
                                provenance=[f"swingjax export ({'from ' + str(from_) if from_ else 'values'})"])
     except (ExportError, ValueError) as e:
         fail(str(e))

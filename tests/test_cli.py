@@ -151,6 +151,9 @@ def place(tmp_path):
     (["export", "--out", "{t}/x.param"], "give --from DIR/tuned.toml"),
     (["export", "--kc", "5", "--out", "{t}/x.param"], "lean feedback G = 13.2"),
     (["export", "--from", "{t}/a_folder", "--out", "{t}/x.param"], "not a file"),
+    (["export", "--kc", "0.05", "--lean-feedback", "{t}/a_folder", "--out", "{t}/x.param"],
+     "--lean-feedback {t}/a_folder/summary.csv: no such file"),
+    (["simulate", "--lean-feedback", "{t}/a_folder"], "--lean-feedback {t}/a_folder/summary.csv: no such file"),
     (["track", "--length", "1", "--freq-hz", "0.5"], "both set the swing frequency"),
 ])
 def test_bad_input_battery(capsys, place, args, needle):
@@ -160,6 +163,25 @@ def test_bad_input_battery(capsys, place, args, needle):
     assert code == 2 and len(lines) == 1 and out == "", err
     assert lines[0].startswith("swingjax: error: ") and needle.format(t=t) in lines[0]
     assert (place / "a_file").read_text() == "keep" and not (place / "x.param").exists()
+
+
+def test_export_checks_against_the_boundary_of_the_study_it_is_pointed_at(capsys, tmp_path):
+    """--kc 0.1 at 0.378 kg is G 0.26: inside the committed study's boundary, past one at 0.2; the
+    header and the refusal name the summary they read."""
+    study = tmp_path / "lf"
+    study.mkdir()
+    (study / "summary.csv").write_text(
+        "mass,kc,variant,n,diverged.n,tau_s.median,tau_s.no_decay,lean_feedback_gain.mean\n"
+        "0.2,0,measured,8,0,5,0,0\n0.2,0.1,measured,8,0,4,0,0.2\n0.2,0.2,measured,8,8,,0,0.4\n")
+    code, out, err = main(capsys, "export", "--kc", "0.1", "--out", tmp_path / "a.param")
+    assert code == 0, err
+    assert "damps up to |G| ~ 0.42 with ArduPilot's default attitude loop and pumps from ~0.53 " \
+           "(results/lean_feedback/summary.csv)" in (tmp_path / "a.param").read_text()
+    code, out, err = main(capsys, "export", "--kc", "0.1", "--lean-feedback", study, "--out", tmp_path / "b.param")
+    assert code == 2 and f"past the |G| ~ 0.2 up to which swingjax's model damps ({study / 'summary.csv'};" in err
+    code, out, err = main(capsys, "export", "--kc", "0.1", "--lean-feedback", study, "--out", tmp_path / "b.param",
+                          "--force")
+    assert code == 0 and f"pumps from ~0.4 ({study / 'summary.csv'})" in (tmp_path / "b.param").read_text()
 
 
 def test_arguments_are_checked_before_jax_loads():

@@ -9,7 +9,10 @@ import pytest
 from pymavlink import mavparm
 
 from swingjax.sim import params
-from swingjax.vehicle import applet_docs, export, param_file, parameters
+from swingjax.vehicle import applet_docs, export, lean_feedback, param_file, parameters
+
+# A boundary given by hand, so that these tests do not follow the committed study's numbers.
+BOUNDARY = lean_feedback.LeanBoundary(damps_up_to=0.4, pumps_from=0.5, source="test boundary")
 
 # The fork's OBS_ names as DESIGN.md / docs/research-notes.md A.2 list them (independent of the table).
 FORK_NAMES = {
@@ -345,11 +348,16 @@ def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated
     # G = k_c m_L g / m_Q: k_c 0.1 on a 1.4 kg vehicle is 0.70 per kg, so G 0.4 at 0.571 kg;
     # the fork's per-loop injection settles the vehicle at (0.15 - 1/4.5) x 400 = -28.9 times it:
     # -20.2 per kg, |G| 0.4 at 0.0198 kg.
-    text = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4})
+    text = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, boundary=BOUNDARY)
     assert "0.7 per kg" in text and "up to 0.571 kg" in text
-    fork = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork")
+    assert "damps up to |G| ~ 0.4 with ArduPilot's default attitude loop and pumps from ~0.5 (test boundary)" in text
+    fork = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork",
+                                        boundary=BOUNDARY)
     assert "-20.2 per kg" in fork and "x-28.9" in fork and "up to 0.0198 kg" in fork
-    assert "lean feedback" not in param_file.render_param_file({"damper.kc": 0.0})
+    assert "lean feedback" not in param_file.render_param_file({"damper.kc": 0.0}, boundary=BOUNDARY)
+    # without a boundary the header gives G per kg alone
+    bare = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4})
+    assert "0.7 per kg of payload; check yours before flying" in bare and "damps up to" not in bare
 
 
 # --- the gain schedule (issue 18) ---------------------------------------------------------------
@@ -423,7 +431,67 @@ def test_export_of_a_tuned_g_target(tmp_path):
 
 
 def test_given_g_target_past_the_boundary_is_refused(tmp_path):
-    with pytest.raises(parameters.ExportError, match=r"G\* = 0.6 \(g_target, KC_MODE 1\) is past the \|G\| ~ 0.4"):
-        export.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.6}, tmp_path / "x.param")
-    written = export.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.34}, tmp_path / "y.param")
+    with pytest.raises(parameters.ExportError, match=r"G\* = 0.6 \(g_target, KC_MODE 1\) is past the \|G\| ~ 0.4 "
+                                                     r"up to which swingjax's model damps \(test boundary\)"):
+        export.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.6}, tmp_path / "x.param",
+                      boundary=BOUNDARY)
+    written = export.export({"damper.kc": 0.0, "damper.kc_mode": 1.0, "damper.g_target": 0.34}, tmp_path / "y.param",
+                            boundary=BOUNDARY)
     assert written["SWNG_KC_MODE"] == 1.0
+
+
+# --- the lean-feedback boundary, read from a lean_feedback study's summary -------------------------
+
+SUMMARY_HEAD = "mass,kc,variant,n,diverged.n,tau_s.median,tau_s.no_decay,lean_feedback_gain.mean\n"
+
+
+def write_summary(folder, rows):
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "summary.csv").write_text(SUMMARY_HEAD + "".join(",".join(map(str, r)) + "\n" for r in rows))
+    return folder
+
+
+def test_the_boundary_is_the_last_gain_that_damps_before_the_first_that_does_not(tmp_path):
+    """Per mass, in order of k_c: a condition damps when no seed diverged, every swing decayed and
+    its median tau is below k_c = 0's; the first that does not ends the mass (a damping point past
+    it does not count); another variant's rows are not read."""
+    folder = write_summary(tmp_path / "lf", [
+        (0.1, 0.0, "measured", 8, 0, 6.0, 0, 0.0),
+        (0.1, 0.2, "measured", 8, 0, 4.0, 0, 0.15),
+        (0.1, 0.4, "measured", 8, 0, 3.0, 0, 0.30),
+        (0.1, 0.6, "measured", 8, 0, 6.5, 0, 0.45),    # slower than passive: ends 0.1 kg
+        (0.1, 0.8, "measured", 8, 0, 2.0, 0, 0.60),    # damps again, past the end: not counted
+        (0.3, 0.0, "measured", 8, 0, 4.0, 0, 0.0),
+        (0.3, 0.2, "measured", 8, 0, 2.0, 0, 0.35),
+        (0.3, 0.4, "measured", 8, 1, 1.0, 0, 0.70),    # one diverged seed: ends 0.3 kg
+        (0.3, 0.2, "EKF", 8, 0, 1.0, 0, 0.90),
+    ])
+    b = lean_feedback.read_boundary(folder)
+    assert (b.damps_up_to, b.pumps_from) == (0.35, 0.45) and b.source == str(folder / "summary.csv")
+    # a swing that did not decay, or a median tau missing, does not damp
+    folder = write_summary(tmp_path / "nd", [(0.2, 0.0, "measured", 8, 0, 5.0, 0, 0.0),
+                                             (0.2, 0.1, "measured", 8, 0, 4.0, 0, 0.2),
+                                             (0.2, 0.2, "measured", 8, 0, "", 8, 0.4)])
+    assert lean_feedback.read_boundary(folder) == lean_feedback.LeanBoundary(0.2, 0.4, str(folder / "summary.csv"))
+
+
+def test_a_summary_without_a_boundary_is_one_line(tmp_path):
+    with pytest.raises(lean_feedback.BoundaryError, match=r"summary.csv: no such file"):
+        lean_feedback.read_boundary(tmp_path / "missing")
+    folder = write_summary(tmp_path / "all", [(0.2, 0.0, "measured", 8, 0, 5.0, 0, 0.0),
+                                              (0.2, 0.1, "measured", 8, 0, 4.0, 0, 0.2)])
+    with pytest.raises(lean_feedback.BoundaryError, match="no condition that stops damping"):
+        lean_feedback.read_boundary(folder)
+    (folder / "summary.csv").write_text("mass,kc,variant\n0.2,0,measured\n")
+    with pytest.raises(lean_feedback.BoundaryError, match="not a lean_feedback summary") as err:
+        lean_feedback.read_boundary(folder)
+    assert "\n" not in str(err.value)
+
+
+def test_the_committed_study_damps_up_to_the_lightest_payloads_largest_gain():
+    """results/lean_feedback: the measured-force damper still damps at 0.134 kg, k_c 0.45 (G 0.42)
+    and stops at 0.25 kg, k_c 0.3 (G 0.53, no decay): the bracket of the study's finding."""
+    b = lean_feedback.read_boundary()
+    assert b.damps_up_to == pytest.approx(0.45 * 0.134 * 9.80665 / 1.4, rel=1e-3)
+    assert b.pumps_from == pytest.approx(0.3 * 0.25 * 9.80665 / 1.4, rel=1e-3)
+    assert b.source == "results/lean_feedback/summary.csv"

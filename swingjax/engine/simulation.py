@@ -69,8 +69,9 @@ def write_trace(trace: dict, path: Path) -> None:
     write_atomic(path, lambda tmp: frame.to_parquet(tmp, index=False))
 
 
-def format_figures(f: dict) -> str:
-    from swingjax.vehicle.lean_feedback import LEAN_FEEDBACK_DAMPS_UP_TO
+def format_figures(f: dict, lean_damps_up_to: float, lean_source: str) -> str:
+    """The figures as a table; the lean feedback gain beside the |G| up to which a lean_feedback
+    study found the model damping (`lean_source` says where that was read)."""
     def num(key, fmt="{:.4f}", unit=""):
         v = f.get(key)
         return "n/a" if v is None else (fmt.format(v) + unit)
@@ -89,7 +90,7 @@ def format_figures(f: dict) -> str:
         f"max tilt / cable angle / corr.     {num('max_tilt_deg', '{:.1f}', ' deg')} / "
         f"{num('max_cable_angle_deg', '{:.1f}', ' deg')} / {num('max_corr_deg', '{:.1f}', ' deg')}",
         f"lean feedback gain k_c m_L g / m_Q {num('lean_feedback_gain', '{:.2f}')}  (feedback through the own lean; "
-        f"this model damps up to ~{LEAN_FEEDBACK_DAMPS_UP_TO:g}, studies/lean_feedback)",
+        f"this model damps up to ~{lean_damps_up_to:.2g}, {lean_source})",
         f"diverged                           {'YES' if f['diverged'] else 'no'}",
     ]
     return "\n".join(lines)

@@ -16,7 +16,7 @@ import numpy as np
 from swingjax.engine import grid
 from swingjax.engine.spec import TARGET_PATH, path_text
 from swingjax.sim.params import SimParams
-from swingjax.vehicle.lean_feedback import LEAN_FEEDBACK_DAMPS_UP_TO, lean_feedback_per_kg
+from swingjax.vehicle.lean_feedback import LeanBoundary, lean_feedback_per_kg
 from swingjax.vehicle.param_file import write_param_file
 from swingjax.vehicle.parameters import BY_KEY, ExportError, defaults, fmt_si, target_values
 
@@ -47,9 +47,11 @@ def export_settings(items: list[str]) -> dict:
 
 def export(source, out, fmt: str = "missionplanner", target: str = "applet",
            force: bool = False, provenance=(), overrides: dict | None = None,
-           payload_mass_kg: float | None = None) -> dict[str, float]:
+           payload_mass_kg: float | None = None, boundary: LeanBoundary | None = None) -> dict[str, float]:
     """Write `out` from a tuned TOML file (DIR/tuned.toml: `from_tuned`) or from a dict of SI values
     by dotted key (`given_values`). `overrides` (dotted key: SI value, the CLI's --set) go on top.
+    `boundary` (lean_feedback.read_boundary) is what given values are checked against, and what the
+    header's lean-feedback line compares with; given values need it.
 
     Both refuse (ExportError) what swingjax cannot vouch for: a target whose injection path the
     sweep did not simulate, a k_c outside what it found safe, a setting other than the one
@@ -63,12 +65,12 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
     else:
         values = {**dict(source), **overrides}
         target_values(values, target, "values")  # ranges first: the lean-feedback check loads JAX
-        prov, warnings = given_values(values, target, payload_mass_kg)
+        prov, warnings = given_values(values, target, payload_mass_kg, boundary)
         where = "values"
     if warnings and not force:
         raise ExportError(f"{warnings[0]}; pass --force to write it anyway (with the warning in the header)")
     prov = prov + [f"WARNING (written with --force): {w}" for w in warnings] + list(provenance)
-    return write_param_file(values, out, fmt, target, prov, force, where)
+    return write_param_file(values, out, fmt, target, prov, force, where, boundary)
 
 
 def _read_tuned(path: Path) -> tuple[dict, bytes]:
@@ -214,24 +216,28 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
     return values, prov, warnings, where
 
 
-def given_values(values: dict, target: str, payload_mass_kg: float | None) -> tuple[list, list]:
+def given_values(values: dict, target: str, payload_mass_kg: float | None,
+                 boundary: LeanBoundary) -> tuple[list, list]:
     """(header lines, warnings) for values typed on the command line: nothing simulated them, so the
     one check is the lean feedback of k_c at the payload mass against the model's boundary."""
+    if boundary is None:
+        raise TypeError("given values are checked against a lean-feedback boundary: pass boundary=read_boundary()")
     prov = ["values given on the command line, not tuned by a sweep: nothing here simulated them"]
+    up_to = boundary.damps_up_to
     merged = {**defaults(), **{k: float(v) for k, v in values.items() if k in BY_KEY}}
     kc = merged["damper.kc"]
     warnings = []
     if kc > 0.0 and math.isfinite(kc):
         m = float(SimParams().payload.mass_kg if payload_mass_kg is None else payload_mass_kg)
         g = lean_feedback_per_kg(merged, target) * m
-        if abs(g) > LEAN_FEEDBACK_DAMPS_UP_TO:
+        if abs(g) > up_to:
             warnings.append(f"k_c = {kc:g} with a {m:g} kg payload{' (the default; give yours with --payload-mass)' if payload_mass_kg is None else ''} "
                             f"is a lean feedback G = {g:.3g} on the {TARGET_PATH[target]} path, past the "
-                            f"|G| ~ {LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps (far past it the "
-                            f"simulated vehicle flips); tune k_c with swingjax sweep and swingjax tune")
-    if merged["damper.kc_mode"] >= 0.5 and merged["damper.g_target"] > LEAN_FEEDBACK_DAMPS_UP_TO:
+                            f"|G| ~ {up_to:.2g} up to which swingjax's model damps ({boundary.source}; far past it "
+                            f"the simulated vehicle flips); tune k_c with swingjax sweep and swingjax tune")
+    if merged["damper.kc_mode"] >= 0.5 and merged["damper.g_target"] > up_to:
         warnings.append(f"G* = {merged['damper.g_target']:g} (g_target, KC_MODE 1) is past the |G| ~ "
-                        f"{LEAN_FEEDBACK_DAMPS_UP_TO:g} up to which swingjax's model damps; tune it with "
+                        f"{up_to:.2g} up to which swingjax's model damps ({boundary.source}); tune it with "
                         f"swingjax sweep --set kc_mode=1 --param g_target and swingjax tune")
     return prov, warnings
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import swingjax
 from swingjax.engine.store import write_atomic
-from swingjax.vehicle.lean_feedback import header_note
+from swingjax.vehicle.lean_feedback import LeanBoundary, header_note
 from swingjax.vehicle.parameters import (FORK_GATED_ONLY, PARAMETERS, PREFIX, TABLE_KEY, ExportError,
                                          check_name, defaults, fmt_si, format_value, target_values)
 
@@ -22,12 +22,12 @@ FORMATS = ("missionplanner", "mavproxy")
 
 
 def render_param_file(values: dict | None, fmt: str = "missionplanner", target: str = "applet",
-                      provenance=(), where: str = "values") -> str:
+                      provenance=(), where: str = "values", boundary: LeanBoundary | None = None) -> str:
     """The text of a parameter file (see write_param_file)."""
-    return _render(values, fmt, target, provenance, where)[0]
+    return _render(values, fmt, target, provenance, where, boundary)[0]
 
 
-def _render(values, fmt, target, provenance, where):
+def _render(values, fmt, target, provenance, where, boundary):
     if fmt not in FORMATS:
         raise ExportError(f"format {fmt!r} must be one of {', '.join(FORMATS)} ({where})")
     rows = target_values(values, target, where)
@@ -41,7 +41,7 @@ def _render(values, fmt, target, provenance, where):
     for item in provenance:
         head.extend(str(item).splitlines() or [""])
     merged = {**defaults(), **{k: float(v) for k, v in (values or {}).items()}}
-    head.extend(header_note(merged, target))
+    head.extend(header_note(merged, target, boundary))
     if target == "obs-fork":
         head.append(f"{', '.join(FORK_GATED_ONLY)}: only in the fork's gated version of AP_Observer, "
                     "which has no fade (it reuses the FADE_ indices); OBS_FADE_*: only in its fade "
@@ -65,7 +65,7 @@ def _printable(text: str) -> str:
 
 def write_param_file(values: dict | None, path, fmt: str = "missionplanner",
                      target: str = "applet", provenance=(), force: bool = False,
-                     where: str = "values") -> dict[str, float]:
+                     where: str = "values", boundary: LeanBoundary | None = None) -> dict[str, float]:
     """Write an ArduPilot parameter file atomically; returns {name: value written}.
 
     values: SI values by dotted params.py key (see PARAMETERS); missing keys take the defaults.
@@ -74,7 +74,7 @@ def write_param_file(values: dict | None, path, fmt: str = "missionplanner",
     unless force.
     """
     path = Path(path)
-    text, rows = _render(values, fmt, target, provenance, where)
+    text, rows = _render(values, fmt, target, provenance, where, boundary)
     if path.exists() and not force:
         raise ExportError(f"{path} exists; not overwritten without force")
     write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8", newline="\n"))
