@@ -72,7 +72,7 @@ def test_mjx_accelerometer_matches_classic(both):
 def test_hover_throttle_balances_weight():
     p = P.SimParams()
     u = flight.hover_throttle(p.airframe, p.payload, p.flight)
-    thrust = 4 * flight.rotor_thrust_n(flight.thrust_to_actuator(u, p.flight), p.airframe, p.flight)
+    thrust = 4 * plant.rotor_thrust_n(flight.thrust_to_actuator(u, p.flight), p.airframe, p.flight)
     weight = (p.airframe.mass_kg + p.payload.mass_kg) * P.GRAVITY_M_S2
     assert abs(float(thrust) - weight) < 1e-3 * weight
     assert 0.25 < float(u) < 0.45  # next to ArduPilot's MOT_THST_HOVER default 0.35

@@ -77,7 +77,7 @@ def physics(batch: int, n_steps: int, repeats: int, device) -> dict:
     p = P.SimParams()
     model = plant.apply(plant.base_model(), p.airframe, p.payload)
     hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
-    thrust = flight.rotor_thrust_n(flight.thrust_to_actuator(hover, p.flight), p.airframe, p.flight)
+    thrust = plant.rotor_thrust_n(flight.thrust_to_actuator(hover, p.flight), p.airframe, p.flight)
     d = mjx.make_data(model).replace(qpos=plant.initial_qpos(1.0), act=thrust * jnp.ones(4),
                                      ctrl=thrust * jnp.ones(4))
     d = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), d)

@@ -129,7 +129,7 @@ def fit_thrust(hovers: list[Hover], vehicle_kg: float, payload_kg: float) -> dic
     every log flew the same MOT_SPIN_MIN/MAX (the model's r is relative to them) and e lands in
     [0, 1] (outside, the masses given do not fit the hovers).
     """
-    from swingjax.sim import flight
+    from swingjax.sim import plant
     off = [h for h in hovers if not h.payload_on]
     on = [h for h in hovers if h.payload_on]
     if not on or not off:
@@ -159,9 +159,9 @@ def fit_thrust(hovers: list[Hover], vehicle_kg: float, payload_kg: float) -> dic
                               f"with {vehicle_kg:g} + {payload_kg:g} kg need a curve expo {raw:.2f}, outside [0, 1] "
                               f"by more than its uncertainty {uncertainty:.2f}; the masses given do not fit these hovers")
     weights = np.array([vehicle_kg, vehicle_kg + payload_kg]) * g / 4.0
-    shape = np.array([float(flight.thrust_curve(r, expo)) for r in (r0, r1)])
+    shape = np.array([float(plant.thrust_curve(r, expo)) for r in (r0, r1)])
     t_max = float(np.sum(weights * shape) / np.sum(shape * shape))   # exact at both when expo == raw
-    implied = {e: vehicle_kg * (float(flight.thrust_curve(r1, e)) / float(flight.thrust_curve(r0, e)) - 1.0)
+    implied = {e: vehicle_kg * (float(plant.thrust_curve(r1, e)) / float(plant.thrust_curve(r0, e)) - 1.0)
                for e in (0.0, 0.65, 1.0)}
     expos = sorted({h.expo for h in hovers})
     by_expo = {e: float(np.median([h.command for h in off if h.expo == e])) for e in expos

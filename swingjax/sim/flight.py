@@ -67,7 +67,7 @@ import math
 
 import jax.numpy as jnp
 
-from swingjax.sim import frames
+from swingjax.sim import frames, plant
 from swingjax.sim import params as P
 from swingjax.sim.params import GRAVITY_M_S2, pytree_dataclass
 
@@ -154,11 +154,6 @@ def thrust_curve_inverse(thrust, expo):
     return jnp.where(jnp.abs(expo) < 1e-6, thrust, r)
 
 
-def thrust_curve(r, expo):
-    """Thrust fraction of a rotor at normalised actuator r for a given expo: (1-e) r + e r^2."""
-    return (1.0 - expo) * r + expo * r * r
-
-
 def thrust_to_actuator(thrust, p: P.FlightStack):
     thrust = jnp.clip(thrust, 0.0, 1.0)
     return p.spin_min + (p.spin_max - p.spin_min) * thrust_curve_inverse(thrust, p.thst_expo)
@@ -167,12 +162,12 @@ def thrust_to_actuator(thrust, p: P.FlightStack):
 def hover_throttle(airframe: P.Airframe, payload: P.Payload, p: P.FlightStack):
     """Throttle at which the vehicle hovers: the value MOT_HOVER_LEARN converges to.
 
-    The true rotors produce T_max * thrust_curve(r, true_expo); ArduPilot believes
-    thrust = u with r = thrust_curve_inverse(u, MOT_THST_EXPO).
+    The true rotors produce T_max * plant.thrust_curve(r, true_expo); ArduPilot believes
+    thrust = u with r = thrust_curve_inverse(u, MOT_THST_EXPO), the inverse of the same family.
     """
     weight_frac = (airframe.mass_kg + payload.mass_kg) * GRAVITY_M_S2 / (4.0 * airframe.rotor_thrust_max_n)
     r = thrust_curve_inverse(weight_frac, airframe.true_thrust_expo)
-    return thrust_curve(r, p.thst_expo)
+    return plant.thrust_curve(r, p.thst_expo)
 
 
 # Where the damper's correction quaternion enters the attitude controller (Command.corr_mode).
@@ -467,9 +462,3 @@ def step(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, hover_thr
         vel_derr_filt=vderr_f, vel_i=vel_i, accz_err_filt=accz_err_f, accz_i=accz_i,
         roll_pitch_target=jnp.stack([roll_t, pitch_t]), offsets=offsets)
     return new, actuator, thr_out
-
-
-def rotor_thrust_n(actuator, airframe: P.Airframe, p: P.FlightStack):
-    """True rotor thrust [N] for actuator outputs: the plant's own curve, not ArduPilot's belief."""
-    r = jnp.clip((actuator - p.spin_min) / (p.spin_max - p.spin_min), 0.0, 1.0)
-    return airframe.rotor_thrust_max_n * thrust_curve(r, airframe.true_thrust_expo)

@@ -155,6 +155,18 @@ def with_payload_mass(model, mass_kg, where=True):
     return model.tree_replace({"body_mass": mass, "body_inertia": inertia})
 
 
+def thrust_curve(r, expo):
+    """Thrust fraction of a rotor at normalised actuator r for a given expo: (1-e) r + e r^2."""
+    return (1.0 - expo) * r + expo * r * r
+
+
+def rotor_thrust_n(actuator, airframe: P.Airframe, fs: P.FlightStack):
+    """True rotor thrust [N] for actuator outputs: the rotors' own curve (Airframe.true_thrust_expo)
+    over the MOT_SPIN_MIN..MAX range, not ArduPilot's belief (flight.thrust_to_actuator)."""
+    r = jnp.clip((actuator - fs.spin_min) / (fs.spin_max - fs.spin_min), 0.0, 1.0)
+    return airframe.rotor_thrust_max_n * thrust_curve(r, airframe.true_thrust_expo)
+
+
 def classic_model(airframe: P.Airframe, payload: P.Payload) -> mujoco.MjModel:
     """A classic MjModel with the same values (concrete floats), for the reference tests/bench."""
     return mujoco.MjModel.from_xml_string(mjcf(airframe, payload))

@@ -29,7 +29,7 @@ def _initial_data(model, params: P.SimParams, hover_thr):
     d = mjx.make_data(model)
     qpos = plant.initial_qpos(params.scenario.hover_alt_m)
     actuator = flight.thrust_to_actuator(hover_thr, params.flight)
-    thrust = flight.rotor_thrust_n(actuator, params.airframe, params.flight) * jnp.ones(4)
+    thrust = plant.rotor_thrust_n(actuator, params.airframe, params.flight) * jnp.ones(4)
     d = d.replace(qpos=qpos, act=thrust, ctrl=thrust)
     return plant.forward(model, d)
 
@@ -93,7 +93,7 @@ def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr
     imu, acc, gyr = sensors.imu_step(imu, k_noise, step * DT, frames.flu_to_frd(accel_flu),
                                      frames.flu_to_frd(gyro_flu), params.sensors, PHYSICS_HZ)
     fs, actuator, throttle = flight.step(fs, _measure(d, acc, gyr), command, params.flight, hover_thr, DT)
-    thrust = flight.rotor_thrust_n(actuator, params.airframe, params.flight)
+    thrust = plant.rotor_thrust_n(actuator, params.airframe, params.flight)
     d = d.replace(ctrl=thrust, xfrc_applied=_external_forces(d, step, params, pump_nwu))
     changed, hangs = _payload_change(step, params)
     d = plant.step(plant.with_payload_mass(model, payload_kg(params, hangs), changed), d)

@@ -9,7 +9,7 @@
   INS_GYRO_FILTER, 20 Hz); the authors' observer reads `AP::ins().get_accel()`, the filtered
   value, so the simulator does too.
 * The observer's thrust model T = (K_scale u + K_offset) g is a straight line; the true rotors
-  follow their own curve (flight.rotor_thrust_n), so the two differ (the paper's load-cell
+  follow their own curve (plant.rotor_thrust_n), so the two differ (the paper's load-cell
   fit). By default K_scale and K_offset are the least-squares line through the true curve over
   the hover band, and `Sensors.thrust_mismatch` scales K_scale on top.
 """
@@ -19,7 +19,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from swingjax.sim import flight
+from swingjax.sim import flight, plant
 from swingjax.sim import params as P
 from swingjax.sim.params import pytree_dataclass
 
@@ -116,7 +116,7 @@ def fit_thrust_model(airframe: P.Airframe, fs: P.FlightStack, g_m_s2):
     """
     u = jnp.linspace(THRUST_FIT_BAND[0], THRUST_FIT_BAND[1], 41)
     actuator = flight.thrust_to_actuator(u, fs)
-    thrust_kg = 4.0 * flight.rotor_thrust_n(actuator, airframe, fs) / g_m_s2
+    thrust_kg = 4.0 * plant.rotor_thrust_n(actuator, airframe, fs) / g_m_s2
     u_mean, t_mean = jnp.mean(u), jnp.mean(thrust_kg)
     k_scale = jnp.sum((u - u_mean) * (thrust_kg - t_mean)) / jnp.sum((u - u_mean) ** 2)
     return k_scale, t_mean - k_scale * u_mean
