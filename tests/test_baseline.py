@@ -65,20 +65,17 @@ CASES = {
 NAMES = list(CASES)
 
 
-def _jax_batch(params, keys):
-    def one(p, k):
-        trace = rollout.simulate(p, k, duration_s=DURATION_S, outputs="metrics")
-        return trace, evaluate.figures(trace, p, DURATION_S, WINDOW_S)
-    return jax.vmap(one)(params, keys)
-
-
 @pytest.fixture(scope="module")
-def runs():
-    stacked = jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x, jnp.float32) for x in xs]),
-                           *CASES.values())
-    keys = jax.random.split(jax.random.PRNGKey(0), len(CASES))
-    trace, figs = jax.jit(_jax_batch)(stacked, keys)
-    trace, figs = jax.tree.map(np.asarray, trace), jax.tree.map(np.asarray, figs)
+def runs(compiled_rollout):
+    """Per case: the JAX trace (the keys of the sweep's outputs="metrics"), its figures, and the
+    baseline's trace and figures."""
+    configs = list(CASES.values())
+    trace = compiled_rollout(configs, jax.random.split(jax.random.PRNGKey(0), len(CASES)), DURATION_S)
+    metrics = jax.eval_shape(lambda p, k: rollout.simulate(p, k, DURATION_S, outputs="metrics"),
+                             configs[0], jax.random.PRNGKey(0))
+    trace = {k: trace[k] for k in metrics}
+    figures = jax.jit(jax.vmap(lambda tr, p: evaluate.figures(tr, p, DURATION_S, WINDOW_S)))
+    figs = jax.tree.map(np.asarray, figures(trace, compiled_rollout.stack(configs)))
     out = {}
     for i, name in enumerate(NAMES):
         ref = {k: v[i] for k, v in trace.items()}

@@ -42,11 +42,10 @@ def _log(path, trace, params, pscn, t0=50.0):
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory):
+def flights(tmp_path_factory, compiled_rollout):
     """Four simulated flights of one airframe in one batch: two quiet hovers (payload off at
     MOT_THST_EXPO 0.65, payload on at 0), and two zigzags (broadband lean targets, as the real
     hovers' disturbances give) with each input shaping; only these log PSCN/PSCE."""
-    from swingjax.flightdata import simulate
     base = {"airframe.rotor_thrust_max_n": T_MAX_N, "airframe.true_thrust_expo": EXPO,
             "flight.spin_min": SPIN_MIN, "sensors.vibration_rms_m_s2": 0.0,
             "scenario.duration_s": DURATION_S, "scenario.control_on_s": DURATION_S - 1.0,
@@ -59,11 +58,9 @@ def flights(tmp_path_factory):
             ({**zigzag, "flight.shaping_rate_stage": 0.0}, 0.0),
             ({**zigzag, "flight.shaping_rate_stage": 1.0}, 0.0)]
     import jax
-    from swingjax.sim import rollout
     configs = [P.with_values(P.SimParams(), {**base, **extra}) for extra, _ in runs]
-    run = jax.jit(jax.vmap(lambda p, k: rollout.simulate(p, k, duration_s=DURATION_S)))
-    out = run(simulate.stack(configs), jax.random.split(jax.random.PRNGKey(0), len(configs)))
-    traces = [{k: np.asarray(v[i]) for k, v in out.items()} for i in range(len(configs))]
+    out = compiled_rollout(configs, jax.random.split(jax.random.PRNGKey(0), len(configs)), DURATION_S)
+    traces = [{k: v[i] for k, v in out.items()} for i in range(len(configs))]
     folder = tmp_path_factory.mktemp("logs")
     paths = []
     for i, (tr, (_, expo)) in enumerate(zip(traces, runs)):

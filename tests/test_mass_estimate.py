@@ -242,16 +242,14 @@ def test_kc_min_above_kc_max_is_refused():
 
 
 @pytest.mark.slow
-def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_mass():
-    from swingjax.sim import rollout
+def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_mass(compiled_rollout):
     base = P.with_values(P.SimParams(), {"damper.kc": 0.1, "flight.corr_mode": 2.0, "scenario.control_on_s": 1.0,
                                           "scenario.kick_force_n": 0.0, "scenario.duration_s": 8.0})
     other = P.replace(base, damper=P.replace(base.damper, g_target=1.5, kc_min=0.3, kc_max=0.4, kc_rate=5.0,
                                              mest_tau_s=0.0, mest_lift_kg=0.0, mest_settle_n=0.0))
     sched = P.replace(base, damper=P.replace(base.damper, kc_mode=1.0))
-    sim = jax.jit(lambda p, k: rollout.simulate(p, k, 8.0))
-    key = jax.random.PRNGKey(0)
-    a, b, c = (jax.tree.map(np.asarray, sim(p, key)) for p in (base, other, sched))
+    out = compiled_rollout([base, other, sched], jax.random.PRNGKey(0), 8.0)
+    a, b, c = ({k: v[i] for k, v in out.items()} for i in range(3))
     for name in a:  # everything but the estimate itself (its own tau changed) is bit-identical
         if name != "mass_est_kg":
             np.testing.assert_array_equal(a[name], b[name], err_msg=name)
