@@ -25,6 +25,7 @@ import pytest
 
 from swingjax.sim import flight, rollout
 from swingjax.sim import params as P
+from swingjax.sim.filters import lowpass_alpha
 
 DT = P.DT  # 400 Hz loop
 SCRIPT_LOOPS = 4  # the applet's 10 ms update: one set_posvelaccel_offset call per 4 loops
@@ -308,10 +309,14 @@ BEFORE_OFFSETS = "1baffcb"  # the last commit whose flight.py added the accel of
 def _flight_before_offsets():
     root = Path(__file__).resolve().parents[1]
     try:
-        src = subprocess.run(["git", "show", f"{BEFORE_OFFSETS}:swingjax/sim/flight.py"], cwd=root,
+        src = subprocess.run(["git", "show", f"{BEFORE_OFFSETS}:swingjax/flight.py"], cwd=root,
                              capture_output=True, text=True, check=True).stdout
     except (OSError, subprocess.CalledProcessError):
         pytest.skip(f"git history with commit {BEFORE_OFFSETS} not available")
+    # Its imports in today's layout (swingjax/ was flat then).
+    for module in ("frames", "params"):
+        src = src.replace(f"from swingjax import {module}", f"from swingjax.sim import {module}")
+    src = src.replace("from swingjax.params import", "from swingjax.sim.params import")
     spec = importlib.util.spec_from_loader("swingjax_flight_before_offsets", loader=None)
     old = importlib.util.module_from_spec(spec)
     exec(compile(src, f"{BEFORE_OFFSETS}:swingjax/sim/flight.py", "exec"), old.__dict__)
@@ -358,7 +363,7 @@ def test_position_p_is_a_sqrt_controller_limited_by_the_modes_correction_accel(e
     c = flight.Command(pos_target_ned=jnp.array([err_m, 0.0, -1.0]), yaw_target_rad=jnp.zeros(()),
                        corr_euler=jnp.zeros(2), corr_mode=jnp.zeros(()), accel_offset_ne=jnp.zeros(2))
     _, (_, _, _, err_f, _, _, _) = flight._position_xy(s, m, c, fp, DT)
-    vel_target = float(err_f[0]) / float(flight.lowpass_alpha(fp.vel_filt_e_hz, DT))
+    vel_target = float(err_f[0]) / float(lowpass_alpha(fp.vel_filt_e_hz, DT))
     expected = _ap_sqrt_controller(err_m, 5.0, 0.5, DT)
     assert vel_target == pytest.approx(expected, rel=1e-4)
     if err_m > 0.5 / 25.0:   # beyond the linear region the law is softer than the linear P

@@ -457,7 +457,7 @@ def flight_step(s: FlightState, pos_ned, vel_ned, quat, gyro_frd, accel_frd,
 
 
 # ---------------------------------------------------------------------------------------------
-# IMU (sensors.py): LowPassFilter2p per channel, rotor tones and broadband vibration
+# IMU (sensors.py, filters.py): LowPassFilter2p per channel, rotor tones and broadband vibration
 
 
 def biquad_coefficients(cutoff_hz, sample_hz):

@@ -68,6 +68,7 @@ import math
 import jax.numpy as jnp
 
 from swingjax.sim import frames, plant
+from swingjax.sim.filters import lowpass_alpha
 from swingjax.sim import params as P
 from swingjax.sim.params import GRAVITY_M_S2, pytree_dataclass
 
@@ -105,12 +106,6 @@ def sqrt_controller(error, p, second_ord_lim, dt):
     pure_sqrt = jnp.sign(error) * jnp.sqrt(2.0 * jnp.maximum(lim, 0.0) * jnp.abs(error))
     out = jnp.where(lim <= 0, error * p, jnp.where(p > 0, shaped, pure_sqrt))
     return jnp.clip(out, -jnp.abs(error) / dt, jnp.abs(error) / dt)
-
-
-def lowpass_alpha(cutoff_hz, dt):
-    """First-order low-pass coefficient as ArduPilot's calc_lowpass_alpha_dt."""
-    rc = 1.0 / (2.0 * jnp.pi * cutoff_hz)
-    return dt / (dt + rc)
 
 
 INPUT_TC_MIN_S = 0.01  # s, the floor this model puts under ATC_INPUT_TC (0 would divide by zero)

@@ -88,7 +88,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from swingjax.sim import params, sensors
+from swingjax.sim import params
+from swingjax.sim.filters import Biquad, biquad_apply, biquad_init
 from swingjax.sim.params import pytree_dataclass
 
 # Index names of the per-axis state vector.
@@ -102,8 +103,8 @@ _REJECT_ABOVE_HOLD_N = 1e-3  # N, the fork keeps F_REJ at least this far above F
 @pytree_dataclass
 class GateState:
     """Energy-gate state per axis (each leaf (2,), rows X, Y). Runs whatever gate_energy says."""
-    fast: sensors.Biquad  # LowPassFilter2p of z at en_fast_hz
-    slow: sensors.Biquad  # LowPassFilter2p of z at en_slow_hz
+    fast: Biquad  # LowPassFilter2p of z at en_fast_hz
+    slow: Biquad  # LowPassFilter2p of z at en_slow_hz
     power: jax.Array      # EMA of (fast - slow)^2 [N^2]
     trusted: jax.Array    # 1.0 while the band power says the swing is real (gate open)
     started: jax.Array    # 0.0 until the first sample has initialised filters and EMA
@@ -138,7 +139,7 @@ def _hold_flag(x, p: params.Observer):
 
 def _gate_init() -> GateState:
     zero = jnp.zeros(2, jnp.float32)
-    return GateState(fast=sensors.Biquad(d1=zero, d2=zero), slow=sensors.Biquad(d1=zero, d2=zero),
+    return GateState(fast=Biquad(d1=zero, d2=zero), slow=Biquad(d1=zero, d2=zero),
                      power=zero, trusted=zero, started=zero)
 
 
@@ -288,10 +289,10 @@ def _energy_gate(g: GateState, z, p: params.Observer) -> GateState:
     started = g.started >= 0.5
     # ArduPilot's LowPassFilter2p starts in steady state on its first sample.
     pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(started, u, v), a, b)
-    fast = pick(g.fast, sensors.biquad_init(z, fast_hz, fs_hz))
-    slow = pick(g.slow, sensors.biquad_init(z, slow_hz, fs_hz))
-    fast, y_fast = sensors.biquad_apply(fast, z, fast_hz, fs_hz)
-    slow, y_slow = sensors.biquad_apply(slow, z, slow_hz, fs_hz)
+    fast = pick(g.fast, biquad_init(z, fast_hz, fs_hz))
+    slow = pick(g.slow, biquad_init(z, slow_hz, fs_hz))
+    fast, y_fast = biquad_apply(fast, z, fast_hz, fs_hz)
+    slow, y_slow = biquad_apply(slow, z, slow_hz, fs_hz)
     proxy_sq = (y_fast - y_slow) ** 2
     alpha = 1.0 - jnp.exp(-dt / _f32(p.en_tau_s))
     power = jnp.where(started & jnp.isfinite(g.power), alpha * proxy_sq + (1.0 - alpha) * g.power, proxy_sq)

@@ -20,42 +20,11 @@ import jax
 import jax.numpy as jnp
 
 from swingjax.sim import flight, plant
+from swingjax.sim.filters import Biquad, biquad_apply, biquad_init
 from swingjax.sim import params as P
 from swingjax.sim.params import pytree_dataclass
 
 THRUST_FIT_BAND = (0.2, 0.6)  # throttle range of the "load-cell" fit: around hover
-
-
-@pytree_dataclass
-class Biquad:
-    """State of ArduPilot's DigitalBiquadFilter (direct form II), per channel."""
-    d1: jnp.ndarray
-    d2: jnp.ndarray
-
-
-def biquad_coefficients(cutoff_hz, sample_hz):
-    """LowPassFilter2p coefficients (a 2nd-order Butterworth by bilinear transform)."""
-    fr = sample_hz / cutoff_hz
-    ohm = jnp.tan(jnp.pi / fr)
-    c = 1.0 + 2.0 * jnp.cos(jnp.pi / 4.0) * ohm + ohm * ohm
-    b0 = ohm * ohm / c
-    a1 = 2.0 * (ohm * ohm - 1.0) / c
-    a2 = (1.0 - 2.0 * jnp.cos(jnp.pi / 4.0) * ohm + ohm * ohm) / c
-    return b0, a1, a2
-
-
-def biquad_init(x0, cutoff_hz, sample_hz) -> Biquad:
-    """Start in steady state at x0 (ArduPilot resets the filter on its first sample)."""
-    b0, _, _ = biquad_coefficients(cutoff_hz, sample_hz)
-    d = x0 / (4.0 * b0)
-    return Biquad(d1=d, d2=d)
-
-
-def biquad_apply(s: Biquad, x, cutoff_hz, sample_hz):
-    b0, a1, a2 = biquad_coefficients(cutoff_hz, sample_hz)
-    d0 = x - s.d1 * a1 - s.d2 * a2
-    y = b0 * d0 + 2.0 * b0 * s.d1 + b0 * s.d2
-    return Biquad(d1=d0, d2=s.d1), y
 
 
 @pytree_dataclass
