@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from swingjax.study import regions as R
+from swingjax.engine import grid
+from swingjax.study import regions
 
 DEFAULTS = {"kc": 0.0, "qw": 0.0005, "length": 1.04, "mass": 0.378, "rmeas": 46.0, "inn_max": 0.7,
             "w_init": 0.6, "theta_max": 0.5, "pred_time": 0.0, "vehicle_mass": 1.4, "vibration": 3.2,
@@ -64,7 +65,7 @@ def damping_table(masses=MASSES, lengths=LENGTHS, kc=KC):
 
 def known_largest_safe_kc(mass):
     """Largest grid k_c below both the analytic 'hurts' root and the divergence line."""
-    hurts = (A + np.sqrt(A ** 2 + 4 * B * mass * R.NEUTRAL_BAND)) / (2 * B * mass)
+    hurts = (A + np.sqrt(A ** 2 + 4 * B * mass * regions.NEUTRAL_BAND)) / (2 * B * mass)
     limit = min(hurts, DIV0 - DIV1 * mass)
     assert np.min(np.abs(KC - limit)) > 1e-3, "a grid point sits on the boundary; pick other constants"
     return float(KC[KC < limit].max())
@@ -121,9 +122,20 @@ def damping():
     return damping_table()
 
 
+def test_labels_take_their_units_from_the_sweep_names():
+    assert regions.sweep_names() == tuple(grid.SWEEPABLE)
+    assert set(regions.SYMBOLS) | regions.BARE <= set(grid.SWEEPABLE)   # no symbol of a name that is gone
+    assert regions.label("kc") == "k_c [rad/(m/s^2)]" and regions.label("mass", 0.378) == "m_L = 0.378 kg"
+    assert regions.label("fade_th", 0.3) == "fade_th = 0.3 N"             # no symbol: the name, grid's unit
+    assert regions.label("ang_p", 4.5) == "ATC_ANG_P = 4.5" and regions.label("gate_nis") == "gate_nis"
+    for name, sweepable in grid.SWEEPABLE.items():
+        shown = sweepable.unit not in ("-", "enum", "flag") and name not in regions.BARE
+        assert regions.unit(name) == (sweepable.unit if shown else "")
+
+
 def test_tau_ratio_per_condition_equals_the_known_ratio(damping):
-    ratios = R.tau_ratio(damping)
-    assert list(ratios.columns[:3]) == ["kc", "length", "mass"]   # SWEEP_COLUMNS order
+    ratios = regions.tau_ratio(damping)
+    assert list(ratios.columns[:3]) == ["kc", "length", "mass"]   # grid.SWEEPABLE's order
     assert len(ratios) == len(KC) * len(MASSES) * len(LENGTHS)
     calm = ratios[ratios["region"] != "diverged"]
     np.testing.assert_allclose(calm["ratio"], known_ratio(calm["kc"], calm["mass"], calm["length"]), rtol=1e-12)
@@ -132,11 +144,11 @@ def test_tau_ratio_per_condition_equals_the_known_ratio(damping):
 
 
 def test_regions_follow_the_known_formula(damping):
-    ratios = R.tau_ratio(damping)
+    ratios = regions.tau_ratio(damping)
     r = known_ratio(ratios["kc"], ratios["mass"], ratios["length"])
     div = ratios["kc"] > DIV0 - DIV1 * ratios["mass"]
-    expected = np.where(div, "diverged", np.where(r < 1 - R.NEUTRAL_BAND, "helps",
-                                                  np.where(r > 1 + R.NEUTRAL_BAND, "hurts", "neutral")))
+    expected = np.where(div, "diverged", np.where(r < 1 - regions.NEUTRAL_BAND, "helps",
+                                                  np.where(r > 1 + regions.NEUTRAL_BAND, "hurts", "neutral")))
     np.testing.assert_array_equal(ratios["region"], expected)
     np.testing.assert_allclose(ratios.loc[div, "diverged_frac"], 1 / 3)
     assert {"helps", "neutral", "hurts", "diverged"} <= set(ratios["region"])
@@ -144,7 +156,7 @@ def test_regions_follow_the_known_formula(damping):
 
 def test_pooled_by_columns_use_the_kc0_rows_of_the_same_values(damping):
     # by = [kc, mass]: the two lengths enter the same medians, on and off alike.
-    pooled = R.tau_ratio(damping[damping["kc"] <= 0.2], by=["kc", "mass"])
+    pooled = regions.tau_ratio(damping[damping["kc"] <= 0.2], by=["kc", "mass"])
     assert len(pooled) == 5 * len(MASSES)
     row = pooled[(pooled["kc"] == 0.1) & (pooled["mass"] == 0.378)].iloc[0]
     taus = [(3 + 2 * 0.378) * known_ratio(0.1, 0.378, L) * s for L in LENGTHS for s in SEED_SCATTER]
@@ -163,13 +175,13 @@ def test_infinite_tau_is_no_decay_not_a_number():
             return {"tau_s": 3.0}                  # decays with the damper in both cases
         return {"tau_s": np.inf}                   # k_c = 0.2: no decay in either case
     df = table({"kc": (0.0, 0.1, 0.2), "mass": (0.2, 0.4)}, metrics, seeds=3)
-    ratios = R.tau_ratio(df).set_index(["kc", "mass"])
+    ratios = regions.tau_ratio(df).set_index(["kc", "mass"])
     assert ratios.loc[(0.1, 0.2), "region"] == "helps"
     assert ratios.loc[(0.1, 0.4), "ratio"] == 0.0 and ratios.loc[(0.1, 0.4), "region"] == "helps"
     assert ratios.loc[(0.2, 0.2), "ratio"] == np.inf and ratios.loc[(0.2, 0.2), "region"] == "hurts"
     assert np.isnan(ratios.loc[(0.2, 0.4), "ratio"]) and ratios.loc[(0.2, 0.4), "region"] == "no decay"
     assert ratios.loc[(0.0, 0.4), "ratio"] == 1.0 and ratios.loc[(0.0, 0.4), "region"] == "neutral"
-    bound = R.kc_boundary(R.tau_ratio(df), along="mass").set_index("mass")
+    bound = regions.kc_boundary(regions.tau_ratio(df), along="mass").set_index("mass")
     assert bound.loc[0.4, "largest_safe_kc"] == 0.1 and bound.loc[0.4, "first_unsafe_region"] == "no decay"
 
 
@@ -178,7 +190,7 @@ def test_infinite_tau_is_no_decay_not_a_number():
 # ------------------------------------------------------------------------------------------
 
 def test_kc_boundary_per_mass_is_the_known_one(damping):
-    bound = R.kc_boundary(R.tau_ratio(damping), along="mass").set_index("mass")
+    bound = regions.kc_boundary(regions.tau_ratio(damping), along="mass").set_index("mass")
     for m in MASSES:
         assert bound.loc[m, "largest_safe_kc"] == pytest.approx(known_largest_safe_kc(m)), m
         assert bound.loc[m, "best_kc"] == pytest.approx(known_best_kc(m)), m
@@ -195,8 +207,8 @@ def test_kc_boundary_per_mass_is_the_known_one(damping):
 def test_kc_boundary_takes_the_worst_length():
     # At the short cable alone the boundary lies further out than at the worst (long) cable.
     df = damping_table()
-    short = R.kc_boundary(R.tau_ratio(df[df["length"] == 0.74]), along="mass").set_index("mass")
-    both = R.kc_boundary(R.tau_ratio(df), along="mass").set_index("mass")
+    short = regions.kc_boundary(regions.tau_ratio(df[df["length"] == 0.74]), along="mass").set_index("mass")
+    both = regions.kc_boundary(regions.tau_ratio(df), along="mass").set_index("mass")
     assert short.loc[0.471, "largest_safe_kc"] > both.loc[0.471, "largest_safe_kc"]
 
 
@@ -206,8 +218,8 @@ def test_other_sweepable_columns_are_aggregated_not_pooled():
     df = damping_table(lengths=(1.04,))
     faded = df.assign(fade_th=1.0, tau_s=3.0 + 2.0 * df["mass"], diverged=False)
     both = pd.concat([df.assign(fade_th=0.3), faded], ignore_index=True)
-    assert "fade_th" in R.swept_columns(both)
-    bound = R.kc_boundary(R.tau_ratio(both), along="mass").set_index("mass")
+    assert "fade_th" in regions.swept_columns(both)
+    bound = regions.kc_boundary(regions.tau_ratio(both), along="mass").set_index("mass")
     assert (bound["aggregated"] == "fade_th").all()
     assert bound.loc[0.471, "largest_safe_kc"] == pytest.approx(known_largest_safe_kc(0.471))
     assert (bound["best_ratio"] == 1.0).all()           # faded everywhere: nothing helps in the worst case
@@ -217,27 +229,27 @@ def test_kc_boundary_needs_every_kc_below_it_safe():
     def metrics(row, seed):                       # hurts at 0.1 only, helps again above
         return {"tau_s": {0.0: 4.0, 0.1: 5.0}.get(row["kc"], 2.0)}
     df = table({"kc": (0.0, 0.1, 0.2, 0.3)}, metrics, seeds=2)
-    bound = R.kc_boundary(R.tau_ratio(df))
+    bound = regions.kc_boundary(regions.tau_ratio(df))
     assert bound["largest_safe_kc"].iloc[0] == 0.0
     assert bound["first_unsafe_kc"].iloc[0] == 0.1 and bound["first_unsafe_region"].iloc[0] == "hurts"
 
 
 def test_missing_kc_zero_is_refused(damping):
-    with pytest.raises(R.RegionError, match="no k_c = 0 rows"):
-        R.tau_ratio(damping[damping["kc"] > 0])
+    with pytest.raises(regions.RegionError, match="no k_c = 0 rows"):
+        regions.tau_ratio(damping[damping["kc"] > 0])
 
 
 def test_condition_without_passive_twin_is_refused(damping):
     lonely = damping[~((damping["kc"] == 0) & (damping["mass"] == 0.421))]
-    with pytest.raises(R.RegionError, match="m_L = 0.421 kg"):
-        R.tau_ratio(lonely)
+    with pytest.raises(regions.RegionError, match="m_L = 0.421 kg"):
+        regions.tau_ratio(lonely)
 
 
 def test_missing_column_is_refused(damping):
-    with pytest.raises(R.RegionError, match="'tau_s'"):
-        R.tau_ratio(damping.drop(columns=["tau_s"]))
-    with pytest.raises(R.RegionError, match="'converged'"):
-        R.convergence(damping.drop(columns=["converged"]))
+    with pytest.raises(regions.RegionError, match="'tau_s'"):
+        regions.tau_ratio(damping.drop(columns=["tau_s"]))
+    with pytest.raises(regions.RegionError, match="'converged'"):
+        regions.convergence(damping.drop(columns=["converged"]))
 
 
 # ------------------------------------------------------------------------------------------
@@ -250,7 +262,7 @@ def conv_df():
 
 
 def test_convergence_figures_are_the_known_ones(conv_df):
-    conv = R.convergence(conv_df).set_index(["qw", "length"])
+    conv = regions.convergence(conv_df).set_index(["qw", "length"])
     for qw, L in itertools.product(QWS, CONV_LENGTHS):
         n = known_converged_seeds(qw, L)
         assert conv.loc[(qw, L), "convergence_rate"] == pytest.approx(n / CONV_SEEDS)
@@ -261,7 +273,7 @@ def test_convergence_figures_are_the_known_ones(conv_df):
 
 
 def test_convergence_boundary_is_the_known_one(conv_df):
-    bound = R.length_boundary(R.convergence(conv_df)).set_index("qw")
+    bound = regions.length_boundary(regions.convergence(conv_df)).set_index("qw")
     for qw, shortest in SHORTEST.items():
         got = bound.loc[qw, "shortest_converging_length_m"]
         assert (np.isnan(got) and np.isnan(shortest)) or got == shortest, qw
@@ -272,9 +284,9 @@ def test_convergence_boundary_is_the_known_one(conv_df):
 def test_diverged_rollout_counts_as_not_converged(conv_df):
     df = conv_df.copy()
     df.loc[(df["qw"] == 1e-3) & (df["length"] == 1.04) & (df["seed"] < 5), "diverged"] = True
-    conv = R.convergence(df).set_index(["qw", "length"])
+    conv = regions.convergence(df).set_index(["qw", "length"])
     assert conv.loc[(1e-3, 1.04), "convergence_rate"] == pytest.approx(3 / 8)
-    assert np.isnan(R.length_boundary(R.convergence(df)).set_index("qw").loc[1e-3, "shortest_converging_length_m"])
+    assert np.isnan(regions.length_boundary(regions.convergence(df)).set_index("qw").loc[1e-3, "shortest_converging_length_m"])
 
 
 # ------------------------------------------------------------------------------------------
@@ -287,7 +299,7 @@ def _assert_png(path):
 
 
 def test_write_damping_maps(tmp_path, damping):
-    paths = R.write(tmp_path, damping)
+    paths = regions.write(tmp_path, damping)
     names = {p.name for p in paths}
     assert {"tau_ratio_kc_mass.png", "tau_ratio_kc_length.png", "boundaries.csv", "summary.md",
             "tau_ratio.csv", "convergence_length.png"} <= names
@@ -307,7 +319,7 @@ def test_write_damping_maps(tmp_path, damping):
 
 def test_write_convergence_map_reads_the_table_from_disk(tmp_path, conv_df):
     conv_df.to_parquet(tmp_path / "runs.parquet", index=False)
-    paths = R.write(tmp_path)
+    paths = regions.write(tmp_path)
     assert "convergence_qw_length.png" in {p.name for p in paths}
     _assert_png(tmp_path / "regions" / "convergence_qw_length.png")
     bounds = pd.read_csv(tmp_path / "regions" / "boundaries.csv").set_index("axis_value")
@@ -318,14 +330,14 @@ def test_write_convergence_map_reads_the_table_from_disk(tmp_path, conv_df):
 
 
 def test_write_one_dimensional_sweeps_draw_lines(tmp_path):
-    R.write(tmp_path, damping_table())                 # an earlier 2-D sweep into the same folder
+    regions.write(tmp_path, damping_table())                 # an earlier 2-D sweep into the same folder
     df = damping_table(masses=(0.471,), lengths=(1.04,))
     summary_md = tmp_path / "regions" / "summary.md"
     summary_md.write_text("edited by hand")
-    with pytest.raises(R.RegionError, match="exists; pass --force"):   # the rule of every output
-        R.write(tmp_path, df)
+    with pytest.raises(regions.RegionError, match="exists; pass --force"):   # the rule of every output
+        regions.write(tmp_path, df)
     assert summary_md.read_text() == "edited by hand"
-    names = {p.name for p in R.write(tmp_path, df, force=True)}
+    names = {p.name for p in regions.write(tmp_path, df, force=True)}
     assert "tau_ratio_kc.png" in names and not any("kc_mass" in n for n in names)
     assert sorted(p.name for p in (tmp_path / "regions").iterdir()) == sorted(names)   # stale maps removed
     _assert_png(tmp_path / "regions" / "tau_ratio_kc.png")
@@ -338,13 +350,13 @@ def test_write_not_visible_when_the_mass_does_not_matter(tmp_path):
     df = damping_table(masses=(0.378, 0.471), lengths=(1.04,))
     df["tau_s"] = np.where(df["kc"] == 0, 4.0, 3.0)     # helps everywhere, independent of mass
     df["diverged"] = False
-    R.write(tmp_path, df)
+    regions.write(tmp_path, df)
     assert "gain excess at heavy mass: **not visible**" in (tmp_path / "regions" / "summary.md").read_text()
 
 
 def test_write_refuses_a_sweep_with_nothing_to_map(tmp_path):
     df = table({"vibration": (2.0, 3.0)}, lambda row, seed: {}, seeds=2)
-    with pytest.raises(R.RegionError, match="nothing to map"):
-        R.write(tmp_path, df)
-    with pytest.raises(R.RegionError, match="no sweep table"):
-        R.write(tmp_path / "missing")
+    with pytest.raises(regions.RegionError, match="nothing to map"):
+        regions.write(tmp_path, df)
+    with pytest.raises(regions.RegionError, match="no sweep table"):
+        regions.write(tmp_path / "missing")

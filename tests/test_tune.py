@@ -5,7 +5,7 @@ import tomllib
 import numpy as np
 import pytest
 
-from swingjax.study import tune as T
+from swingjax.study.tune import TuneError, parse_band, to_toml, tune, write_tuned
 from test_regions import (CONV_LENGTHS, KC, LENGTHS, convergence_table, damping_metrics, damping_table,
                           known_error_pct,
                           known_largest_safe_kc, known_ratio, known_time, table)
@@ -34,7 +34,7 @@ def damping():
     ((0.134, 0.471), (0.134, 0.378, 0.421, 0.471), 0.4),  # a tight margin binds the pick
 ])
 def test_tune_finds_the_known_kc(damping, band, masses, margin):
-    result = T.tune(damping, mass_band=band, margin=margin)
+    result = tune(damping, mass_band=band, margin=margin)
     kc, worst = expected_kc(masses, margin)
     assert result["values"]["kc"] == pytest.approx(kc)
     assert result["kc"]["worst_ratio"] == pytest.approx(worst)
@@ -48,8 +48,8 @@ def test_tune_finds_the_known_kc(damping, band, masses, margin):
 
 
 def test_margin_binds_below_the_unconstrained_optimum(damping):
-    free = T.tune(damping, mass_band=(0.134, 0.134), margin=1.0)["values"]["kc"]
-    tight = T.tune(damping, mass_band=(0.134, 0.134), margin=0.5)["values"]["kc"]
+    free = tune(damping, mass_band=(0.134, 0.134), margin=1.0)["values"]["kc"]
+    tight = tune(damping, mass_band=(0.134, 0.134), margin=0.5)["values"]["kc"]
     assert tight < free and tight <= 0.5 * known_largest_safe_kc(0.134)
 
 
@@ -62,46 +62,46 @@ def heavy_hurts_table():
 
 def test_tune_refuses_an_all_unsafe_band_naming_the_part():
     df = heavy_hurts_table()
-    with pytest.raises(T.TuneError, match=r"^no safe k_c for m_L in \[0.45, 0.6\] kg: hurts from "
+    with pytest.raises(TuneError, match=r"^no safe k_c for m_L in \[0.45, 0.6\] kg: hurts from "
                                           r"k_c = 0.1 at m_L = 0.6 kg \(tau 4.64 s against 4 s passive, "
                                           r"ratio 1.16\); try: smaller gains \(--param kc=0:0.05:5\) and "
                                           r"let the observer follow.*R_MEAS 1-4.6"):
-        T.tune(df, mass_band=(0.45, 0.6))
-    light = T.tune(df, mass_band=(0.134, 0.378))     # the same sweep is fine for light payloads
+        tune(df, mass_band=(0.45, 0.6))
+    light = tune(df, mass_band=(0.134, 0.378))     # the same sweep is fine for light payloads
     assert light["values"]["kc"] == 0.2 and light["kc"]["worst_at"] == {"mass": 0.378}
 
 
 def test_tune_refuses_bands_outside_the_sweep(damping):
-    with pytest.raises(T.TuneError, match=r"m_L in \[0.1, 0.5\] kg reaches outside the sweep, which covers "
+    with pytest.raises(TuneError, match=r"m_L in \[0.1, 0.5\] kg reaches outside the sweep, which covers "
                                           r"0.134-0.471 kg"):
-        T.tune(damping, mass_band=(0.1, 0.5))
-    with pytest.raises(T.TuneError, match="lo > hi"):
-        T.tune(damping, length_band=(1.0, 0.8))
-    with pytest.raises(T.TuneError, match="margin"):
-        T.tune(damping, margin=1.5)
+        tune(damping, mass_band=(0.1, 0.5))
+    with pytest.raises(TuneError, match="lo > hi"):
+        tune(damping, length_band=(1.0, 0.8))
+    with pytest.raises(TuneError, match="margin"):
+        tune(damping, margin=1.5)
 
 
 def test_tune_refuses_when_nothing_helps_or_the_margin_is_too_tight():
     def metrics(row, seed):
         return {"tau_s": 4.0}                            # the damper changes nothing
     flat = table({"kc": (0.0, 0.1, 0.2)}, metrics, seeds=2)
-    with pytest.raises(T.TuneError, match="no k_c shortens the decay across the whole sweep"):
-        T.tune(flat)
-    with pytest.raises(T.TuneError, match="sweep finer k_c"):
-        T.tune(flat, margin=0.3)
+    with pytest.raises(TuneError, match="no k_c shortens the decay across the whole sweep"):
+        tune(flat)
+    with pytest.raises(TuneError, match="sweep finer k_c"):
+        tune(flat, margin=0.3)
 
 
 def test_tune_refuses_a_diverging_passive_run():
     def metrics(row, seed):
         return {"diverged": row["mass"] > 0.4 and seed == 1}
     df = table({"kc": (0.0, 0.1), "mass": (0.3, 0.5)}, metrics, seeds=2)
-    with pytest.raises(T.TuneError, match=r"passive runs \(k_c = 0\) already diverged at m_L = 0.5 kg"):
-        T.tune(df)
+    with pytest.raises(TuneError, match=r"passive runs \(k_c = 0\) already diverged at m_L = 0.5 kg"):
+        tune(df)
 
 
 def test_tune_refuses_a_sweep_without_kc_zero(damping):
-    with pytest.raises(T.TuneError, match="no k_c = 0 rows"):
-        T.tune(damping[damping["kc"] > 0])
+    with pytest.raises(TuneError, match="no k_c = 0 rows"):
+        tune(damping[damping["kc"] > 0])
 
 
 # ------------------------------------------------------------------------------------------
@@ -115,7 +115,7 @@ def conv():
 
 def test_tune_finds_the_known_qw(conv):
     # L >= 0.74 m: Q_W <= 5e-3 converge everywhere; errors 0.2, 1, 2, 10 %; the fastest within 3 % is 1e-3.
-    result = T.tune(conv, length_band=(0.74, 1.04))
+    result = tune(conv, length_band=(0.74, 1.04))
     assert result["values"] == {"qw": 1e-3}
     q = result["qw"]
     assert q["worst_median_convergence_time_s"] == pytest.approx(known_time(1e-3, 1.04))
@@ -125,19 +125,19 @@ def test_tune_finds_the_known_qw(conv):
 
 
 def test_tune_qw_falls_back_clearly(conv):
-    strict = T.tune(conv, length_band=(0.74, 1.04), error_max_pct=0.1)
+    strict = tune(conv, length_band=(0.74, 1.04), error_max_pct=0.1)
     assert strict["values"]["qw"] == 1e-4 and "smallest worst-case error" in strict["qw"]["fallback"]
     # Down to 0.28 m no Q_W converges in 90 % everywhere; 5e-3 still does in half the seeds.
-    short = T.tune(conv, length_band=(0.28, 1.04))
+    short = tune(conv, length_band=(0.28, 1.04))
     assert short["values"]["qw"] == 5e-3 and "highest worst-case rate (50%" in short["qw"]["fallback"]
     assert short["band"]["length_values_m"] == list(CONV_LENGTHS)
 
 
 def test_tune_refuses_when_no_qw_converges(conv):
     bad = conv[conv["qw"].isin([1e-3, 1e-2])]
-    with pytest.raises(T.TuneError, match=r"no Q_W converges in at least 50% of the seeds across "
+    with pytest.raises(TuneError, match=r"no Q_W converges in at least 50% of the seeds across "
                                           r"L in \[0.28, 0.28\] m: best is Q_W = 0.01 with 38%"):
-        T.tune(bad, length_band=(0.28, 0.28))
+        tune(bad, length_band=(0.28, 0.28))
 
 
 def test_kc_is_judged_at_the_picked_qw():
@@ -147,7 +147,7 @@ def test_kc_is_judged_at_the_picked_qw():
         sign = -1.0 if row["qw"] == 1e-3 else 1.0
         return {"tau_s": 4.0 * (1 + sign * row["kc"]), "convergence_time_s": 0.005 / row["qw"]}
     df = table({"kc": (0.0, 0.1, 0.2, 0.3), "qw": (5e-4, 1e-3)}, metrics, seeds=2)
-    result = T.tune(df)
+    result = tune(df)
     assert result["values"] == {"kc": 0.2, "qw": 1e-3}
     assert result["kc"]["judged_at_qw"] == 1e-3 and result["qw"]["judged_on"] == "k_c = 0 rows"
 
@@ -157,8 +157,8 @@ def test_kc_is_judged_at_the_picked_qw():
 # ------------------------------------------------------------------------------------------
 
 def test_write_tuned_round_trips_through_tomllib(tmp_path, damping):
-    result = T.tune(damping, mass_band=(0.40, 0.45), length_band=(0.74, 1.04))
-    path = T.write_tuned(tmp_path, result)
+    result = tune(damping, mass_band=(0.40, 0.45), length_band=(0.74, 1.04))
+    path = write_tuned(tmp_path, result)
     assert path == tmp_path / "tuned.toml"
     back = tomllib.loads(path.read_text())
     assert back["source"].pop("run_dir") == str(tmp_path.resolve())
@@ -170,15 +170,15 @@ def test_write_tuned_round_trips_through_tomllib(tmp_path, damping):
 def test_toml_strings_and_special_floats_survive():
     data = {"a": {"text": 'quote " backslash \\ newline \n tab \t', "big": float("inf"), "n": 3,
                   "flag": True, "list": [1.5e-05, -2.0], "nested": {"key with space": "x"}}}
-    assert tomllib.loads(T.to_toml(data)) == data
+    assert tomllib.loads(to_toml(data)) == data
 
 
 def test_parse_band():
-    assert T.parse_band("0.42:0.47", "--mass") == (0.42, 0.47)
-    with pytest.raises(T.TuneError, match="--mass: expected LO:HI"):
-        T.parse_band("0.42-0.47", "--mass")
-    with pytest.raises(T.TuneError, match="--length: band"):
-        T.parse_band("1:nan", "--length")
+    assert parse_band("0.42:0.47", "--mass") == (0.42, 0.47)
+    with pytest.raises(TuneError, match="--mass: expected LO:HI"):
+        parse_band("0.42-0.47", "--mass")
+    with pytest.raises(TuneError, match="--length: band"):
+        parse_band("1:nan", "--length")
 
 
 # ------------------------------------------------------------------------------------------
@@ -196,8 +196,8 @@ def scheduled_table(kc=0.0, kc_mode=(1.0,)):
 
 def test_scheduled_sweep_tunes_g_target_with_the_kc_criteria(damping):
     band = (0.40, 0.45)
-    result = T.tune(scheduled_table(), mass_band=band)
-    same = T.tune(damping, mass_band=band)       # the same figures with k_c in G*'s place
+    result = tune(scheduled_table(), mass_band=band)
+    same = tune(damping, mass_band=band)       # the same figures with k_c in G*'s place
     assert result["values"] == {"g_target": same["values"]["kc"]}
     g_star = result["g_target"]
     assert g_star["largest_safe_kc"] == same["kc"]["largest_safe_kc"] and g_star["tuned"]
@@ -207,18 +207,18 @@ def test_scheduled_sweep_tunes_g_target_with_the_kc_criteria(damping):
     assert "g_target" in result["source"]["swept"] and "kc" not in result["source"]["swept"]
     # what export reads back: the sweep name g_target maps to the applet's SWNG_G_TGT
     from swingjax.vehicle import export as E
-    back = tomllib.loads(T.to_toml(result))
+    back = tomllib.loads(to_toml(result))
     assert E.tuned_values(back["values"], "tuned.toml") == {"damper.g_target": result["values"]["g_target"]}
 
 
 def test_scheduled_sweep_refusals():
-    with pytest.raises(T.TuneError, match=r"passive only with the fallback k_c and kc_min at 0; the sweep ran "
+    with pytest.raises(TuneError, match=r"passive only with the fallback k_c and kc_min at 0; the sweep ran "
                                           r"k_c = 0.128, kc_min = 0: sweep again with --set kc=0"):
-        T.tune(scheduled_table(kc=0.128))
-    with pytest.raises(T.TuneError, match=r"kc_min = 0.02"):
-        T.tune(scheduled_table(), kc_min=0.02)
-    with pytest.raises(T.TuneError, match="mixes kc_mode 0 and 1"):
-        T.tune(scheduled_table(kc_mode=(0.0, 1.0)))
+        tune(scheduled_table(kc=0.128))
+    with pytest.raises(TuneError, match=r"kc_min = 0.02"):
+        tune(scheduled_table(), kc_min=0.02)
+    with pytest.raises(TuneError, match="mixes kc_mode 0 and 1"):
+        tune(scheduled_table(kc_mode=(0.0, 1.0)))
 
 
 def test_a_passive_swing_that_does_not_decay_picks_the_shortest_decay_not_the_smallest_kc():
@@ -227,6 +227,6 @@ def test_a_passive_swing_that_does_not_decay_picks_the_shortest_decay_not_the_sm
     def metrics(row, seed):
         return {"tau_s": float("inf") if row["kc"] == 0 else 8.0 - 20.0 * row["kc"]}
     df = table({"kc": (0.0, 0.02, 0.04, 0.06, 0.08), "mass": (0.2, 0.3)}, metrics, seeds=2)
-    result = T.tune(df, margin=0.7)
+    result = tune(df, margin=0.7)
     assert result["kc"]["worst_ratio"] == 0.0 and result["kc"]["largest_safe_kc"] == pytest.approx(0.08)
     assert result["values"]["kc"] == pytest.approx(0.04)          # <= 0.7 x 0.08, the shortest tau_on

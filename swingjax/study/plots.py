@@ -41,8 +41,8 @@ def rollout(trace: dict, figs: dict, params: SimParams, path: Path) -> None:
     ax[0].axvline(on, color="gray", ls=":", lw=1)
     ax[0].set_ylabel("m")
     ax[0].legend(loc="upper right", fontsize=8)
-    ax[0].set_title(f"L = {float(params.payload.cable_length_m):g} m, m_L = {float(params.payload.mass_kg):g} kg, "
-                    f"k_c = {float(params.damper.kc):g}")
+    ax[0].set_title(f"{regions.label('length', float(params.payload.cable_length_m))}, "
+                    f"{regions.label('mass', float(params.payload.mass_kg))}, {regions.symbol('kc')} = {float(params.damper.kc):g}")
     ax[1].plot(t, trace["ekf_freq_hz"][:, 0], label="EKF frequency, X")
     ax[1].plot(t, trace["ekf_freq_hz"][:, 1], lw=0.8, alpha=0.6, label="EKF frequency, Y")
     if figs.get("fft_freq_hz") is not None:
@@ -248,7 +248,7 @@ def mass_gain(runs: list, kc_max: float, path: Path) -> None:
         ax[1].plot(tr["t_s"], tr["kc"], color=f"C{i}", lw=1)
     ax[1].axhline(kc_max, color="k", ls=":", lw=1, label=f"kc_max = {kc_max:g}")
     ax[0].set_ylabel("payload mass [kg] (dashed: true)")
-    ax[1].set_ylabel("k_c in use [rad/(m/s^2)]")
+    ax[1].set_ylabel(f"{regions.symbol('kc')} in use [{regions.unit('kc')}]")
     ax[1].set_xlabel("time [s]")
     ax[1].legend(fontsize=8, loc="upper right")
     for a in ax:

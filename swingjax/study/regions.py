@@ -57,16 +57,15 @@ class RegionError(ValueError):
     """The sweep table lacks a column or a value the region maps need; one line says which."""
 
 
-# The sweep engine's short names (TABLE SCHEMA, sweep.py): always present as columns.
-SWEEP_COLUMNS = ("kc", "qw", "length", "mass", "rmeas", "inn_max", "w_init", "theta_max", "pred_time",
-                 "vehicle_mass", "vibration", "thrust_mismatch", "input_tc", "ang_p", "pos_p", "vel_p")
-# How people write them (symbol, unit), for plots and the summary.
-LABELS = {"kc": ("k_c", "rad/(m/s^2)"), "qw": ("Q_W", "rad^2/s^2"), "length": ("L", "m"), "mass": ("m_L", "kg"),
-          "rmeas": ("R_MEAS", ""), "inn_max": ("INN_MAX", "N"), "w_init": ("W_INIT", "Hz"),
-          "theta_max": ("theta_max", "rad"), "pred_time": ("PRED_TIME", "s"),
-          "vehicle_mass": ("m_Q", "kg"), "vibration": ("vibration", "m/s^2"),
-          "thrust_mismatch": ("thrust mismatch", ""), "input_tc": ("ATC_INPUT_TC", "s"),
-          "ang_p": ("ATC_ANG_P", ""), "pos_p": ("PSC_POSXY_P", ""), "vel_p": ("PSC_VELXY_P", "")}
+# How the paper and ArduPilot write a sweep name, where that is not the name itself; the units
+# are grid.SWEEPABLE's.
+SYMBOLS = {"kc": "k_c", "qw": "Q_W", "length": "L", "mass": "m_L", "rmeas": "R_MEAS", "inn_max": "INN_MAX",
+           "w_init": "W_INIT", "pred_time": "PRED_TIME", "vehicle_mass": "m_Q", "thrust_mismatch": "thrust mismatch",
+           "input_tc": "ATC_INPUT_TC", "ang_p": "ATC_ANG_P", "pos_p": "PSC_POSXY_P", "vel_p": "PSC_VELXY_P"}
+# Written without their unit, as ArduPilot's parameter list gives its controller gains and the
+# paper R_MEAS.
+BARE = {"rmeas", "ang_p", "pos_p", "vel_p"}
+_NO_UNIT = ("-", "enum", "flag")
 
 NEUTRAL_BAND = 0.05
 DIVERGED_FRACTION_MAX = 0.0
@@ -94,10 +93,9 @@ def read_table(run_dir) -> pd.DataFrame:
 
 
 def sweep_names() -> tuple[str, ...]:
-    """The contract's columns, then any other name the sweep engine can sweep (fade_th, corr_mode,
-    gate thresholds...): a swept column missing here would be pooled silently instead of being
-    aggregated by its worst case."""
-    return SWEEP_COLUMNS + tuple(n for n in grid.SWEEPABLE if n not in SWEEP_COLUMNS)
+    """Every name the sweep engine can sweep, in grid.SWEEPABLE's order (each a column of the runs
+    table): a swept column missing here would be pooled silently instead of aggregated by its worst case."""
+    return tuple(grid.SWEEPABLE)
 
 
 def swept_columns(df: pd.DataFrame) -> list[str]:
@@ -105,13 +103,23 @@ def swept_columns(df: pd.DataFrame) -> list[str]:
     return [c for c in sweep_names() if c in df.columns and df[c].nunique(dropna=False) > 1]
 
 
+def symbol(name: str) -> str:
+    return SYMBOLS.get(name, name)
+
+
+def unit(name: str) -> str:
+    """The unit a map prints for a sweep name: grid.SWEEPABLE's, '' for none (and for BARE names)."""
+    sweepable = grid.SWEEPABLE.get(name)
+    text = sweepable.unit if sweepable is not None and name not in BARE else ""
+    return "" if text in _NO_UNIT else text
+
+
 def label(name: str, value=None) -> str:
-    fallback = grid.SWEEPABLE.get(name)
-    symbol, unit = LABELS.get(name, (name, fallback.unit if fallback else ""))
-    unit = "" if unit in ("-", "enum", "flag") else unit
+    """'m_L [kg]', or with a value 'm_L = 0.378 kg'."""
+    text, u = symbol(name), unit(name)
     if value is None:
-        return f"{symbol} [{unit}]" if unit else symbol
-    return f"{symbol} = {value:g}" + (f" {unit}" if unit else "")
+        return f"{text} [{u}]" if u else text
+    return f"{text} = {value:g}" + (f" {u}" if u else "")
 
 
 def require_columns(df: pd.DataFrame, columns, purpose: str) -> None:
@@ -340,8 +348,8 @@ def _gain_excess_finding(bound: pd.DataFrame) -> str:
         return "none" if not np.isfinite(v) else f"{v:g}"
     lo_v = -np.inf if np.isnan(light["largest_safe_kc"]) else light["largest_safe_kc"]
     hi_v = -np.inf if np.isnan(heavy["largest_safe_kc"]) else heavy["largest_safe_kc"]
-    text = (f"largest safe k_c {fmt(light['largest_safe_kc'])} at m_L = {light['mass']:g} kg, "
-            f"{fmt(heavy['largest_safe_kc'])} at m_L = {heavy['mass']:g} kg")
+    text = (f"largest safe k_c {fmt(light['largest_safe_kc'])} at {label('mass', light['mass'])}, "
+            f"{fmt(heavy['largest_safe_kc'])} at {label('mass', heavy['mass'])}")
     if hi_v < lo_v:
         return f"**visible**: the safe k_c range shrinks with payload mass ({text})."
     return f"**not visible**: the safe k_c range does not shrink with payload mass ({text})."

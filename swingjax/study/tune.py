@@ -59,7 +59,7 @@ import numpy as np
 import pandas as pd
 
 import swingjax
-from swingjax.study import regions as R
+from swingjax.study import regions
 from swingjax.engine.files import OutputError
 from swingjax.engine.spec import scenario_name, spec_from_manifest, spec_hash, spec_paths
 from swingjax.engine.store import MANIFEST, read_manifest, write_atomic
@@ -71,7 +71,6 @@ class TuneError(ValueError):
 
 QW_RATE_MIN = 0.9
 QW_ERROR_MAX_PCT = 3.0
-BAND_COLUMNS = {"mass": "mass_kg", "length": "length_m"}
 
 
 def parse_band(text: str, where: str) -> tuple[float, float]:
@@ -97,8 +96,7 @@ def _check_band(band, where: str) -> tuple[float, float]:
 
 
 def _band_text(column: str, band) -> str:
-    symbol, unit = R.LABELS[column]
-    return f"{symbol} in [{band[0]:g}, {band[1]:g}] {unit}"
+    return f"{regions.symbol(column)} in [{band[0]:g}, {band[1]:g}] {regions.unit(column)}"
 
 
 def _band_values(df: pd.DataFrame, column: str, band) -> np.ndarray:
@@ -109,8 +107,8 @@ def _band_values(df: pd.DataFrame, column: str, band) -> np.ndarray:
     lo, hi = band
     close = lambda a, b: np.isclose(a, b, rtol=1e-9, atol=1e-12)  # noqa: E731
     if (lo < values[0] and not close(lo, values[0])) or (hi > values[-1] and not close(hi, values[-1])):
-        held = (f"holds only {R.label(column, values[0])}" if len(values) == 1 else
-                f"covers {values[0]:g}-{values[-1]:g} {R.LABELS[column][1]}")
+        held = (f"holds only {regions.label(column, values[0])}" if len(values) == 1 else
+                f"covers {values[0]:g}-{values[-1]:g} {regions.unit(column)}")
         raise TuneError(f"{_band_text(column, band)} reaches outside the sweep, which {held}")
     keep = (values >= lo) | close(values, lo)
     keep &= (values <= hi) | close(values, hi)
@@ -143,7 +141,7 @@ def _scheduled(df: pd.DataFrame, kc_min: float) -> bool:
         return False
     if not (df["kc_mode"].to_numpy(float) >= 0.5).all():
         raise TuneError("the sweep mixes kc_mode 0 and 1 (fixed and scheduled gains): tune each from its own sweep")
-    R.require_columns(df, ["g_target"], "tuning the scheduled gain")
+    regions.require_columns(df, ["g_target"], "tuning the scheduled gain")
     fallback = np.unique(df["kc"].to_numpy(float))
     if len(fallback) > 1 or fallback[0] != 0.0 or kc_min != 0.0:
         ran = (f"k_c swept ({', '.join(f'{v:g}' for v in fallback[:6])})" if len(fallback) > 1
@@ -166,9 +164,9 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
     """
     if not (isinstance(margin, (int, float)) and 0.0 < margin <= 1.0):
         raise TuneError(f"margin must be in (0, 1], got {margin!r}")
-    R.require_columns(df, ["kc", "qw", "mass", "length"], "tuning")
+    regions.require_columns(df, ["kc", "qw", "mass", "length"], "tuning")
     scheduled = _scheduled(df, kc_min)
-    gain = ("g_target", "G*") if scheduled else ("kc", "k_c")
+    gain = ("g_target", "G*") if scheduled else ("kc", regions.symbol("kc"))
     if scheduled:  # G* takes k_c's place (column "kc") in every figure below
         fallback = float(df["kc"].iloc[0])
         df = df.drop(columns=["kc"]).rename(columns={"g_target": "kc"})
@@ -177,7 +175,7 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
     covered = {c: _band_values(df, c, b) for c, b in bands.items()}
     rows = _select(_select(df, "mass", covered["mass"]), "length", covered["length"])
     band_text = ", ".join(_band_text(c, b) for c, b in bands.items() if b is not None) or "the whole sweep"
-    swept = R.swept_columns(df)
+    swept = regions.swept_columns(df)
     if "kc" not in swept and "qw" not in swept:
         raise TuneError(f"the sweep varies neither {gain[0]} nor qw, nothing to tune "
                         f"(swept: {', '.join(swept) or 'nothing'})")
@@ -190,7 +188,7 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
         kc = _tune_kc(kc_rows, swept, band_text, margin, *gain)
         if qw["tuned"] and kc["tuned"]:
             kc["judged_at_qw"] = qw["value"] if kc_rows is not rows else None
-    except R.RegionError as error:
+    except regions.RegionError as error:
         raise TuneError(str(error)) from None
     others = [c for c in swept if c not in ("kc", "qw", "mass", "length")]
     band = {"description": band_text,
@@ -227,7 +225,7 @@ def _clean(obj):
 
 def _not_swept(df: pd.DataFrame, column: str, symbol: str | None = None) -> dict:
     held = float(df[column].iloc[0])
-    return {"tuned": False, "reason": f"{symbol or R.LABELS[column][0]} is not swept (every row at {held:g})",
+    return {"tuned": False, "reason": f"{symbol or regions.symbol(column)} is not swept (every row at {held:g})",
             "held_value": held}
 
 
@@ -271,13 +269,13 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float, name: str
     if "kc" not in swept:
         return _not_swept(rows, "kc", sym)
     others = [c for c in swept if c != "kc" and rows[c].nunique() > 1]
-    ratios = R.tau_ratio(rows, by=["kc", *others])
-    curve = R.worst_case(ratios, ["kc"]).sort_values("kc").reset_index(drop=True)
-    bound = R.kc_boundary(ratios).iloc[0]
+    ratios = regions.tau_ratio(rows, by=["kc", *others])
+    curve = regions.worst_case(ratios, ["kc"]).sort_values("kc").reset_index(drop=True)
+    bound = regions.kc_boundary(ratios).iloc[0]
     largest_safe = bound["largest_safe_kc"]
     if not np.isfinite(largest_safe) or largest_safe == 0.0:
         bad = curve.iloc[0] if not np.isfinite(largest_safe) else curve.iloc[1]
-        where = f" at {R.describe(bad, others)}" if others else ""
+        where = f" at {regions.describe(bad, others)}" if others else ""
         what = (f"the passive runs ({sym} = 0) already " + bad["region"] if not np.isfinite(largest_safe)
                 else f"{bad['region']} from {sym} = {bad['kc']:g}")
         raise TuneError(f"no safe {sym} for {band_text}: {what}{where}{_figure(bad)}; "
@@ -290,7 +288,7 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float, name: str
                         f"= {limit:.3g}, smallest swept {sym} > 0 is {smallest:g}; sweep finer {sym} values")
     # A passive swing that does not decay makes every ratio 0: then the shorter decay decides.
     best = candidates.sort_values(["ratio", "tau_on_s", "kc"], kind="stable").iloc[0]
-    where = R.describe(best, others) if others else "every condition"
+    where = regions.describe(best, others) if others else "every condition"
     if not best["ratio"] < 1.0:
         raise TuneError(f"no {sym} shortens the decay across {band_text}: the best worst-case tau ratio within "
                         f"the margin is {best['ratio']:.3g} ({sym} = {best['kc']:g}, at {where}); "
@@ -299,7 +297,7 @@ def _tune_kc(rows: pd.DataFrame, swept, band_text: str, margin: float, name: str
         "tuned": True, "value": float(best["kc"]),
         "criterion": (f"smallest worst-case tau_on/tau_off over the band among swept {sym} in "
                       f"(0, margin x largest_safe_kc]; safe = helps or neutral (|ratio - 1| <= "
-                      f"{R.NEUTRAL_BAND:g}) with no diverged seed, for every {sym} from 0 up"),
+                      f"{regions.NEUTRAL_BAND:g}) with no diverged seed, for every {sym} from 0 up"),
         "margin": float(margin), "largest_safe_kc": float(largest_safe), "kc_limit": float(limit),
         "limited_by": bound["limited_by"],
         "worst_ratio": float(best["ratio"]), "worst_region": best["region"],
@@ -315,12 +313,12 @@ def _tune_qw(rows: pd.DataFrame, swept, band_text: str, rate_min: float, error_m
         return _not_swept(rows, "qw")
     judged = rows
     if "kc" in swept:
-        judged = rows[np.isclose(rows["kc"].to_numpy(float), 0.0, atol=R.KC_ZERO_ATOL)]
+        judged = rows[np.isclose(rows["kc"].to_numpy(float), 0.0, atol=regions.KC_ZERO_ATOL)]
         if judged.empty:
             raise TuneError(f"no k_c = 0 rows in {band_text}: Q_W is judged with the damper off")
     others = [c for c in swept if c not in ("kc", "qw") and judged[c].nunique() > 1]
-    conv = R.convergence(judged, by=["qw", *others])
-    per_qw = R.convergence_worst(conv, ["qw"])
+    conv = regions.convergence(judged, by=["qw", *others])
+    per_qw = regions.convergence_worst(conv, ["qw"])
     # Where each figure's worst case was found, for the report.
     worst_rate_at = (conv.sort_values("convergence_rate", kind="stable").groupby("qw").head(1)
                      .set_index("qw"))
@@ -339,9 +337,9 @@ def _tune_qw(rows: pd.DataFrame, swept, band_text: str, rate_min: float, error_m
         pick = per_qw.sort_values(["convergence_rate", "median_convergence_time_s"],
                                   ascending=[False, True], kind="stable").iloc[0]
         at = worst_rate_at.loc[pick["qw"]]
-        where = f", worst at {R.describe(at, others)}" if others else ""
-        if pick["convergence_rate"] < R.CONVERGED_RATE_MIN:
-            raise TuneError(f"no Q_W converges in at least {R.CONVERGED_RATE_MIN:.0%} of the seeds across "
+        where = f", worst at {regions.describe(at, others)}" if others else ""
+        if pick["convergence_rate"] < regions.CONVERGED_RATE_MIN:
+            raise TuneError(f"no Q_W converges in at least {regions.CONVERGED_RATE_MIN:.0%} of the seeds across "
                             f"{band_text}: best is Q_W = {pick['qw']:g} with {pick['convergence_rate']:.0%}"
                             + (f" ({where[2:]})" if where else ""))
         fallback = (f"no Q_W converges in >= {rate_min:.0%} of seeds everywhere in the band; picked the highest "
