@@ -61,7 +61,6 @@ import pytest
 
 from swingjax.sim import damper, flight, observer, sensors
 from swingjax.vehicle import applet_docs, param_file, parameters
-from swingjax.engine import simulation
 from swingjax.sim import params as P
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -239,10 +238,11 @@ def reference():
 
 
 @pytest.fixture(scope="module")
-def closed_loop():
+def closed_loop(compiled_rollout):
     """A 15 s closed-loop rollout with the accel injection, and the inputs of each of its ticks."""
     p = P.with_values(P.SimParams(), CLOSED_LOOP)
-    trace, _ = simulation.run_one(p, seed=3)
+    out = compiled_rollout([p], jax.random.PRNGKey(3), float(p.scenario.duration_s))
+    trace = {k: v[0] for k, v in out.items()}
     m = np.float32(p.observer.mass_kg)
     acc0 = np.array([trace["f_dist_n"][0, 0] / m, trace["f_dist_n"][0, 1] / m, trace["accel_frd"][0, 2]])
     n = len(trace["t_s"])

@@ -39,7 +39,6 @@ import pytest
 
 import test_applet as A
 from swingjax.sim import damper, flight, mass_estimate, observer, sensors
-from swingjax.engine import simulation
 from swingjax.sim import params as P
 
 # The closed loop's thrust line is the simulated rotors' own fit (what `swingjax identify` gives a
@@ -187,10 +186,11 @@ def assert_parity(lua: dict, ref: dict, values: dict):
 
 
 @pytest.fixture(scope="module")
-def closed_loop():
+def closed_loop(compiled_rollout):
     """A 15 s closed-loop rollout with the schedule on, and the inputs of each of its ticks."""
     p = P.with_values(P.SimParams(), CLOSED_LOOP)
-    trace, _ = simulation.run_one(p, seed=3)
+    out = compiled_rollout([p], jax.random.PRNGKey(3), float(p.scenario.duration_s))
+    trace = {k: v[0] for k, v in out.items()}
     m = np.float32(p.observer.mass_kg)
     # tick 0 ran on the initial state's IMU sample at the hover throttle: recorded only in F_dist
     thr0 = np.float32(flight.hover_throttle(p.airframe, p.payload, p.flight))
