@@ -21,12 +21,11 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from swingjax.sim._mjx import mjx
 
-from swingjax.sim import flight, plant, rollout
 from swingjax.engine import sweep
-from swingjax.sim import params as P
-from swingjax.sim.params import SUBSTEPS
+from swingjax.sim import flight, plant, rollout
+from swingjax.sim._mjx import mjx
+from swingjax.sim.params import SUBSTEPS, Scenario, SimParams, replace, with_values
 
 
 class BenchError(ValueError):
@@ -55,11 +54,11 @@ def _timed(fn, repeats: int) -> list:
 
 def closed_loop(batch: int, duration_s: float, repeats: int, device) -> dict:
     leaves = ("damper.kc",)
-    window = min(20.0, duration_s - float(P.Scenario().control_on_s))
+    window = min(20.0, duration_s - float(Scenario().control_on_s))
     fn = sweep.chunk_function(leaves, float(duration_s), float(window))
-    base = P.with_values(P.SimParams(), {"scenario.duration_s": duration_s})
+    base = with_values(SimParams(), {"scenario.duration_s": duration_s})
     kc = np.linspace(0.0, 0.3, batch, dtype=np.float32)
-    params = P.replace(base, damper=P.replace(base.damper, kc=kc))
+    params = replace(base, damper=replace(base.damper, kc=kc))
     params, seeds = jax.device_put((params, jnp.arange(batch, dtype=jnp.uint32)), device)
     t = time.perf_counter()
     compiled = fn.lower(params, seeds).compile()
@@ -74,7 +73,7 @@ def closed_loop(batch: int, duration_s: float, repeats: int, device) -> dict:
 
 
 def physics(batch: int, n_steps: int, repeats: int, device) -> dict:
-    p = P.SimParams()
+    p = SimParams()
     model = plant.apply(plant.base_model(), p.airframe, p.payload)
     hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
     thrust = plant.rotor_thrust_n(flight.thrust_to_actuator(hover, p.flight), p.airframe, p.flight)
@@ -102,7 +101,7 @@ def physics(batch: int, n_steps: int, repeats: int, device) -> dict:
 
 def serial(n_rollouts: int, duration_s: float, repeats: int) -> dict:
     from swingjax.engine import baseline
-    p = P.with_values(P.SimParams(), {"scenario.duration_s": duration_s, "damper.kc": 0.3})
+    p = with_values(SimParams(), {"scenario.duration_s": duration_s, "damper.kc": 0.3})
     runs = [baseline.steps_per_second(p, n_rollouts, duration_s) for _ in range(repeats)]
     rates = [r["steps_per_s"] for r in runs]
     return {"steps_per_s": statistics.median(rates), "rates": rates, "n_rollouts": n_rollouts}

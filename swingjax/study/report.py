@@ -41,7 +41,7 @@ import numpy as np
 import pandas as pd
 
 from swingjax.engine import spec
-from swingjax.study import study as S
+from swingjax.study.study import Study, StudyError, matches
 
 STAT_METRICS = ["tau_s", "tau_r2", "swing_freq_hz", "ekf_freq_hz", "ekf_fft_diff_hz", "ekf_fft_diff_pct",
                 "ekf_fft_abs_diff_pct", "convergence_time_s", "drel_rms_m", "drel_max_m", "max_tilt_deg",
@@ -153,7 +153,7 @@ def excluded(row, metric: str) -> tuple:
 def _select(table: pd.DataFrame, where: dict) -> pd.DataFrame:
     m = np.ones(len(table), bool)
     for k, v in (where or {}).items():
-        m &= S.matches(table[k], v)
+        m &= matches(table[k], v)
     return table[m]
 
 
@@ -204,7 +204,7 @@ def _one(runs, names, where, what) -> pd.DataFrame:
     sel = _select(runs, where)
     n_cond = len(sel.groupby(list(names))) if len(sel) else 0
     if n_cond != 1:
-        raise S.StudyError(f"check: {what} {where} selects {n_cond} conditions, expected 1")
+        raise StudyError(f"check: {what} {where} selects {n_cond} conditions, expected 1")
     return sel
 
 
@@ -252,7 +252,7 @@ def evaluate_check(c: dict, runs: pd.DataFrame, names: list) -> tuple:
             sel = _select(runs, c.get("where")).sort_values(x)
             groups = list(sel.groupby(x, sort=True))
             if len(groups) < 2:
-                raise S.StudyError(f"check: {c.get('where')} selects {len(groups)} values of {x}")
+                raise StudyError(f"check: {c.get('where')} selects {len(groups)} values of {x}")
             xs = np.array([float(k) for k, _ in groups])
             vals = [check_values(g, metric) for _, g in groups]
             point = np.array([_statistic(metric)(v) if v.size else np.nan for v in vals])
@@ -307,7 +307,7 @@ def evaluate_check(c: dict, runs: pd.DataFrame, names: list) -> tuple:
                 interval_ok &= bool(np.isfinite(lo) and lo >= c["value"]) or bool(np.isposinf(r))
                 parts.append(f"{r:.2f} (from {lo:.2f})" if np.isfinite(lo) else f"{r:.2f}")
             if not parts:
-                raise S.StudyError(f"check: no condition with {x} >= {c['x_min']:g}")
+                raise StudyError(f"check: no condition with {x} >= {c['x_min']:g}")
             detail = (f"{x} >= {c['x_min']:g}: {stat} {metric} / base = " + ", ".join(parts)
                       + f" (claim >= {c['value']}; lower ends of {CONFIDENCE:.0%} intervals over seeds)")
             return _judge(point_ok, interval_ok, detail + given)
@@ -321,7 +321,7 @@ def evaluate_check(c: dict, runs: pd.DataFrame, names: list) -> tuple:
                       f"claim {'>=' if least else '<'} {c['value']})")
             return _judge(r >= c["value"] if least else r < c["value"],
                           bool(lo >= c["value"] if least else hi < c["value"]), detail + given)
-    except (KeyError, ValueError, S.StudyError) as e:
+    except (KeyError, ValueError, StudyError) as e:
         return None, f"could not be evaluated ({e})"
     return None, "unknown kind"
 
@@ -372,7 +372,7 @@ def verdict(quantity: str, paper: float, paper_sigma: float, paper_n: int, ours:
     return (f"agrees ({rel:+.0%})" if ok else f"**differs** ({rel:+.0%})") + note
 
 
-def reference_table(st: S.Study, summary: pd.DataFrame) -> pd.DataFrame | None:
+def reference_table(st: Study, summary: pd.DataFrame) -> pd.DataFrame | None:
     """The paper's rows beside this project's numbers for the same conditions, with verdicts."""
     ref = st.reference
     if not ref:
@@ -451,7 +451,7 @@ def mark(ok, detail: str) -> str:
     return f"**{NOT_SIGNIFICANT}**" if detail.startswith(NOT_SIGNIFICANT) else "**does not appear**"
 
 
-def findings_lines(st: S.Study) -> list[str]:
+def findings_lines(st: Study) -> list[str]:
     """The study file's findings; flagged when this run flew another airframe than they were written on."""
     if not st.findings:
         return []
@@ -464,7 +464,7 @@ def findings_lines(st: S.Study) -> list[str]:
             "tables below are generated.)", "", st.findings.strip(), ""]
 
 
-def markdown(st: S.Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame | None,
+def markdown(st: Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame | None,
              command: str, plots: list, n_rows: int) -> str:
     sp = st.spec
     lines = [f"# {st.title}", "",

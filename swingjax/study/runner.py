@@ -19,34 +19,34 @@ import numpy as np
 import pandas as pd
 
 from swingjax.engine import grid, simulation, sweep
-from swingjax.study import plots, report
-from swingjax.sim import params as P
-from swingjax.study import study as S
 from swingjax.engine.store import write_atomic
+from swingjax.sim.params import SimParams, with_values
+from swingjax.study import plots, report
+from swingjax.study.study import Study
 
 
-def condition_params(st: S.Study, values: dict) -> P.SimParams:
+def condition_params(st: Study, values: dict) -> SimParams:
     changes = dict(st.spec.fixed)
     values = dict(values)
     if "variant" in values:
         values.update(dict(st.variants)[values.pop("variant")])
     for name, v in values.items():
         changes.update({k: float(np.asarray(x)[0]) for k, x in grid.leaf_values(name, [v]).items()})
-    return P.with_values(P.SimParams(), changes, where=str(st.path))
+    return with_values(SimParams(), changes, where=str(st.path))
 
 
 def _label(values: dict) -> str:
     return ", ".join(f"{k} = {v:g}" if not isinstance(v, str) else f"{k}: {v}" for k, v in values.items())
 
 
-def run(st: S.Study, out_dir: Path | None = None, force: bool = False, resume: bool = False,
+def run(st: Study, out_dir: Path | None = None, force: bool = False, resume: bool = False,
         command: str | None = None, traces: bool = True, progress: sweep.Progress | None = None) -> dict:
     out = Path(out_dir) if out_dir is not None else Path("results") / st.name
     df = sweep.run(st.spec, out, resume=resume, force=force, progress=progress)
     return write_report(st, df, out, command=command, traces=traces)
 
 
-def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None = None,
+def write_report(st: Study, df: pd.DataFrame, out: Path, command: str | None = None,
                  traces: bool = True) -> dict:
     names = st.group_names
     if st.variants:
@@ -84,14 +84,14 @@ def write_report(st: S.Study, df: pd.DataFrame, out: Path, command: str | None =
     return {"out": out, "summary": summary, "checks": checks, "reference": ref, "plots": made}
 
 
-def _trace_plots(st: S.Study, out: Path) -> list:
+def _trace_plots(st: Study, out: Path) -> list:
     runs, change = [], []
     for values in st.report["representative"]:
         p = condition_params(st, values)
         tr, figs = simulation.run_one(p, seed=0)
         runs.append((_label(values) + ", seed 0", tr, figs))
         change.append(float(p.scenario.payload_change) > 0.5)
-    on = float(P.with_values(P.SimParams(), dict(st.spec.fixed)).scenario.control_on_s)
+    on = float(with_values(SimParams(), dict(st.spec.fixed)).scenario.control_on_s)
     made = []
     if any(change):  # a payload dropped or picked up: does the estimate follow, the gain stay down?
         plots.mass_gain([(lab, tr) for lab, tr, _ in runs], float(p.damper.kc_max), out / "mass_gain.png")
