@@ -31,7 +31,7 @@ import time
 import mujoco
 import numpy as np
 
-from swingjax.sim import flight, plant, rollout
+from swingjax.sim import ap_math, flight, plant, rollout
 from swingjax.sim import params as P
 from swingjax.sim.params import DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS
 
@@ -238,7 +238,7 @@ class FlightGains:
         self.a_accz = lowpass_alpha(fp.accz_filt_hz, dt)
         self.a_rate = lowpass_alpha(fp.rate_filt_hz, dt)
         self.a_yaw = lowpass_alpha(fp.rate_yaw_filt_hz, dt)
-        self.tc = max(fp.input_tc_s, 0.01)
+        self.tc = max(fp.input_tc_s, flight.INPUT_TC_MIN_S)
         self.accel_lim = (fp.accel_rp_max_rad_s2, fp.accel_rp_max_rad_s2, fp.accel_y_max_rad_s2)
         self.lim_rp = _clip(fp.accel_rp_max_rad_s2 / 2.0, ACCEL_RP_CTRL_MIN, ACCEL_RP_CTRL_MAX)
         self.lim_y = _clip(fp.accel_y_max_rad_s2 / 2.0, ACCEL_Y_CTRL_MIN, ACCEL_Y_CTRL_MAX)
@@ -269,7 +269,7 @@ def _shape_xy(s: FlightState, target_ne, g: FlightGains):
     return (px, py), (vx, vy), (ax, ay)
 
 
-# AP_Math/control.cpp (ArduPilot 4.6) on 2-vectors (tuples), as flight.py's *_ne functions.
+# AP_Math/control.cpp (ArduPilot 4.6) on 2-vectors (tuples), as ap_math.py's *_ne functions.
 
 
 def _limit_length(v, max_length):
@@ -297,7 +297,7 @@ def _limit_correction_accel_ne(vel_input, accel, accel_max):
     cross = (accel[0] - ux * along, accel[1] - uy * along)
     if along * along <= cross[0] * cross[0] + cross[1] * cross[1]:
         return _limit_length(accel, accel_max)
-    cross = _limit_length(cross, flight.CORNER_ACCELERATION_RATIO * accel_max)
+    cross = _limit_length(cross, ap_math.CORNER_ACCELERATION_RATIO * accel_max)
     along_max = math.sqrt(max(accel_max * accel_max - (cross[0] * cross[0] + cross[1] * cross[1]), 0.0))
     along = _clip(along, -along_max, along_max)
     return (cross[0] + ux * along, cross[1] + uy * along)
