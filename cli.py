@@ -638,7 +638,7 @@ def bench(
     as_json: bool = typer.Option(False, "--json", help="print the measurements as one JSON object"),
 ):
     """Closed-loop rollout-steps/s against the serial mj_step baseline and raw batched mjx.step."""
-    from swingjax.engine import bench as B
+    from swingjax.engine.bench import BenchError, format_report, run as run_bench
 
     try:
         batches = [int(b) for b in batch.split(",")]
@@ -652,13 +652,13 @@ def bench(
         fail("--repeats and --serial-rollouts must be positive")
     say = (lambda m: typer.echo(m, err=True))
     try:
-        result = B.run(batches, device.value, duration, repeats, serial_rollouts, progress=say)
-    except B.BenchError as e:
+        result = run_bench(batches, device.value, duration, repeats, serial_rollouts, progress=say)
+    except BenchError as e:
         fail(str(e))
     if as_json:
         typer.echo(_json(result))
     else:
-        typer.echo(B.format_report(result))
+        typer.echo(format_report(result))
 
 
 @app.command()
@@ -673,17 +673,17 @@ def replay(
 ):
     """Run this project's observer on a flight log's own accelerometer (at the log's IMU rate);
     print its frequency over time beside the FFT peak of the measured force, and its convergence."""
-    from swingjax.sim import params as P
+    from swingjax.sim.params import ParamError
     from swingjax.flightdata import FlightDataError
 
     _check_out(plot, force, "--plot", suffix=".png")
     if not (math.isfinite(every) and every > 0.0):
         fail(f"--every {every:g} s must be > 0")
     try:
-        from swingjax.flightdata import replay as R
-        settings = R.observer_settings(set_)
-        out = R.replay_file(log, settings, every_s=every)
-    except (FlightDataError, P.ParamError) as e:
+        from swingjax.flightdata.replay import format_replay, observer_settings, replay_file
+        settings = observer_settings(set_)
+        out = replay_file(log, settings, every_s=every)
+    except (FlightDataError, ParamError) as e:
         fail(str(e))
     figs = out["figures"]
     if plot is not None:
@@ -694,7 +694,7 @@ def replay(
     else:
         for note in figs.get("notes", []):
             typer.echo(f"note: {note}", err=True)
-        typer.echo(R.format_replay(figs))
+        typer.echo(format_replay(figs))
         if plot is not None:
             typer.echo(f"wrote {plot}")
 
@@ -715,7 +715,7 @@ def episodes(
     if not (math.isfinite(window) and 5.0 <= window <= 120.0):
         fail(f"--window {window:g} s must be between 5 and 120")
     _check_out(plot, True, "--plot", folder=True)
-    from swingjax.flightdata import episodes as EP
+    from swingjax.flightdata.episodes import analyse, format_file, format_summary, summary_by_length, to_jsonable
     from swingjax.flightdata.mocap import read_mocap
 
     results, recs = [], []
@@ -723,11 +723,11 @@ def episodes(
         for path in records:
             rec = read_mocap(path)
             recs.append(rec)
-            results.append(EP.analyse(rec, window_s=window))
+            results.append(analyse(rec, window_s=window))
     except FlightDataError as e:
         fail(str(e))
     rows = [r for res in results for r in res["episodes"] if "tau_s" in r]
-    summary = EP.summary_by_length(rows, window_s=window)
+    summary = summary_by_length(rows, window_s=window)
     written = []
     if plot is not None:
         jobs = [(rec, res, r, plot / f"{Path(r['file']).stem}_release_{r['release_s']:.0f}s.png")
@@ -744,12 +744,12 @@ def episodes(
                                 valid=rec.valid[s:e], pump_start_s=r["pump_start_s"], title=r["file"])
             written.append(p)
     if as_json:
-        typer.echo(_json(EP.to_jsonable({"files": results, "summary": summary})))
+        typer.echo(_json(to_jsonable({"files": results, "summary": summary})))
     else:
         for res in results:
-            typer.echo(EP.format_file(res))
+            typer.echo(format_file(res))
             typer.echo("")
-        typer.echo(EP.format_summary(summary))
+        typer.echo(format_summary(summary))
         for p in written:
             typer.echo(f"wrote {p}")
 
@@ -791,31 +791,32 @@ def validate(
     if not (math.isfinite(mass) and 0.0 < mass <= 20.0):
         fail(f"--mass {mass:g} kg must be in (0, 20]")
     _check_out(out, True, "--out", folder=True)
-    from swingjax.flightdata import validation_report as VR
+    from swingjax.flightdata import validation_report
 
-    existing = [out / f for f in VR.FILES if (out / f).exists()]
+    existing = [out / f for f in validation_report.FILES if (out / f).exists()]
     if existing and not force:
         fail(f"--out {existing[0]} exists; pass --force to overwrite it")
-    from swingjax.sim import params as P
+    from swingjax.sim.params import ParamError
     from swingjax.flightdata import FlightDataError
-    from swingjax.flightdata import validate as V
+    from swingjax.flightdata.validate import run as run_validation
 
     say = (lambda s: None) if as_json else (lambda s: typer.echo(s, err=True))
     t0 = time.perf_counter()
     try:
-        result = V.run(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say,
+        result = run_validation(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say,
                        airframe=None if airframe is None else _airframe_settings(airframe), airframe_name=airframe)
-    except (FlightDataError, P.ParamError) as e:
+    except (FlightDataError, ParamError) as e:
         fail(str(e))
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
-    written = VR.write(result, out, command, time.perf_counter() - t0)
+    written = validation_report.write(result, out, command, time.perf_counter() - t0)
     if as_json:
         typer.echo(_json(result["summary"].to_dict("records")))
         return
     for name in result["gain_sets"]:
-        gaps = VR.gaps(result["summary"], name)
-        typer.echo(f"{name} gains: {len(gaps)} figure(s) outside x{VR.RATIO_BAND[0]:.2f}-x{VR.RATIO_BAND[1]:g} "
-                   f"(angles {VR.ANGLE_BAND_DEG:g} deg) of the flights" + (":" if gaps else ""))
+        gaps = validation_report.gaps(result["summary"], name)
+        band = validation_report.RATIO_BAND
+        typer.echo(f"{name} gains: {len(gaps)} figure(s) outside x{band[0]:.2f}-x{band[1]:g} "
+                   f"(angles {validation_report.ANGLE_BAND_DEG:g} deg) of the flights" + (":" if gaps else ""))
         for g in gaps:
             typer.echo(f"  {g}")
     for p in written:
@@ -830,17 +831,17 @@ def _version(value: bool) -> None:
 
 
 def _airframe_settings(airframe: str) -> dict:
-    from swingjax.vehicle import airframe as A
+    from swingjax.vehicle.airframe import AirframeError, settings
     try:
-        return A.settings(airframe)
-    except A.AirframeError as e:
+        return settings(airframe)
+    except AirframeError as e:
         fail(f"--airframe {e}")
 
 
 def _airframe_params(airframe: Optional[str]):
-    from swingjax.sim import params as P
-    return P.SimParams() if airframe is None else P.with_values(P.SimParams(), _airframe_settings(airframe),
-                                                                 where=f"--airframe {airframe}")
+    from swingjax.sim.params import with_values
+    return SimParams() if airframe is None else with_values(SimParams(), _airframe_settings(airframe),
+                                                            where=f"--airframe {airframe}")
 
 
 @app.command()
@@ -891,30 +892,28 @@ def identify(
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     parts = [s.strip() for s in fit.split(",") if s.strip()]
-    from swingjax.vehicle import airframe as A
-    from swingjax.sim import params as P
+    from swingjax.vehicle.airframe import AirframeError, load as load_profile, write_profile
+    from swingjax.sim.params import ParamError
     from swingjax.flightdata import FlightDataError
-    from swingjax.flightdata import identify as ID
-    bad = [s for s in parts if s not in ID.PARTS]
+    from swingjax.flightdata.identify import PARTS, identify as identify_airframe, profile_text
+    bad = [s for s in parts if s not in PARTS]
     if bad or not parts:
-        fail(f"--fit {fit!r}: expected some of {', '.join(ID.PARTS)}")
+        fail(f"--fit {fit!r}: expected some of {', '.join(PARTS)}")
     try:
-        base_profile = A.load(base)
-    except A.AirframeError as e:
+        base_profile = load_profile(base)
+    except AirframeError as e:
         fail(f"--base {e}")
     say = lambda s: typer.echo(s, err=True)  # noqa: E731
     try:
-        result = ID.identify(paths, base_profile, params_from=params_from, payload_kg=payload_kg,
-                             parts=parts, progress=say, mocap_paths=mocap_paths)
-    except (FlightDataError, P.ParamError) as e:
+        result = identify_airframe(paths, base_profile, params_from=params_from, payload_kg=payload_kg,
+                                   parts=parts, progress=say, mocap_paths=mocap_paths)
+    except (FlightDataError, ParamError) as e:
         fail(str(e))
     title = f"identified by swingjax identify from {len(paths)} logs ({', '.join(parts)})"
-    text = ID.profile_text(result, name or out.stem, title, base_profile,
-                           notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}"
-                           + "".join(f" --mocap {p}" for p in mocap))
-    from swingjax.engine.store import write_atomic
-    write_atomic(out, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-    A.load(out)  # what was written loads back
+    text = profile_text(result, name or out.stem, title, base_profile,
+                        notes=f"swingjax identify {' '.join(str(p) for p in logs)} --fit {','.join(parts)}"
+                        + "".join(f" --mocap {p}" for p in mocap))
+    write_profile(out, text)
     for line in result.lines:
         typer.echo(line)
     typer.echo(f"wrote {out}")

@@ -14,7 +14,7 @@ import pytest
 
 import cli
 from swingjax.engine import grid
-from swingjax.engine import spec as SP
+from swingjax.engine.spec import PATH_SETTINGS, make_spec, same_spec, spec_from_manifest, spec_hash
 from swingjax.engine import store
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -108,7 +108,7 @@ def synthetic_sweep(folder: Path, fixed: dict) -> Path:
     axes = [grid.parse_axis("kc=" + ",".join(repr(float(v)) for v in KC)),
             grid.parse_axis("mass=" + ",".join(map(repr, MASSES))),
             grid.parse_axis("length=" + ",".join(map(repr, LENGTHS)))]
-    spec = SP.make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
+    spec = make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
     (folder / store.TABLE).mkdir(parents=True)
     damping_table().to_parquet(folder / store.TABLE / "part-00000.parquet", index=False)
     (folder / store.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(damping_table()))))
@@ -226,16 +226,16 @@ def test_track_json_is_standard(capsys):
 
 def test_a_big_grid_writes_a_small_manifest():
     axes = [grid.parse_axis("kc=0:0.6:1000"), grid.parse_axis("mass=0.1:0.6:1000")]
-    spec = SP.make_spec(axes, seeds=1)
+    spec = make_spec(axes, seeds=1)
     assert spec.n_points == 10 ** 6 and len(json.dumps(spec.to_json())) < 100_000
-    small = SP.make_spec([grid.parse_axis("kc=0:0.6:7"), grid.parse_axis("mass=0.1,0.3")], seeds=2)
-    assert SP.spec_from_manifest(small.to_json()) == small     # the points follow from the axes
+    small = make_spec([grid.parse_axis("kc=0:0.6:7"), grid.parse_axis("mass=0.1,0.3")], seeds=2)
+    assert spec_from_manifest(small.to_json()) == small     # the points follow from the axes
 
 
 # --- tuned.toml -> .param on a synthetic sweep (the refusals; the real chain is below) ----------
 
 TUNED_FIXED = {"observer.r_meas": 1.0, "observer.q_d": 1e-3, "observer.q_dd": 1e-2, "damper.fade_th_n": 0.3,
-               "sensors.vibration_rms_m_s2": 1.0, **SP.PATH_SETTINGS["applet"]}
+               "sensors.vibration_rms_m_s2": 1.0, **PATH_SETTINGS["applet"]}
 
 
 def test_export_refuses_what_the_sweep_did_not_simulate(capsys, tmp_path):
@@ -269,7 +269,7 @@ def test_tune_and_export_a_scheduled_sweep(capsys, tmp_path):
     axes = [grid.parse_axis("g_target=" + ",".join(repr(float(v)) for v in KC)),
             grid.parse_axis("mass=" + ",".join(map(repr, MASSES))),
             grid.parse_axis("length=" + ",".join(map(repr, LENGTHS)))]
-    spec = SP.make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
+    spec = make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
     df = table({"g_target": tuple(KC), "mass": MASSES, "length": LENGTHS, "kc_mode": (1.0,)},
                lambda row, seed: damping_metrics({**row, "kc": row["g_target"]}, seed), seeds=3)
     sw = tmp_path / "sw"
@@ -336,7 +336,7 @@ def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     tuned = tomllib_load(sw / "tuned.toml")
     assert math.isclose(loaded["SWNG_KC"], tuned["values"]["kc"], rel_tol=1e-6)
     text = param.read_text()
-    assert SP.spec_hash(manifest) in text and "injection path simulated: applet" in text
+    assert spec_hash(manifest) in text and "injection path simulated: applet" in text
     assert "sensors.vibration_rms_m_s2 = 1" in text          # simulated, not a vehicle parameter
     r = swingjax("export", "--from", str(sw / "tuned.toml"), "--out", str(tmp_path / "fork.param"),
                  "--target", "obs-fork")
@@ -386,6 +386,6 @@ def test_report_only_matches_a_spec_whose_profile_has_nan():
     """umemoto-pixhawk6c's thrust line is NaN ("fit the true curve"); its runs must match their own spec."""
     spec = {"fixed": [["observer.k_scale_kg", float("nan")], ["airframe.ixx_kgm2", 0.0045]], "seeds": 8}
     manifest = json.loads(json.dumps(spec))
-    assert SP.same_spec(manifest, spec)
-    assert not SP.same_spec({**manifest, "seeds": 2}, spec)
-    assert not SP.same_spec({**manifest, "fixed": [["observer.k_scale_kg", 1.0], ["airframe.ixx_kgm2", 0.0045]]}, spec)
+    assert same_spec(manifest, spec)
+    assert not same_spec({**manifest, "seeds": 2}, spec)
+    assert not same_spec({**manifest, "fixed": [["observer.k_scale_kg", 1.0], ["airframe.ixx_kgm2", 0.0045]]}, spec)

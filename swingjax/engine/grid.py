@@ -1,8 +1,6 @@
-"""Sweep axes and grids: the names a user sweeps, their default ranges, and how points are drawn.
-
-A sweepable name is a short, user-facing alias of one parameter leaf (`kc` -> `damper.kc`),
-with the unit the user types (`w_init` in Hz, stored in rad/s) and a documented default range
-that `--param NAME` alone sweeps. Range syntax (one `--param` flag each):
+"""The names a user types: sweepable names (SWEEPABLE: `kc` -> `damper.kc`, in the unit the user types,
+with a default range), the named modes (MODES) and scenarios (SCENARIOS), NAME=VALUE settings, and
+how a sweep's points are drawn. Range syntax (one `--param` flag each):
 
     kc                      the default range of kc
     kc=0:0.6:13             13 values from 0 to 0.6, evenly spaced
@@ -21,7 +19,7 @@ import re
 
 import numpy as np
 
-from swingjax.sim import params as P
+from swingjax.sim.params import GROUPS, ParamError, Scenario, SimParams, _validate_leaf, field_meta
 
 
 class GridError(ValueError):
@@ -71,10 +69,10 @@ SWEEPABLE: dict[str, Sweepable] = {
     "freq_online": Sweepable("observer.freq_online", "flag", "0,1", doc="0 = omega frozen at W_INIT"),
     "measured_force": Sweepable("damper.measured_force", "flag", "0,1",
                                 doc="diagnostic: damper fed the measured F_dist, no EKF"),
-    # Gain schedule (issue 18): k_c held at G* m_Q / (m_L g) with m_L estimated from hover thrust.
+    # Gain schedule: k_c held at G* m_Q / (m_L g) with m_L estimated from hover thrust.
     "kc_mode": Sweepable("damper.kc_mode", "enum", "0,1", doc="0 fixed k_c, 1 scheduled from the mass estimate"),
     "g_target": Sweepable("damper.g_target", "-", "0.2:0.5:4", doc="lean feedback G* the schedule holds"),
-    # A payload dropped or picked up in flight (issue 18), and when; a kick timed to follow it.
+    # A payload dropped or picked up in flight, and when; a kick timed to follow it.
     "payload_change": Sweepable("scenario.payload_change", "enum", "0,1,2", doc="0 none, 1 drop, 2 pick-up"),
     "payload_change_s": Sweepable("scenario.payload_change_s", "s", "10:20:3", doc="time of the drop or pick-up"),
     "kick_time": Sweepable("scenario.kick_time_s", "s", "1:11:3", doc="start of the kick on the payload"),
@@ -85,7 +83,7 @@ SWEEPABLE: dict[str, Sweepable] = {
     "q_d": Sweepable("observer.q_d", "N^2", "log:1e-11:1e-2:4", doc="EKF process noise of d"),
     "q_dd": Sweepable("observer.q_dd", "N^2/s^2", "log:1e-11:1e-2:4", doc="EKF process noise of d_dot"),
     "q_c": Sweepable("observer.q_c", "N^2", "log:1e-13:1e-2:4", doc="EKF process noise of c"),
-    # Robustness gates of the fork's later versions (issue 9; observer.py), off by default.
+    # Robustness gates of the fork's later versions (observer.py), off by default.
     "gate_energy": Sweepable("observer.gate_energy", "flag", "0,1", doc="energy reliability gate"),
     "en_on": Sweepable("observer.en_on_n", "N", "0.1:0.5:5", doc="energy gate ON threshold"),
     "en_off": Sweepable("observer.en_off_n", "N", "0.08:0.4:5", doc="energy gate OFF threshold"),
@@ -186,9 +184,9 @@ def check_values(name: str, values, where: str) -> None:
     for dotted in (sw.dotted,) + sw.also:
         group, _, leaf = dotted.partition(".")
         try:
-            P._validate_leaf(group, leaf, np.asarray(values, dtype=np.float64) * sw.scale,
-                             P.field_meta(group, leaf), where)
-        except P.ParamError as e:
+            _validate_leaf(group, leaf, np.asarray(values, dtype=np.float64) * sw.scale,
+                             field_meta(group, leaf), where)
+        except ParamError as e:
             raise GridError(str(e)) from None
 
 
@@ -235,7 +233,7 @@ def leaf_values(name: str, user_values) -> dict:
     return {d: v for d in (sw.dotted,) + sw.also}
 
 
-def user_value(name: str, params: P.SimParams):
+def user_value(name: str, params: SimParams):
     """The value of a sweepable name in a parameter pytree, in the user's unit."""
     sw = SWEEPABLE[name]
     group, _, leaf = sw.dotted.partition(".")
@@ -275,7 +273,7 @@ def scenario_settings(name: str, control_on_s: float | None = None, where: str =
         raise GridError(f"{where} {name!r}: expected one of {', '.join(SCENARIOS)}")
     out = dict(SCENARIOS[name])
     if name == "zigzag":
-        on = float(P.Scenario().control_on_s if control_on_s is None else control_on_s)
+        on = float(Scenario().control_on_s if control_on_s is None else control_on_s)
         out["scenario.zigzag_start_s"] = on
     return out
 
@@ -297,9 +295,9 @@ def _leaf(name: str, value: float, where: str) -> tuple[str, float]:
     if name in SWEEPABLE:
         return SWEEPABLE[name].dotted, value * SWEEPABLE[name].scale
     group, _, leaf = name.partition(".")
-    if group not in P.GROUPS:
+    if group not in GROUPS:
         raise GridError(f"{where}: unknown name {name!r}; use a sweepable name "
-                        f"({valid_names()}) or group.field with group in {', '.join(P.GROUPS)}")
+                        f"({valid_names()}) or group.field with group in {', '.join(GROUPS)}")
     return name, value
 
 

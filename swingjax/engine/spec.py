@@ -1,18 +1,7 @@
-"""What a sweep runs: its spec (axes, seeds, fixed settings, scenario, the injection path), validated
-before anything compiles. Imports no JAX, so the command line checks a whole sweep in milliseconds;
-sweep.py runs it.
-
-The injection path (where the damper's correction enters the flight stack) is named in every
-report, table and parameter file, because a k_c tuned on one path means something else on another
-(the fork's per-loop attitude injection settles the vehicle at about -29 times the correction at
-ArduPilot's default attitude loop, evaluate.fork_amplification):
-
-    applet    acceleration offset through ArduPilot's position controller (the Lua applet,
-              swingjax/vehicle/onboard/swing_damper.lua; the `applet` export target). The command line's default.
-    fork      the authors' C++ fork: the correction rotation multiplied into the attitude target
-              every 400 Hz loop, before input shaping (the `obs-fork` export target; params.py's default)
-    shaped    the correction added once to the shaped attitude target (seen by the angle P only)
-    desired   the correction added to the euler target before input shaping
+"""What a sweep runs: `make_spec(axes, seeds, fixed, ...)` -> a SweepSpec, validated before anything
+compiles (no JAX: the command line checks a whole sweep in milliseconds; sweep.py runs it), and the
+injection path it simulates (PATHS: applet, fork, shaped, desired), which every report, table and
+parameter file names. The paths and the run-time estimate: docs/engine.md.
 """
 
 from __future__ import annotations
@@ -25,7 +14,7 @@ import json
 import numpy as np
 
 from swingjax.engine import grid
-from swingjax.sim import params as P
+from swingjax.sim.params import PHYSICS_HZ, SimParams, with_values
 
 SCHEMA = 1
 # Simulated time of one rollout: long enough for control ON at 5 s; an hour at most.
@@ -104,8 +93,8 @@ def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s:
 
 
 @functools.lru_cache(maxsize=16)
-def base_params(fixed: tuple, where: str = "sweep") -> P.SimParams:
-    return P.with_values(P.SimParams(), dict(fixed), where=where)
+def base_params(fixed: tuple, where: str = "sweep") -> SimParams:
+    return with_values(SimParams(), dict(fixed), where=where)
 
 
 # ---------------------------------------------------------------- injection paths
@@ -133,7 +122,7 @@ _CORR_NAMES = {0.0: "fork", 1.0: "shaped", 2.0: "desired"}
 def injection_path(settings: dict) -> str:
     """The path name of a configuration given by dotted settings (params.py's defaults for the
     rest: the fork's attitude injection)."""
-    base = P.SimParams()
+    base = SimParams()
     accel = float(settings.get("damper.inject_accel", base.damper.inject_accel))
     if accel >= 0.5:
         return "applet"
@@ -178,7 +167,7 @@ def with_default_path(fixed: dict, swept: tuple = ()) -> dict:
 
 def scenario_name(settings: dict) -> str:
     """The scenario (grid.SCENARIOS) that dotted settings select."""
-    path = float(settings.get("scenario.path", P.SimParams().scenario.path))
+    path = float(settings.get("scenario.path", SimParams().scenario.path))
     names = {float(v["scenario.path"]): k for k, v in grid.SCENARIOS.items()}
     return names.get(path, f"scenario.path {path:g}")
 
@@ -219,11 +208,9 @@ def spec_hash(manifest: dict) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-# Closed-loop rollout-steps per second (one step: 400 Hz physics + flight stack + sensing, the
-# 100 Hz observer and damper), README benchmark: 1.2-1.35e5 on the 2-core CPU; an H100 1.7e7 at
-# batch 4096 (4.5e7 from 32768 on). The lower figures, so the estimate errs long.
+# Closed-loop rollout-steps per second, the lower benchmark figures so that the estimate errs long
+# (docs/engine.md, spec.py).
 STEPS_PER_S = {"cpu": 1.2e5, "gpu": 1.7e7}
-PHYSICS_HZ = 400.0
 # Larger runs need --yes: an hour of compute is not started by a typo.
 CONFIRM_ABOVE_S = 3600.0
 

@@ -1,26 +1,7 @@
-"""Study files: one TOML per experiment, validated before anything compiles, run by the sweep engine.
-
-    [study]      name, title, paper (where in the paper), scenario ("hover-kick" | "zigzag"),
-                 seeds (default 32), duration_s, window_s (default 20, zigzag 8), notes,
-                 findings (what a person concluded from the committed run; printed in the report)
-    [grid]       NAME = [v1, v2, ...] or "START:STOP:COUNT" / "log:A:B:N" (swept names, grid.py)
-    [fixed]      NAME = value for every rollout: a swept name, a dotted leaf ("damper.fade_th_n"),
-                 or freq_mode = "online"|"frozen", inject = "attitude"|"accel",
-                 corr_mode = "fork"|"shaped"|"desired"
-    [reference]  the paper's published numbers: source, columns (condition names, then
-                 "metric.stat" with stat in mean/std/min/max/median/rate), rows, n (trials),
-                 rel_tol (optional: the tolerance of a value given without a std, report.py)
-    [report]     x (the axis of the main plot), x_plot (optional: plot against a figure fixed by
-                 each condition instead, e.g. lean_feedback_gain), metrics (what the summary and plots show),
-                 representative (list of inline tables: conditions whose traces are plotted)
-    [[check]]    the paper's trends, evaluated on the runs (report.py says the kinds; `given`: a
-                 premise, another check that must appear for this one to mean anything)
-    [[variant]]  named settings of swept names (name = "energy gate", gate_energy = 1); every grid
-                 point runs under every variant; tables group by a `variant` column
-    study.airframe  an airframe profile (airframes/<name>.toml by name, or a path relative to the
-                 study file): the base of every rollout; [fixed], [grid] and variants win over it
-
-Errors name the file, the key and the reason, in one line.
+"""Study files: one TOML per experiment (studies/*.toml), `load(path)` -> a Study whose spec the sweep
+engine runs. Tables [study], [grid], [fixed], [reference], [report], [[check]], [[variant]]; the
+format is in docs/engine.md. Validated before anything compiles; errors name the file, the key and
+the reason, in one line.
 """
 
 from __future__ import annotations

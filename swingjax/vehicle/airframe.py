@@ -1,25 +1,7 @@
 """Airframe profiles: one TOML file per vehicle, everything vehicle-specific, each value with its source.
-
-    [profile]           name, title, notes; base: a profile this one starts from (its values
-                        and flown parameters, each replaced where this file gives its own)
-    [airframe]          plant leaves (mass, inertia, arm, rotor thrust curve and lag, hook, drag)
-    [payload]           the payload and cable (drag; the nominal mass)
-    [sensors]           accelerometer noise (white, rotor tones, low-pass part per axis, ...)
-    [observer]          what the onboard observer believes of the vehicle (mass, thrust line, g)
-    [flight]            model options of the flight stack that no ArduPilot parameter sets
-    [ardupilot]         source, note: where the flown parameters come from
-    [ardupilot.params]  NAME = value: flown ArduPilot parameters, in ArduPilot's units
-
-A leaf is `name = { value = ..., unit = "...", source = "log|fit|estimate|...", note = "..." }`;
-the unit must be the leaf's own (params.py), the value inside its range. ArduPilot parameters
-go through `dataflash.sim_settings` (the one mapping, AP_TABLE); a leaf that table maps cannot be
-set directly, and a name it does not know is refused. If `airframe.mass_kg` is given and
-`observer.mass_kg` is not, the observer believes the vehicle's mass (as the vehicle_mass sweep
-ties them). Anything not given keeps the model's default, so ardupilot-default.toml, which
-lists today's model, loads to exactly `SimParams()`.
-
-Shipped profiles live in the top-level `airframes/` folder, beside `studies/`: a bare name
-(`umemoto-pixhawk6c`) is looked up there, or in ./airframes, and anything else is a path.
+`load(name_or_path)` -> a Profile whose `settings` go under a run's own (`beneath`); a bare name is a
+shipped profile of airframes/ (or ./airframes). The format, the ArduPilot parameter mapping and the
+shipped profiles: docs/airframes.md.
 """
 
 from __future__ import annotations
@@ -31,7 +13,7 @@ import re
 from pathlib import Path
 
 from swingjax.engine import files
-from swingjax.sim import params as P
+from swingjax.sim.params import FlightStack, ParamError, SimParams, field_meta, with_values
 
 SOURCES = ("log", "fit", "estimate", "paper", "fork", "ardupilot", "calibrated")
 PLANT_GROUPS = ("airframe", "payload", "sensors", "observer", "flight")
@@ -60,8 +42,8 @@ class Profile:
     text: str = ""        # the profile's notes
     plant: dict = dataclasses.field(default_factory=dict)   # the plant tables' leaves alone (a child's base)
 
-    def params(self, base: P.SimParams | None = None) -> P.SimParams:
-        return P.with_values(base or P.SimParams(), self.settings, where=str(self.path))
+    def params(self, base: SimParams | None = None) -> SimParams:
+        return with_values(base or SimParams(), self.settings, where=str(self.path))
 
 
 def _err(path, key, reason) -> AirframeError:
@@ -113,13 +95,20 @@ def load(name_or_path, _children: tuple = ()) -> Profile:
         sources["observer.mass_kg"] = ("estimate", "the vehicle's mass (airframe.mass_kg)")
     merged = {**ap_settings, **settings}
     try:
-        P.with_values(P.SimParams(), merged, where=str(path))
-    except P.ParamError as e:
+        with_values(SimParams(), merged, where=str(path))
+    except ParamError as e:
         raise AirframeError(f"{path}: {e}") from None
     sources.update(ap_sources)
     return Profile(path=path, name=head.get("name", path.stem), title=head.get("title", ""),
                    settings=merged, sources=sources, ardupilot=ap_values, notes=tuple(notes),
                    text=head.get("notes", ""), plant=plant)
+
+
+def write_profile(path, text: str) -> Profile:
+    """Write a profile's TOML text atomically; returns it loaded back (what was written must load)."""
+    from swingjax.engine.store import write_atomic
+    write_atomic(Path(path), lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
+    return load(path)
 
 
 def settings(name_or_path) -> dict:
@@ -165,7 +154,7 @@ def _mapped_leaves() -> dict:
 def _plant(path, raw) -> tuple[dict, dict]:
     mapped = _mapped_leaves()
     settings, sources = {}, {}
-    defaults = P.SimParams()
+    defaults = SimParams()
     for group in PLANT_GROUPS:
         table = _table(path, group, raw.get(group, {}))
         names = {f.name for f in dataclasses.fields(getattr(defaults, group))}
@@ -188,14 +177,14 @@ def _plant(path, raw) -> tuple[dict, dict]:
                     raise _err(path, key, f"missing {need!r} (a leaf is {{ value, unit, source, note }})")
             value = _number(path, f"{key}.value", leaf["value"])
             unit = _string(path, f"{key}.unit", leaf["unit"])
-            meta = P.field_meta(group, name)
+            meta = field_meta(group, name)
             if unit != meta["unit"]:
                 raise _err(path, f"{key}.unit", f"{unit!r}: this leaf is in {meta['unit']!r}")
             src = _source(path, f"{key}.source", leaf["source"])
             note = _string(path, f"{key}.note", leaf.get("note", ""))
             try:
-                P.with_values(P.SimParams(), {dotted: value}, where=str(path))
-            except P.ParamError as e:
+                with_values(SimParams(), {dotted: value}, where=str(path))
+            except ParamError as e:
                 raise AirframeError(f"{path}: {key}: {e}") from None
             settings[dotted] = value
             sources[dotted] = (src, note)
@@ -225,7 +214,7 @@ def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
         p = dataflash.AP_PARAMS[name]
         if p.dotted is not None and not (p.zero_off and value == 0.0):
             group, _, leaf = p.dotted.partition(".")
-            why = dataflash._in_range(dataflash.to_model(p, value), P.field_meta(group, leaf))
+            why = dataflash._in_range(dataflash.to_model(p, value), field_meta(group, leaf))
             if why:
                 raise _err(path, key, f"{value:g} {p.unit} -> {p.dotted} = {dataflash.to_model(p, value):g} is {why}")
         values[name] = value
@@ -233,12 +222,12 @@ def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
     values = {**inherited, **values}
     if not values:
         return {}, {}, {}, []
-    lo, hi = values.get("MOT_SPIN_MIN", P.FlightStack().spin_min), values.get("MOT_SPIN_MAX", P.FlightStack().spin_max)
+    lo, hi = values.get("MOT_SPIN_MIN", FlightStack().spin_min), values.get("MOT_SPIN_MAX", FlightStack().spin_max)
     if lo >= hi:
         raise _err(path, "ardupilot.params.MOT_SPIN_MIN", f"{lo:g} must be below MOT_SPIN_MAX {hi:g}")
     try:
         mapped, notes = dataflash.sim_settings(values, where=str(path))
-    except P.ParamError as e:
+    except ParamError as e:
         raise AirframeError(f"{path}: ardupilot.params: {e}") from None
     return mapped, values, {name: (src, note) for name in own}, notes
 
@@ -269,7 +258,7 @@ def dumps(name: str, title: str, leaves: dict, ardupilot: dict | None = None,
             continue
         out += ["", f"[{group}]"]
         for leaf, (value, source, note) in rows:
-            unit = P.field_meta(group, leaf)["unit"]
+            unit = field_meta(group, leaf)["unit"]
             out.append(f"{leaf} = {{ value = {_toml_value(value)}, unit = {_toml_value(unit)}, "
                        f"source = {_toml_value(source)}, note = {_toml_value(note)} }}")
     if ardupilot:
@@ -284,7 +273,7 @@ def default_leaves() -> tuple[dict, dict]:
     from swingjax.flightdata import dataflash
     kinds = {"[paper]": "paper", "[est]": "estimate", "[AP]": "ardupilot", "[cal]": "calibrated", "[fork]": "fork"}
     mapped = _mapped_leaves()
-    d = P.SimParams()
+    d = SimParams()
     leaves = {}
     for group in PLANT_GROUPS:
         for f in dataclasses.fields(getattr(d, group)):

@@ -18,11 +18,8 @@ import numpy as np
 from swingjax.sim.params import ParamError, SimParams, field_meta
 
 
-# Scripting parameter table of the applet. Key: ArduPilot keys are 0..200 and must be unique on a
-# vehicle; 167 is not used by any applet the research notes list (12, 49, 70, 73, 81, 82 =
-# copter-slung-payload SLUP_, 90, 93, 100, 106, 109+, 110, 117, 119, 121, 135, 138, 140, 142,
-# 157, 180, 187) nor by any script in the search index (checked 2026-12). Prefix "SWNG_" is not
-# used there either; with it a name has at most 11 characters.
+# Scripting parameter table of the applet: a key (0..200, unique on a vehicle) and a prefix no known
+# script uses (docs/engine.md, parameters.py); with the prefix a name has at most 11 characters.
 TABLE_KEY = 167
 PREFIX = "SWNG_"
 TARGETS = ("applet", "obs-fork")
@@ -276,7 +273,7 @@ PARAMETERS: tuple[Exported, ...] = (
           "1/variance-weighted mean of the frequencies of the axes that updated theirs; an axis "
           "whose innovation exceeds INN_MAX is left out.",
           "the fork has none", note="the fork estimates the frequency of each axis on its own"),
-    # Gain schedule (issue 18; swingjax/sim/mass_estimate.py, damper.schedule_step). The fork has none:
+    # Gain schedule (swingjax/sim/mass_estimate.py, damper.schedule_step). The fork has none:
     # its OBS_CORR_GAIN is a fixed k_c, so KC_MODE 1 is refused for it and the rest is listed.
     Exported("damper.kc_mode", 41, "KC_MODE", "Swing gain mode",
              "0: the gain is KC. 1: the gain is scheduled to hold the lean feedback G = k_c m_L g / MASS "
