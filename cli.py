@@ -314,6 +314,8 @@ def _mode_settings(freq_mode: Optional[FreqMode], inject: Optional[Inject], corr
     return dict(grid.mode_setting(k, v.value) for k, v in given.items() if v is not None)
 
 
+SAMPLE_N = 64   # points --sample random|sobol draws without --n
+
 WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
                + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
 
@@ -330,7 +332,7 @@ def sweep(
     resume: bool = typer.Option(False, help="finish an interrupted sweep in --out without recomputing"),
     force: bool = typer.Option(False, help="start over, discarding a sweep already in --out"),
     sample: Sample = typer.Option(Sample(grid.SAMPLES[0]), help="full grid, or draw --n points at random / by Sobol'"),
-    n: Optional[int] = typer.Option(None, help="points to draw with --sample random|sobol (default 64)"),
+    n: Optional[int] = typer.Option(None, help=f"points to draw with --sample random|sobol (default {SAMPLE_N})"),
     duration: float = typer.Option(_default("scenario.duration_s"),
                                    help=f"simulated time per rollout [{_unit('scenario.duration_s')}]"),
     window: Optional[float] = typer.Option(None, help=WINDOW_HELP),
@@ -382,7 +384,7 @@ def sweep(
         if window is None and scenario.value in grid.SCENARIO_WINDOW_S:
             window = grid.SCENARIO_WINDOW_S[scenario.value]
         spec = make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
-                         sample=sample.value, n=64 if n is None else n, where="sweep")
+                         sample=sample.value, n=SAMPLE_N if n is None else n, where="sweep")
     except ValueError as e:
         fail(str(e))
     paths = spec_paths(spec)
@@ -754,6 +756,26 @@ def episodes(
             typer.echo(f"wrote {p}")
 
 
+def _csv_records(folder: Path) -> list:
+    """A folder's MoCap records: its *.csv but MANIFEST.csv."""
+    return sorted(q for q in folder.glob("*.csv") if q.name != "MANIFEST.csv")
+
+
+def _bin_logs(folder: Path) -> list:
+    return sorted(q for q in folder.iterdir() if q.suffix.lower() == ".bin")
+
+
+def _payload_ok(mass_kg: float) -> bool:
+    """Inside params.py's range of payload.mass_kg (open below)."""
+    meta = field_meta("payload", "mass_kg")
+    return math.isfinite(mass_kg) and meta["lo"] < mass_kg <= meta["hi"]
+
+
+def _payload_range() -> str:
+    meta = field_meta("payload", "mass_kg")
+    return f"({meta['lo']:g}, {meta['hi']:g}]"
+
+
 @app.command()
 def validate(
     records: list[Path] = typer.Argument(..., help="MoCap .csv records and DataFlash .BIN logs, or folders of them "
@@ -774,8 +796,8 @@ def validate(
     mocap, dataflash = [], []
     for p in records:
         if p.is_dir():
-            mocap += sorted(q for q in p.glob("*.csv") if q.name != "MANIFEST.csv")
-            dataflash += sorted(q for q in p.iterdir() if q.suffix.lower() == ".bin")
+            mocap += _csv_records(p)
+            dataflash += _bin_logs(p)
         elif not p.is_file():
             fail(f"{p}: no such file or folder")
         elif p.suffix.lower() == ".csv":
@@ -788,8 +810,8 @@ def validate(
         fail(f"{records[0]}: no .csv record or .BIN log in it")
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
-    if not (math.isfinite(mass) and 0.0 < mass <= 20.0):
-        fail(f"--mass {mass:g} kg must be in (0, 20]")
+    if not _payload_ok(mass):
+        fail(f"--mass {mass:g} kg must be in {_payload_range()}")
     _check_out(out, True, "--out", folder=True)
     from swingjax.flightdata import validation_report
 
@@ -868,19 +890,19 @@ def identify(
     mocap_paths = []
     for p in mocap:
         if p.is_dir():
-            mocap_paths += sorted(q for q in p.glob("*.csv") if q.name != "MANIFEST.csv")
+            mocap_paths += _csv_records(p)
         elif not p.is_file():
             fail(f"--mocap {p}: no such file or folder")
         else:
             mocap_paths.append(p)
     if mocap and not mocap_paths:
         fail(f"--mocap {mocap[0]}: no MoCap .csv record in it")
-    if payload_kg is not None and not (math.isfinite(payload_kg) and 0.0 < payload_kg <= 20.0):
-        fail(f"--payload-kg {payload_kg:g} must be in (0, 20]")
+    if payload_kg is not None and not _payload_ok(payload_kg):
+        fail(f"--payload-kg {payload_kg:g} must be in {_payload_range()}")
     paths = []
     for p in logs:
         if p.is_dir():
-            paths += sorted(q for q in p.iterdir() if q.suffix.lower() == ".bin")
+            paths += _bin_logs(p)
         elif not p.is_file():
             fail(f"{p}: no such file or folder")
         elif p.suffix.lower() != ".bin":
