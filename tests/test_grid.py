@@ -74,3 +74,24 @@ def test_user_units_are_converted_to_the_parameter_leaf():
     assert grid.leaf_values("w_init", [0.5])["observer.w_init_rad_s"] == pytest.approx(2 * np.pi * 0.5)
     tied = grid.leaf_values("vehicle_mass", [2.0])
     assert set(tied) == {"airframe.mass_kg", "observer.mass_kg"}
+
+
+def test_a_setting_by_name_and_value_is_the_parsed_text_without_the_text():
+    """grid.setting(name, value) gives what fixed_settings gives for NAME=VALUE: the leaf in its own
+    unit (w_init Hz -> rad/s), tied leaves included (vehicle_mass: the observer's m_Q too)."""
+    for name, value in (("w_init", 0.55), ("vehicle_mass", 2.0), ("damper.fade_th_n", 0.3), ("kc", 0.1)):
+        assert grid.setting(name, value) == grid.fixed_settings([f"{name}={value!r}"])
+    assert grid.setting("w_init", 0.5) == {"observer.w_init_rad_s": 0.5 * 2 * np.pi}
+    assert grid.setting("airframe.mass_kg", 2.0) == {"airframe.mass_kg": 2.0, "observer.mass_kg": 2.0}
+    with pytest.raises(grid.GridError, match=r"^fixed.x: unknown name 'nope.x'"):
+        grid.setting("nope.x", 1.0, where="fixed.x")
+
+
+def test_named_modes_and_scenarios_are_traced_leaves():
+    assert grid.mode_setting("corr_mode", "desired") == ("flight.corr_mode", 2.0)
+    assert grid.scenario_settings("zigzag", 6.0) == {"scenario.path": 1.0, "scenario.kick_force_n": 0.0,
+                                                     "scenario.zigzag_start_s": 6.0}
+    with pytest.raises(grid.GridError, match=r"--scenario 'loop': expected one of hover-kick, zigzag, pump-release"):
+        grid.scenario_settings("loop")
+    from swingjax.engine.spec import scenario_name
+    assert [scenario_name(v) for v in grid.SCENARIOS.values()] == list(grid.SCENARIOS)
