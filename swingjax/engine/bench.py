@@ -1,14 +1,8 @@
-"""`swingjax bench`: closed-loop throughput against the serial baseline and the physics ceiling.
+"""`swingjax bench`: closed-loop rollout-steps per second against the serial baseline and raw mjx.step.
 
-Three numbers from one run, in rollout-steps per second (a step = one 400 Hz physics step):
-  closed_loop  the sweep engine's own chunk function (flight stack, sensors, observer, damper,
-               metrics), jit(vmap) over `batch` rollouts with a swept k_c and per-rollout seeds;
-  serial       what a user would otherwise write: classic mujoco.mj_step with the same flight
-               stack, observer and damper in numpy, one rollout after another (baseline.py);
-  physics      raw batched mjx.step on the same model and batch, no controller.
-Each is timed `repeats` times after its compile; medians are reported. ratio = closed_loop /
-serial; physics_fraction = closed_loop / physics. Peak memory is the device's peak bytes in use
-(GPU) or the process's peak resident set (CPU), and XLA's own estimate of a chunk's temporaries.
+    print(bench.format_report(bench.run([1, 64], kind="cpu")))
+
+What each number times: docs/engine.md; the measured numbers: docs/reference.md.
 """
 
 from __future__ import annotations

@@ -1,18 +1,10 @@
-"""Sweeps on Ray: the sweep engine's chunks as calls on a pool of Ray actors, one per GPU or CPU set.
+"""Sweeps on Ray: the sweep engine's chunks computed by a pool of Ray actors, one per GPU or CPU set.
 
-    driver: prepare (DIR/sweep.json) -> pending chunks -> feed the actors -> write_chunk as results arrive
-    actor:  one process, one device; sweep.compute_chunk(spec, c, size) with sweep.chunk_function's
-            compiled function kept warm in the process, so an actor compiles once per sweep
+    df = cluster.run_ray(spec, out_dir, address=cluster.parse_cluster("ray://HOST:10001"))
 
-Everything on disk is the local engine's: the driver writes each chunk with `store.write_chunk` once
-its whole result has arrived, so DIR/runs.parquet, DIR/sweep.json, --resume (a chunk is fully
-written or absent) and the final table are those of `sweep.run`. The driver never touches a JAX
-device: a driver on a GPU node leaves the GPU's memory to the workers.
-
-Retries belong to the driver, not to Ray: actors run with max_restarts=0, and when one dies (crash,
-OOM kill, lost node) its chunks go back to the front of the queue and a fresh actor takes its slot.
-A chunk that loses its worker MAX_ATTEMPTS times stops the sweep (it would kill every worker).
-Ray is an optional extra (`pip install 'swingjax[cluster]'`); this module imports it only when called.
+The table, manifest and --resume are those of sweep.run (the driver writes every chunk through
+store.py); the driver/actor split and the retries: docs/engine.md. Ray is an optional extra
+(`pip install 'swingjax[cluster]'`), imported only when called.
 """
 
 from __future__ import annotations

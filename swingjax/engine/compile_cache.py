@@ -1,11 +1,8 @@
-"""JAX's persistent compilation cache for the command line: a compiled rollout is kept on disk, so
-the next `simulate` or `sweep` of the same shape (other values, same duration and swept names)
-loads it in seconds instead of compiling again (15-60 s on a CPU).
+"""JAX's persistent compilation cache for the command line: the next `simulate` or `sweep` of the
+same shape loads its compiled rollout from disk instead of compiling again.
 
-Where: $SWINGJAX_COMPILE_CACHE if it names a folder, else $XDG_CACHE_HOME/swingjax/jax (default
-~/.cache/swingjax/jax). SWINGJAX_COMPILE_CACHE=off (or 0, no, false) switches it off; a
-JAX_COMPILATION_CACHE_DIR the user already set wins. Configured through JAX's own environment
-variables, so nothing here imports JAX: they are read when JAX is first imported.
+Call `configure()` before JAX is imported (cli.py does); $SWINGJAX_COMPILE_CACHE names the folder
+or switches it off (off, 0, no, false). Imports no JAX. Where it lives and how big: docs/engine.md.
 """
 
 from __future__ import annotations
@@ -15,8 +12,8 @@ from pathlib import Path
 
 ENV = "SWINGJAX_COMPILE_CACHE"
 OFF = {"off", "0", "no", "false"}
-# JAX keeps entries forever unless told; 2 GB holds a few hundred compiled rollouts (~0.6 MB each
-# on a CPU) and is then trimmed, least recently used first.
+# JAX keeps entries forever unless told: a few hundred compiled rollouts, then trimmed, least
+# recently used first.
 MAX_SIZE_BYTES = 2 << 30
 
 

@@ -1,15 +1,10 @@
 """The sweep engine: a grid of conditions x seeds as one jit-once, chunked, sharded, resumable batch.
 
-    spec (axes, seeds, fixed settings)  ->  rollouts r = point * seeds + seed
-    -> chunks of equal size (the last padded), each one call of jit(vmap(rollout + figures))
-    -> DIR/runs.parquet/part-NNNNN.parquet, written atomically as each chunk finishes
+    df = sweep.run(spec.make_spec(axes, seeds=8), "runs/my_sweep")     # resume=True finishes one
 
-Only the scalar figures of each rollout leave the device. Seeds are common random numbers:
-seed s uses the same noise and tone phases at every grid point, so a k_c = 0 row and a k_c =
-0.3 row of the same seed differ only by the damper. The manifest DIR/sweep.json pins the spec
-and the chunk size, so `resume` recomputes exactly the missing chunks and the final table is
-the one an uninterrupted run writes. Swept leaves carry the batch axis (`in_axes` 0), all others
-are shared; changing values or seeds never recompiles (one compile per spec shape and chunk size).
+Each chunk is one call of jit(vmap(rollout + figures)) over its rollouts; only the scalar figures
+leave the device, and store.py writes them as a part of DIR/runs.parquet as each chunk finishes.
+Chunk sizes, seeds and sharding: docs/engine.md.
 """
 
 from __future__ import annotations
@@ -32,9 +27,8 @@ from swingjax.engine.spec import SweepError, SweepSpec, base_params
 from swingjax.sim import rollout
 from swingjax.sim.params import SimParams, replace
 
-# Device memory per rollout and simulated second, from XLA's memory analysis of compiled
-# chunks (H200, 10 s rollouts, metrics outputs): 99 KB a rollout at batch 4096, 121 KB at
-# 32768. 16 KB/s leaves a third in hand; the traces a rollout keeps grow with its duration.
+# Device memory a rollout needs per simulated second, with a third in hand over XLA's memory
+# analysis of compiled chunks (docs/engine.md).
 BYTES_PER_ROLLOUT_SECOND = 16_000
 BYTES_PER_ROLLOUT_GUESS = 30 * BYTES_PER_ROLLOUT_SECOND
 CPU_CHUNK_MAX = 256       # on CPU a bigger chunk is no faster and makes the progress bar coarse

@@ -1,4 +1,7 @@
-"""Pictures where a person would rather look than read (matplotlib, no display needed)."""
+"""Every figure of the project, drawn with matplotlib (no display needed): study plots, region
+maps, flight-data figures. Each function draws one figure into a PNG path; only this module
+imports matplotlib.
+"""
 
 from __future__ import annotations
 

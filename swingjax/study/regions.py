@@ -1,44 +1,11 @@
 """Region maps of a sweep: where the damper helps, hurts or diverges, and where the EKF converges.
 
-Input is the sweep table (DIR/runs.parquet, one row per rollout, schema in sweep.py). Everything
-here is a pure function of that DataFrame except `write`, which draws the maps and writes
-DIR/regions/. tune.py builds on the same definitions, so a map and a tuned constant never disagree.
+    ratios = regions.tau_ratio(df)                    # per condition: tau_on / tau_off, region
+    bound = regions.kc_boundary(ratios, along="mass")  # largest safe and best k_c per mass
+    regions.write("runs/my_sweep")                    # DIR/regions/: maps, boundaries.csv, summary.md
 
-Definitions
------------
-condition     one combination of values of the swept columns (a sweep column, see sweep_names(), is
-              "swept" when the table holds more than one value of it). A condition's figures are
-              medians over its seeds.
-tau ratio     median(tau_on) / median(tau_off). tau_off is the median tau of the k_c = 0 rows that
-              share the condition's other columns (the table contract's passive reference). A tau of
-              +inf (no decay in the window) stays +inf in the medians; a NaN tau (a non-finite trace)
-              counts as +inf. So: on +inf, off finite -> ratio +inf ("hurts"); on finite, off +inf ->
-              0 ("helps"); both +inf -> NaN ("no decay": nothing shows the damper helps). The k_c = 0
-              condition itself has ratio 1 by definition.
-region        "diverged" when the diverged fraction exceeds DIVERGED_FRACTION_MAX = 0: one flipped
-              vehicle in 32 seeds is not something to fly. Otherwise "no decay" (ratio NaN), "helps"
-              (ratio < 1 - NEUTRAL_BAND), "hurts" (ratio > 1 + NEUTRAL_BAND), else "neutral".
-              NEUTRAL_BAND = 0.05: single-trial tau scatters by 10-30 % in the paper's tables, so the
-              median of ~8 seeds is uncertain by ~4-10 %; a change of less than 5 % is not a finding.
-              "Safe" means helps or neutral.
-safe k_c      for one value of the map's axis (a mass, a length): the largest swept k_c such that
-              every swept k_c from 0 up to it is safe. The "best" k_c is the one of minimum ratio
-              within that safe range.
-convergence   per condition: the fraction of seeds whose EKF converged (a diverged rollout counts as
-              not converged: its estimate is of a crashed vehicle), the median convergence time
-              (a seed that never converged counts as +inf, as in the README's calibration) and the
-              median |final EKF-FFT error| in %. The convergence boundary of a Q_W is the shortest
-              swept length such that every swept length from it up to the longest converges in at
-              least CONVERGED_RATE_MIN = 50 % of the seeds (NaN when even the longest fails).
-
-Aggregation over the other swept columns: a map has two axes; every other swept column (e.g. the
-length on a k_c x mass map, or vibration) is aggregated by the WORST CASE over its values, the
-question a user asks of a map ("is this k_c safe for all the lengths I swept?"). For the tau maps
-the worst condition of a cell is taken whole (highest region severity, then highest ratio); for the
-convergence maps each figure takes its own worst (lowest rate, longest time, largest error). The
-condition that produced the worst case is recorded. Convergence is judged on the k_c = 0 rows when
-k_c is swept: the paper measured it with the control OFF, and a pumping damper would otherwise
-spoil the observer's figures with the damper's.
+Pure functions of the runs table (store.py's schema) but `write`, which has plots.py draw the
+maps; tune.py builds on the same definitions. The definitions: docs/engine.md.
 """
 
 from __future__ import annotations
@@ -67,9 +34,9 @@ SYMBOLS = {"kc": "k_c", "qw": "Q_W", "length": "L", "mass": "m_L", "rmeas": "R_M
 BARE = {"rmeas", "ang_p", "pos_p", "vel_p"}
 _NO_UNIT = ("-", "enum", "flag")
 
-NEUTRAL_BAND = 0.05
-DIVERGED_FRACTION_MAX = 0.0
-CONVERGED_RATE_MIN = 0.5
+NEUTRAL_BAND = 0.05           # a tau ratio within 5 % of 1 is inside a median's seed scatter
+DIVERGED_FRACTION_MAX = 0.0   # one flipped vehicle is not something to fly
+CONVERGED_RATE_MIN = 0.5      # a Q_W converges at a length when half its seeds do
 KC_ZERO_ATOL = 1e-12          # k_c values written by the sweep are exact; this only absorbs -0.0
 REGIONS = ("helps", "neutral", "hurts", "no decay", "diverged")   # in order of severity
 SAFE_REGIONS = ("helps", "neutral")
@@ -153,7 +120,7 @@ def _no_decay_as_inf(values: pd.Series) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 
 def classify(ratio, diverged_frac, neutral: float = NEUTRAL_BAND) -> np.ndarray:
-    """Region names (see the module docstring) for arrays of ratios and diverged fractions."""
+    """Region names (docs/engine.md) for arrays of ratios and diverged fractions."""
     ratio = np.asarray(ratio, dtype=float)
     div = np.asarray(diverged_frac, dtype=float) > DIVERGED_FRACTION_MAX
     return np.select([div, np.isnan(ratio), ratio < 1.0 - neutral, ratio > 1.0 + neutral],
@@ -269,7 +236,7 @@ def kc_boundary(ratios: pd.DataFrame, along: str | None = None) -> pd.DataFrame:
 
 def convergence(df: pd.DataFrame, by=None) -> pd.DataFrame:
     """Per condition (default: every swept column): convergence_rate, median_convergence_time_s,
-    median_abs_error_pct, n_rollouts, n_seeds (definitions in the module docstring)."""
+    median_abs_error_pct, n_rollouts, n_seeds (definitions in docs/engine.md)."""
     by = _condition_columns(df, by, first=None)
     require_columns(df, [*by, "converged", "convergence_time_s", "ekf_fft_diff_pct"], "the convergence map")
     converged = df["converged"].to_numpy(dtype=bool)

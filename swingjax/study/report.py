@@ -1,36 +1,11 @@
 """From a study's runs table to summary.csv, the paper's trends as checks, and report.md.
 
-Statistics per condition are over seeds, and only over the rollouts they can speak for: a
-diverged rollout enters no statistic but the rates (counted in `diverged.n`), and a rollout
-whose swing did not decay (tau = +inf, metrics.decay_fit) enters no statistic of the decay fit
-(tau_s, tau_r2; counted in `tau_s.no_decay`). `M.n` says how many rollouts each metric M's
-statistics are over. Medians count a NaN as +inf (a convergence time is NaN when the EKF never
-converged: "never", as the calibration counts it). Parameter figures (lean_feedback_gain) are
-over every rollout.
+    summary = report.summarize(runs, names)                 # per condition, over seeds
+    appears, detail = report.evaluate_check(check, runs, names)
+    text = report.markdown(st, summary, checks, report.reference_table(st, summary), command, plots, n)
 
-Beside the paper (`reference_table`, `verdict`), like is compared with like:
-  a location (the paper's mean or median of n trials) with this project's median and its
-  interquartile range over seeds: "agrees" when the paper's value lies inside that range or
-  the median lies inside the paper's value +- its sigma (the std of the same condition's row;
-  +-REL_TOL of the value where the paper gives none);
-  a spread (the paper's std of n trials) with this project's std: "agrees" when ours lies in
-  the 95 % chi-square interval of a sigma estimated from n trials;
-  extremes (min, max of n trials) are shown, not judged: they grow with the number of trials.
-A row whose rollouts were excluded (diverged, no decay) says how many; above EXCLUDED_MAX of
-the condition it is "not comparable", whatever the numbers.
-
-Check kinds ([[check]] in a study file; `where`/`base` select conditions by swept values). Each
-is evaluated on the per-rollout values (tau_s of a diverged rollout counts as +inf, a
-convergence time of a diverged or never-converged one as +inf) and bootstrapped over seeds
-(BOOT resamples of each condition): it "appears" only when the 95 % interval of its statistic
-clears the claim, and is "not significant" when the estimate does but the interval does not.
-  argmin_in     the x of the smallest median `metric` lies in [lo, hi] (in >= 95 % of resamples)
-  ratio_below   median(metric | where) / median(metric | base) < value   (ratio_above: > value)
-  not_below     for every condition with x >= x_min: median(metric) / median(metric | base) >= value
-  rate_at_least the fraction of rows (where) with `metric` true is >= value   (rate_below: < value)
-  increases     median(metric) rises along x (Spearman rho > 0.5, interval above 0); decreases
-A check with `given` (an inline table of another check) appears only if that one appears too:
-a reversal of a benefit needs the benefit.
+`screen` is the column selection `swingjax sweep` prints. Which rollouts each statistic is over,
+how a row is judged beside the paper, and the check kinds: docs/engine.md.
 """
 
 from __future__ import annotations
@@ -75,7 +50,7 @@ def _diverged(g: pd.DataFrame) -> np.ndarray:
 
 
 def included(g: pd.DataFrame, metric: str) -> np.ndarray:
-    """Which rollouts of `g` enter the statistics of `metric` (module docstring)."""
+    """Which rollouts of `g` enter the statistics of `metric` (docs/engine.md)."""
     if metric in PARAMETER_FIGURES:
         return np.ones(len(g), bool)
     keep = ~_diverged(g)
@@ -158,7 +133,7 @@ def _select(table: pd.DataFrame, where: dict) -> pd.DataFrame:
 
 
 def check_values(g: pd.DataFrame, metric: str) -> np.ndarray:
-    """One condition's per-rollout values as a check reads them (module docstring)."""
+    """One condition's per-rollout values as a check reads them (docs/engine.md)."""
     if metric in RATE_METRICS:
         return g[metric].to_numpy(np.float64)
     v = g[metric].to_numpy(np.float64)
@@ -347,7 +322,7 @@ def _sigma_interval(s: float, n: int) -> tuple:
 
 def verdict(quantity: str, paper: float, paper_sigma: float, paper_n: int, ours: float, ours_lo: float,
             ours_hi: float, n: int, n_excluded: int, excluded_words: str, rel_tol: float = REL_TOL) -> str:
-    """The verdict of one row beside the paper (module docstring): location rows compare the
+    """The verdict of one row beside the paper (docs/engine.md): location rows compare the
     paper's value +- sigma with our median and interquartile range, spread rows std with std."""
     stat = quantity.partition(".")[2]
     note = f" ({n_excluded} of {n}: {excluded_words})" if n_excluded else ""

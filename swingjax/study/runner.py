@@ -1,12 +1,10 @@
-"""`swingjax run STUDY.toml`: the study's grid through the sweep engine, then its report.
+"""`swingjax run STUDY.toml`: the study's grid through the sweep engine, then its summary, plots
+and report.
 
-results/<study>/runs.parquet   one row per rollout (the sweep engine's dataset; not committed)
-                 summary.csv    mean, std, min, max, median, quartiles per condition, and how many
-                                rollouts each is over (report.py: diverged / no decay left out)
-                 report.md      this project's table beside the paper's, the trends as checks
-                 *.png          metric vs x, decay envelopes, EKF convergence, zigzag paths
-The representative traces are re-simulated one by one (trace outputs) with the same seed and
-values as the sweep's rows; only the plots use them.
+    runner.run(study.load(Path("studies/gain_damping.toml")))     # results/gain_damping/
+    runner.write_report(st, store.load_table(out), out)           # --report-only
+
+The files it writes: docs/engine.md.
 """
 
 from __future__ import annotations

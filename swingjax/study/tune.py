@@ -1,52 +1,12 @@
-"""Pick the damper gain k_c and the observer noise Q_W for a payload-mass and cable-length band.
+"""Pick the damper gain k_c (or the schedule's G*) and the observer noise Q_W for a payload-mass
+and cable-length band.
 
-Built on regions.py (the same tau ratio, regions, safe k_c and convergence figures as the maps).
+    result = tune.tune(regions.read_table(DIR), mass_band=(0.134, 0.378), margin=0.7)
+    result["configuration"] = tune.configuration(DIR)
+    tune.write_tuned(DIR, result)                     # DIR/tuned.toml, what `swingjax export --from` reads
 
-The band
---------
-`mass_band=(lo, hi)` (kg) and `length_band=(lo, hi)` (m); None means the whole sweep. A band must lie
-inside the swept range of its column (refused otherwise: the sweep says nothing outside it). Because
-the worst case between two grid points is only known at the points around it, the band is covered
-by every swept value inside [lo, hi] plus the nearest swept value below lo and above hi when lo or
-hi is not itself a swept value. Every other swept column (vibration, gains, ...) is covered with all
-its values: the picked constants must hold for everything the sweep varied.
-
-k_c (judged at the picked Q_W when Q_W is swept too, else on all rows)
----
-1. Per condition of the band, the tau ratio and region (regions.tau_ratio); per k_c the worst case
-   over the band (regions.worst_case: highest severity, then highest ratio).
-2. largest_safe_kc: the largest swept k_c such that every swept k_c from 0 up to it is safe (helps or
-   neutral) for every condition of the band. It is the last safe grid value, not the unknown true
-   boundary between it and the first unsafe one, which makes the margin conservative.
-3. Margin: candidates are the swept k_c with 0 < k_c <= margin * largest_safe_kc (margin in (0, 1];
-   0.7 by default, i.e. at least 30 % below the last k_c that was safe everywhere in the band).
-4. The pick is the candidate of smallest worst-case ratio (ties, e.g. all 0 when the passive swing
-   does not decay: the shorter tau_on, then the smaller k_c). It must help:
-   a worst-case ratio >= 1 is refused, since k_c = 0 would then do as well.
-
-G* instead of k_c (a sweep that ran the gain schedule, kc_mode 1 in every row)
----
-The schedule sets k_c = G* m_Q / (m_L g) from the estimated payload mass, so the gain to pick is G*
-(g_target): the same criteria with G* in the place of k_c, its passive reference the G* = 0 rows.
-Those are passive only when the fallback k_c (the gain until a payload is detected) and kc_min are
-0, so a sweep with another k_c (or k_c swept, or kc_min > 0) is refused, as is one that mixes
-kc_mode 0 and 1. The result has "g_target" in [values] and a [g_target] table (the [kc] one's
-fields), and [kc] says why k_c was not tuned.
-
-Q_W (judged on the k_c = 0 rows when k_c is swept, as the paper measured convergence: control OFF)
----
-Per Q_W, over the band: the lowest convergence rate, the longest median convergence time and the
-largest median |final EKF-FFT error| (regions.convergence).
-1. Among Q_W with worst rate >= rate_min (0.9) and worst error <= error_max_pct (3 %), the one of
-   shortest worst-case median convergence time (ties: smaller error).
-   error_max_pct = 3 %: the paper calls Q_W = 0.001 (3.2 s, 2.79 %) the best balance of speed and
-   accuracy and rejects Q_W >= 0.005 (10-15 %); 3 % reproduces that choice, and it stays well inside
-   the +-5 % band that defines convergence.
-2. Fallback, when no Q_W meets the error bound: among those with rate >= rate_min, the smallest
-   worst-case error.
-3. Fallback, when no Q_W reaches rate_min: the highest worst-case rate (ties: shorter time); refused
-   when even that is below regions.CONVERGED_RATE_MIN (half the seeds).
-The fallback used is named in the result.
+Built on regions.py's figures, so a map and a tuned constant never disagree. The band, the
+criteria and the fallbacks: docs/engine.md.
 """
 
 from __future__ import annotations
@@ -100,7 +60,7 @@ def _band_text(column: str, band) -> str:
 
 
 def _band_values(df: pd.DataFrame, column: str, band) -> np.ndarray:
-    """The swept values that cover `band` (module docstring), or a TuneError."""
+    """The swept values that cover `band` (docs/engine.md), or a TuneError."""
     values = np.unique(df[column].to_numpy(float))
     if band is None:
         return values
@@ -155,7 +115,7 @@ def _scheduled(df: pd.DataFrame, kc_min: float) -> bool:
 def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7, *,
          rate_min: float = QW_RATE_MIN, error_max_pct: float = QW_ERROR_MAX_PCT, kc_min: float = 0.0) -> dict:
     """Pick k_c (or G*, when the sweep ran the gain schedule) and Q_W for the band (criteria in
-    the module docstring). `kc_min`: the sweep's damper.kc_min (a scheduled gain needs 0).
+    docs/engine.md). `kc_min`: the sweep's damper.kc_min (a scheduled gain needs 0).
 
     Returns {"values": {name: value for each tuned constant}, "kc": {...}, "qw": {...},
     "band": {...}, "source": {...}}; "kc"/"qw" hold `tuned`, the criterion, the worst-case figures
