@@ -13,15 +13,14 @@ import jax.numpy as jnp
 
 from swingjax.sim import flight, plant, rollout
 from swingjax.analysis import metrics
-from swingjax.sim import params as P
-from swingjax.sim.params import DT_CTRL, PHYSICS_HZ
+from swingjax.sim.params import DT_CTRL, FlightStack, GRAVITY_M_S2, PHYSICS_HZ, SimParams
 
 SWING_DIVERGED_RAD = jnp.deg2rad(60.0)
 FINAL_ERROR_S = 2.0  # the EKF's final frequency error is the mean over the last 2 s
 
 
 def pendulum_freq_hz(length_m):
-    return jnp.sqrt(P.GRAVITY_M_S2 / length_m) / (2.0 * jnp.pi)
+    return jnp.sqrt(GRAVITY_M_S2 / length_m) / (2.0 * jnp.pi)
 
 
 def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
@@ -33,7 +32,7 @@ def coupled_freq_hz(length_m, hook_m, m_vehicle, m_payload):
     return pendulum_freq_hz(length_m + hook_m) * jnp.sqrt(1.0 + m_payload / m_vehicle)
 
 
-def fork_amplification(flight_params: P.FlightStack):
+def fork_amplification(flight_params: FlightStack):
     """Settled vehicle attitude per unit of the fork's per-loop correction, rate feed-forward on.
 
     The fork multiplies the correction c into the attitude target every 400 Hz loop (dt). The
@@ -49,7 +48,7 @@ def fork_amplification(flight_params: P.FlightStack):
     return (tc - 1.0 / flight_params.ang_p) * PHYSICS_HZ
 
 
-def lean_feedback_gain(params: P.SimParams):
+def lean_feedback_gain(params: SimParams):
     """Gain of the positive feedback the damper closes through the vehicle's own lean.
 
     The accelerometer measures the cable's pull in the body frame (DESIGN, physics notes), so
@@ -67,10 +66,10 @@ def lean_feedback_gain(params: P.SimParams):
     fork = jnp.asarray((jnp.asarray(params.flight.corr_mode) == flight.CORR_FORK)
                        & (jnp.asarray(params.damper.inject_accel) < 0.5), jnp.float32)
     amplification = 1.0 + fork * (fork_amplification(params.flight) - 1.0)
-    return (params.damper.kc * params.payload.mass_kg * P.GRAVITY_M_S2 / params.observer.mass_kg) * amplification
+    return (params.damper.kc * params.payload.mass_kg * GRAVITY_M_S2 / params.observer.mass_kg) * amplification
 
 
-def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float = 20.0) -> dict:
+def figures(trace: dict, params: SimParams, duration_s: float, window_s: float = 20.0) -> dict:
     """Scalar figures of one rollout. `duration_s` and `window_s` are static."""
     n = rollout.n_ticks(duration_s)
     n_win = min(rollout.n_ticks(window_s), n)
@@ -124,7 +123,7 @@ def figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float
     }
 
 
-def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s: float = 20.0) -> dict:
+def energy_figures(trace: dict, params: SimParams, duration_s: float, window_s: float = 20.0) -> dict:
     """How the vehicle's own motion feeds or drains the swing, over the evaluation window.
 
     In the frame of the pivot (the vehicle), the swing energy E = 1/2 m_L |r'|^2 + m_L g (L - r_z)
@@ -145,7 +144,7 @@ def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s
     idx = jnp.arange(n)
     window = (idx >= start) & (idx < start + n_win - 1)
     e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT_CTRL, L, window,
-                             down=(0.0, 0.0, 1.0), half_width=1, gravity_m_s2=P.GRAVITY_M_S2)
+                             down=(0.0, 0.0, 1.0), half_width=1, gravity_m_s2=GRAVITY_M_S2)
     freq = pendulum_freq_hz(L)
     return {
         "pivot_damping_1_s": e["pivot_damping_1_s"],
@@ -156,7 +155,7 @@ def energy_figures(trace: dict, params: P.SimParams, duration_s: float, window_s
 MASS_FOLLOW_TOL = 0.1  # the estimate follows once within 10 % of the payload's mass of the new mass
 
 
-def payload_figures(trace: dict, params: P.SimParams, duration_s: float) -> dict:
+def payload_figures(trace: dict, params: SimParams, duration_s: float) -> dict:
     """How the mass estimate and the scheduled gain follow a payload dropped or picked up in
     flight (scenario.payload_change; issue 18). `duration_s` is static.
 

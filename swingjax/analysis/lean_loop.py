@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from swingjax.sim import params as P
+from swingjax.sim.params import GRAVITY_M_S2, SimParams
 
-_DEFAULTS = P.SimParams()  # the simulator's defaults, from the one place that holds them
+_DEFAULTS = SimParams()  # the simulator's defaults, from the one place that holds them
 _FLIGHT = _DEFAULTS.flight
 
 
@@ -37,7 +37,7 @@ def system_matrix(G, input_tc_s=_FLIGHT.input_tc_s, m_vehicle_kg=_DEFAULTS.airfr
                   pos_p=_FLIGHT.pos_p, vel_p=_FLIGHT.vel_p, vel_d=_FLIGHT.vel_d,
                   vel_filt_e_hz=_FLIGHT.vel_filt_e_hz, vel_filt_d_hz=_FLIGHT.vel_filt_d_hz) -> np.ndarray:
     """A (8x8) of d/dt [x, x', alpha, alpha', l, l', e_f, d_f] = A [...]. length_m: hook to payload."""
-    g, M, m, L, tc = P.GRAVITY_M_S2, float(m_vehicle_kg), float(m_payload_kg), float(length_m), float(input_tc_s)
+    g, M, m, L, tc = GRAVITY_M_S2, float(m_vehicle_kg), float(m_payload_kg), float(length_m), float(input_tc_s)
     e = np.eye(8)
     X, XD, A, AD, LN, LD, EF, DF = range(8)
     tau_e, tau_d = 1.0 / (2.0 * np.pi * float(vel_filt_e_hz)), 1.0 / (2.0 * np.pi * float(vel_filt_d_hz))

@@ -27,10 +27,10 @@ from __future__ import annotations
 import numpy as np
 from scipy import linalg
 
-from swingjax.sim import params as P
+from swingjax.sim.params import Observer
 
 
-def matrices(p: P.Observer, omega_rad_s: float):
+def matrices(p: Observer, omega_rad_s: float):
     """F (3x3, the symplectic map at omega), H (1x3), Q (3x3), R (1x1), float64."""
     dt = float(p.dt_s)
     w2 = float(omega_rad_s) ** 2
@@ -41,7 +41,7 @@ def matrices(p: P.Observer, omega_rad_s: float):
     return F, H, Q, R
 
 
-def steady_state(p: P.Observer, omega_rad_s: float):
+def steady_state(p: Observer, omega_rad_s: float):
     """Predicted covariance P- (after P = F P F^T + Q, as observer.py), gain K (3,), A = (I-KH)F."""
     F, H, Q, R = matrices(p, omega_rad_s)
     P_pred = linalg.solve_discrete_are(F.T, H.T, Q, R)
@@ -59,7 +59,7 @@ def follow_limit_1_s(A, dt: float) -> float:
     return float(np.min(rates))
 
 
-def response(p: P.Observer, freq_hz: float, decay_1_s: float, pred_time_s: float = 0.0) -> dict:
+def response(p: Observer, freq_hz: float, decay_1_s: float, pred_time_s: float = 0.0) -> dict:
     """Forced response of the observer, frozen at the swing's own frequency, to a swing of
     `freq_hz` decaying as exp(-decay_1_s t). Returns gain (|G|), phase_deg (arg G; > 0 leads),
     follow_limit_1_s (the decay rate of its oscillator poles: the fastest swing decay it can
@@ -77,7 +77,7 @@ def response(p: P.Observer, freq_hz: float, decay_1_s: float, pred_time_s: float
             "follow_limit_1_s": limit, "follows": bool(float(decay_1_s) < limit)}
 
 
-def settle_time_s(p: P.Observer, omega_rad_s: float, max_s: float = 600.0, tol: float = 0.1) -> float:
+def settle_time_s(p: Observer, omega_rad_s: float, max_s: float = 600.0, tol: float = 0.1) -> float:
     """Time [s] after which the Kalman gain from P0 = p0 I stays within `tol` (relative, per
     component of the d, d_dot gains) of its steady state; inf if not within `max_s`."""
     F, H, Q, R = matrices(p, omega_rad_s)

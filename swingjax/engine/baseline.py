@@ -32,8 +32,8 @@ import mujoco
 import numpy as np
 
 from swingjax.sim import ap_math, flight, plant, rollout
-from swingjax.sim import params as P
-from swingjax.sim.params import DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS
+from swingjax.sim.params import (DT, DT_CTRL, Damper, FlightStack, GRAVITY_M_S2, GROUPS, Observer, PHYSICS_HZ,
+                                 ParamError, SUBSTEPS, Sensors, SimParams, validate)
 
 
 # The flight stack's fixed constants, taken from flight.py (one source of truth) as floats.
@@ -60,14 +60,14 @@ def _floats(group, where: str):
         try:
             values[f.name] = float(v)
         except (TypeError, ValueError):
-            raise P.ParamError(f"{where}.{f.name} has shape {np.shape(v)}: the serial baseline "
+            raise ParamError(f"{where}.{f.name} has shape {np.shape(v)}: the serial baseline "
                                "runs one rollout at a time and needs one number") from None
     return dataclasses.replace(group, **values)
 
 
-def _concrete(params: P.SimParams) -> P.SimParams:
-    params = P.SimParams(**{g: _floats(getattr(params, g), g) for g in P.GROUPS})
-    P.validate(params, "baseline parameters")
+def _concrete(params: SimParams) -> SimParams:
+    params = SimParams(**{g: _floats(getattr(params, g), g) for g in GROUPS})
+    validate(params, "baseline parameters")
     return params
 
 
@@ -227,7 +227,7 @@ class FlightState:
 class FlightGains:
     """Gains and filter coefficients that do not change during a rollout, computed once."""
 
-    def __init__(self, fp: P.FlightStack, dt):
+    def __init__(self, fp: FlightStack, dt):
         self.p = fp
         self.dt = dt
         self.k_v = fp.shape_jerk_xy_m_s3 / fp.shape_accel_xy_m_s2
@@ -484,7 +484,7 @@ class Biquad:
         return y
 
 
-def vibration(t_s, phase, normal, sn: P.Sensors):
+def vibration(t_s, phase, normal, sn: Sensors):
     """sensors.vibration for a given standard-normal draw (3,): two rotor tones plus white noise."""
     amp = math.sqrt(2.0) * sn.vibration_rms_m_s2  # tone RMS = vibration_rms
     w = 2.0 * math.pi * sn.rotor_freq_hz
@@ -496,7 +496,7 @@ def vibration(t_s, phase, normal, sn: P.Sensors):
 # observer (observer.py), both axes at once: x (2, 4) = [d, d_dot, c, omega], P (2, 4, 4)
 
 
-def observer_init(o: P.Observer):
+def observer_init(o: Observer):
     w0 = _clip(o.w_init_rad_s, o.w_min_rad_s, o.w_max_rad_s)
     x = np.zeros((2, 4))
     x[:, 3] = w0
@@ -507,7 +507,7 @@ def amplitude(x):
     return np.sqrt(x[:, 0] ** 2 + (x[:, 1] / np.maximum(x[:, 3], OMEGA_FLOOR)) ** 2)
 
 
-def observer_step(x, P_, z, o: P.Observer):
+def observer_step(x, P_, z, o: Observer):
     """observer.step: hold flag, symplectic-Euler predict with the exact Jacobian, clipped-
     innovation update with the Joseph form. Returns the new (x, P)."""
     dt = o.dt_s
@@ -550,7 +550,7 @@ def observer_step(x, P_, z, o: P.Observer):
 # damper (damper.py)
 
 
-def damper_step(fade, x, enabled, dp: P.Damper, m_q, dt):
+def damper_step(fade, x, enabled, dp: Damper, m_q, dt):
     """Advance the fade (timer, gain per axis, in place), return (dphi, dtheta)."""
     timer, gain = fade
     amp = amplitude(x).tolist()
@@ -601,7 +601,7 @@ def _drag(c, v):
     return (k * v[0], k * v[1], k * v[2])
 
 
-def run(params: P.SimParams, seed: int = 0, duration_s: float | None = None) -> dict[str, np.ndarray]:
+def run(params: SimParams, seed: int = 0, duration_s: float | None = None) -> dict[str, np.ndarray]:
     """One closed-loop rollout with classic MuJoCo; the 100 Hz traces of rollout.simulate's
     outputs="metrics" (vehicle_ned, payload_ned, ekf_freq_hz, corr_rad, tilt_rad,
     cable_angle_rad, kc, t_s; not the hover-thrust mass estimate), as float64 numpy arrays."""
@@ -610,9 +610,9 @@ def run(params: P.SimParams, seed: int = 0, duration_s: float | None = None) -> 
                                 params.observer, params.damper, params.scenario)
     duration_s = sc.duration_s if duration_s is None else float(duration_s)
     if not (math.isfinite(duration_s) and duration_s > 0.0):
-        raise P.ParamError(f"duration_s = {duration_s!r} must be a positive number of seconds (baseline.run)")
+        raise ParamError(f"duration_s = {duration_s!r} must be a positive number of seconds (baseline.run)")
     if float(dp.kc_mode) != 0.0 or float(sc.payload_change) != 0.0:
-        raise P.ParamError("baseline.run: the gain schedule (damper.kc_mode 1) and a payload change "
+        raise ParamError("baseline.run: the gain schedule (damper.kc_mode 1) and a payload change "
                            "(scenario.payload_change) are not ported to the baseline; it flies a fixed k_c")
     ticks = rollout.n_ticks(duration_s)
     rng = np.random.default_rng(seed)
@@ -706,7 +706,7 @@ def run(params: P.SimParams, seed: int = 0, duration_s: float | None = None) -> 
     return out
 
 
-def steps_per_second(params: P.SimParams, n_rollouts: int, duration_s: float) -> dict:
+def steps_per_second(params: SimParams, n_rollouts: int, duration_s: float) -> dict:
     """Run n_rollouts one after another (seeds 0..n-1) and time them.
 
     A step is one 400 Hz physics step with its controller, sensing and (every fourth) the
@@ -714,7 +714,7 @@ def steps_per_second(params: P.SimParams, n_rollouts: int, duration_s: float) ->
     as a user's loop over conditions would.
     """
     if not isinstance(n_rollouts, (int, np.integer)) or isinstance(n_rollouts, bool) or n_rollouts < 1:
-        raise P.ParamError(f"n_rollouts = {n_rollouts!r} must be a positive integer (baseline.steps_per_second)")
+        raise ParamError(f"n_rollouts = {n_rollouts!r} must be a positive integer (baseline.steps_per_second)")
     n_steps = int(n_rollouts) * rollout.n_ticks(duration_s) * SUBSTEPS
     start = time.perf_counter()
     for seed in range(int(n_rollouts)):

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from swingjax.flightdata import FlightDataError
+from swingjax.sim.params import PHYSICS_HZ, SimParams, field_meta, with_values
 
 # Every binary DataFlash log starts with the FMT message that defines FMT (type 128):
 # header bytes 0xA3 0x95, then the type id (pymavlink DFReader_binary HEAD1, HEAD2, 0x80).
@@ -344,7 +345,8 @@ AP_TABLE = (
     ApParam("PSC_ACCZ_D", None, implied=0.0, note="the model's vertical accel loop is PI"),
     ApParam("PILOT_ACCEL_Z", None, unit="cm/s/s", implied=250.0, note="fixed at 250 in flight.py"),
     ApParam("PILOT_SPEED_UP", None, unit="cm/s", implied=250.0, note="fixed at 250 in flight.py"),
-    ApParam("SCHED_LOOP_RATE", None, unit="Hz", implied=400.0, note="the model's flight stack runs at 400 Hz"),
+    ApParam("SCHED_LOOP_RATE", None, unit="Hz", implied=float(PHYSICS_HZ),
+            note=f"the model's flight stack runs at {PHYSICS_HZ} Hz"),
     # Motors (AP_MotorsMulticopter).
     ApParam("MOT_THST_EXPO", "flight.thst_expo", 1.0, "-"),
     ApParam("MOT_SPIN_MIN", "flight.spin_min", 1.0, "-"),
@@ -405,8 +407,6 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
     gain that differs from the pitch gain the model uses, or an unrepresented parameter whose
     value differs from what the model assumes. The settings pass `params.with_values`.
     """
-    from swingjax.sim import params as P
-
     settings, notes, by_leaf = {}, [], {}
     for p in AP_TABLE:
         if p.name not in params:
@@ -430,7 +430,7 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
                          f"kept the model's value")
             continue
         group, _, leaf = p.dotted.partition(".")
-        meta = P.field_meta(group, leaf)
+        meta = field_meta(group, leaf)
         value = to_model(p, v)
         why = _in_range(value, meta)
         if why:
@@ -442,7 +442,7 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
         settings[p.dotted] = value
     # Cross-leaf constraints of params.validate (spin_min < spin_max, w_min < w_max).
     if "flight.spin_min" in settings or "flight.spin_max" in settings:
-        d = P.SimParams().flight
+        d = SimParams().flight
         lo, hi = settings.get("flight.spin_min", d.spin_min), settings.get("flight.spin_max", d.spin_max)
         if lo >= hi:
             notes.append(f"MOT_SPIN_MIN/MAX: spin_min {lo:g} >= spin_max {hi:g}; kept the model's values")
@@ -463,5 +463,5 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
     if others:
         notes.append(f"{others} other parameters (calibration, I/O, failsafes, EKF3, logging, ...) have no "
                      f"counterpart in the model and are not listed")
-    P.with_values(P.SimParams(), settings, where=where)  # the contract: these settings are valid
+    with_values(SimParams(), settings, where=where)  # the contract: these settings are valid
     return settings, notes

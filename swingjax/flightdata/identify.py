@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swingjax.sim import params as P
+from swingjax.sim.params import FlightStack, GRAVITY_M_S2, PHYSICS_HZ, Payload, SimParams, with_values
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
 
 LOG_TYPES = ("PARM", "CTUN", "IMU", "VIBE")
@@ -92,7 +92,7 @@ def read_hovers(paths, progress=None) -> list[Hover]:
                                   f"(CTUN: throttle up, {logfigures.MIN_HEIGHT_M:g} m above ground, altitude target still)")
         c = log.frame("CTUN")
         thr = logfigures.hover_throttle(c["t_s"], c["ThO"], segments)
-        d = P.FlightStack()
+        d = FlightStack()
         expo = float(log.params.get("MOT_THST_EXPO", d.thst_expo))
         spin = (float(log.params.get("MOT_SPIN_MIN", d.spin_min)), float(log.params.get("MOT_SPIN_MAX", d.spin_max)))
         imu = log.imu(0)
@@ -145,7 +145,7 @@ def fit_thrust(hovers: list[Hover], vehicle_kg: float, payload_kg: float) -> dic
     r1 = float(np.median([h.command for h in on]))
     ratio = (vehicle_kg + payload_kg) / vehicle_kg
     raw = _expo_from(r0, r1, ratio)
-    g = P.GRAVITY_M_S2
+    g = GRAVITY_M_S2
     # How well two weights determine it: e against the payload mass and the spread of the commands.
     spread = max(np.ptp([h.command for h in off]), np.ptp([h.command for h in on]), 1e-3)
     sens = {f"payload {payload_kg + dm:.3f} kg": _expo_from(r0, r1, (vehicle_kg + payload_kg + dm) / vehicle_kg)
@@ -260,8 +260,8 @@ def sensor_chain_figures(sensor_values: dict, log_hz: float, duration_s: float, 
     import jax.numpy as jnp
     from swingjax.sim import sensors
 
-    sn = P.with_values(P.SimParams(), sensor_values, where="identify noise").sensors
-    step_hz = P.PHYSICS_HZ
+    sn = with_values(SimParams(), sensor_values, where="identify noise").sensors
+    step_hz = PHYSICS_HZ
     every = max(1, int(round(step_hz / log_hz)))
     n = int(duration_s * step_hz) // every * every
 
@@ -345,13 +345,13 @@ CABLE_M = 1.0
 
 
 def hover_params(settings: dict, payload_on: bool, duration_s: float, payload_kg: float | None = None,
-                 extra: dict | None = None, steps: bool = False) -> P.SimParams:
+                 extra: dict | None = None, steps: bool = False) -> SimParams:
     """A hover of the airframe (1 m cable); with `steps`, the target jumps 0.3 m North and back
     (the zigzag path with one reversal) from 2 s on, so that any unstable mode shows."""
-    mass = (payload_kg or settings.get("payload.mass_kg", P.Payload().mass_kg)) if payload_on else PAYLOAD_OFF_KG
+    mass = (payload_kg or settings.get("payload.mass_kg", Payload().mass_kg)) if payload_on else PAYLOAD_OFF_KG
     path = {"scenario.path": 1.0, "scenario.zigzag_start_s": 2.0, "scenario.zigzag_amp_m": 0.3,
             "scenario.zigzag_east_step_m": 0.0, "scenario.zigzag_reversals": 1.0} if steps else {"scenario.path": 0.0}
-    return P.with_values(P.SimParams(), {
+    return with_values(SimParams(), {
         **settings, "payload.mass_kg": mass, "payload.cable_length_m": CABLE_M, **path,
         "scenario.kick_force_n": 0.0, "scenario.duration_s": duration_s,
         "scenario.control_on_s": duration_s - 1.0, **(extra or {})}, where="identify hover")
@@ -378,7 +378,7 @@ def stable(trace) -> tuple[bool, float]:
     return wobble <= TILT_WOBBLE_MAX_DEG, wobble
 
 
-def rate_candidates(base: P.SimParams) -> list[dict]:
+def rate_candidates(base: SimParams) -> list[dict]:
     a = base.airframe
     return [{"airframe.ixx_kgm2": float(a.ixx_kgm2) * f, "airframe.iyy_kgm2": float(a.iyy_kgm2) * f,
              "airframe.motor_tau_s": tau} for f in INERTIA_FACTORS for tau in MOTOR_TAU_S]
@@ -387,7 +387,7 @@ def rate_candidates(base: P.SimParams) -> list[dict]:
 def fit_rate(settings: dict, hovers: list[Hover], payload_kg: float, progress=None) -> dict:
     """Which candidate inertias x motor lags fly every gain set the logs flew (one batch)."""
     from swingjax.flightdata import simulate
-    base = P.with_values(P.SimParams(), settings, where="identify base")
+    base = with_values(SimParams(), settings, where="identify base")
     cands = rate_candidates(base)
     sets = gain_sets(hovers)
     jobs = [(c, s) for c in range(len(cands)) for s in range(len(sets))]
@@ -433,8 +433,6 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
              parts=PARTS, progress=None, mocap_paths=()) -> Result:
     """Fit `parts` from the logs on top of `base_profile` (an airframe.Profile or None = today's model);
     with `mocap_paths`, then the roll/pitch inertia and motor lag from their swing episodes (`fit_mocap`)."""
-    from swingjax.vehicle import airframe as A
-
     say = progress or (lambda s: None)
     log_paths = [Path(p) for p in log_paths]
     unknown = sorted(set(parts) - set(PARTS))
@@ -442,7 +440,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
         raise FlightDataError(f"--fit {unknown[0]!r}: expected some of {', '.join(PARTS)}")
     hovers = read_hovers(log_paths, say)
     base = dict(base_profile.settings) if base_profile is not None else {}
-    base_params = P.with_values(P.SimParams(), base, where="base profile")
+    base_params = with_values(SimParams(), base, where="base profile")
     vehicle_kg = float(base_params.airframe.mass_kg)
     payload_kg = float(base_params.payload.mass_kg) if payload_kg is None else float(payload_kg)
     source_log = Path(params_from) if params_from is not None else log_paths[0]
@@ -480,7 +478,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
                   f"  the payload each expo implies: {implied}"]
 
     if "shaping" in parts:
-        sh = shaping_figure(log_paths, float(P.with_values(P.SimParams(), settings).flight.input_tc_s))
+        sh = shaping_figure(log_paths, float(with_values(SimParams(), settings).flight.input_tc_s))
         results["shaping"] = sh
         stage = 0.0 if sh["order"] == "first" else 1.0
         note = (f"PSCN/PSCE TAN -> AN at {sh['n']} frequencies in {sh['band_hz'][0]:g}-{sh['band_hz'][1]:g} Hz: phase "
@@ -545,7 +543,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
                          f"{' '.join(f'{v:.3f}' for v in check[fig])}, ratio {' '.join(f'{v:.2f}' for v in r)}")
         raw = np.sqrt(levels["white"] ** 2 + 1.25 * levels["tone"] ** 2)
         vibe = np.nanmedian([h.vibe for h in hovers if not h.payload_on], axis=0)
-        lines.append(f"  raw vibration (white + tones at {float(P.with_values(P.SimParams(), settings).sensors.rotor_freq_hz):g} Hz) "
+        lines.append(f"  raw vibration (white + tones at {float(with_values(SimParams(), settings).sensors.rotor_freq_hz):g} Hz) "
                      f"{' '.join(f'{v:.2f}' for v in raw)} m/s^2 RMS; the logs' VIBE (raw, above ~5 Hz) "
                      f"{' '.join(f'{v:.2f}' for v in vibe)}: where they differ, the logged broadband comes from "
                      f"below the rotor frequency, which the tones stand in for")
@@ -610,16 +608,16 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
 
 def profile_text(result: Result, name: str, title: str, base_profile=None, notes: str = "") -> str:
     """The identified profile: the base profile's leaves, those identified replacing them."""
-    from swingjax.vehicle import airframe as A
+    from swingjax.vehicle.airframe import PLANT_GROUPS, dumps
     leaves = {}
     if base_profile is not None:
         for dotted, value in base_profile.settings.items():
-            if dotted in base_profile.sources and dotted.partition(".")[0] in A.PLANT_GROUPS:
+            if dotted in base_profile.sources and dotted.partition(".")[0] in PLANT_GROUPS:
                 if any(p.dotted == dotted for p in dataflash.AP_TABLE):
                     continue
                 leaves[dotted] = (value, *base_profile.sources[dotted])
     leaves.update(result.leaves)
-    return A.dumps(name, title, leaves, result.ardupilot, ("log", result.ardupilot_note), notes)
+    return dumps(name, title, leaves, result.ardupilot, ("log", result.ardupilot_note), notes)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -34,7 +34,7 @@ import numpy as np
 from swingjax.engine import grid
 from swingjax.analysis import metrics
 from swingjax.sim import observer, sensors
-from swingjax.sim import params as P
+from swingjax.sim.params import Observer, ParamError, SimParams, check_leaf, replace, with_values
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
 
 # The fork's constants (AP_Observer; DESIGN.md "Reference numbers"; export.FORK_* carry the same).
@@ -59,20 +59,20 @@ PL_RE = re.compile(r"PL: ([-+0-9.eE]+) ([-+0-9.eE]+) ([-+0-9.eE]+)")
 def observer_settings(texts, where: str = "--set") -> dict:
     """`NAME=VALUE` texts -> {observer.<field>: value}. NAME: a sweep name of an observer leaf
     (qw, rmeas, w_init in Hz, ...), an Observer field (q_w, r_meas) or observer.<field>."""
-    fields = {f.name for f in dataclasses.fields(P.Observer)}
+    fields = {f.name for f in dataclasses.fields(Observer)}
     out = {}
     for text in texts:
         name, eq, value = text.partition("=")
         name = name.strip()
         if not eq:
-            raise P.ParamError(f"{where} {text}: expected NAME=VALUE")
+            raise ParamError(f"{where} {text}: expected NAME=VALUE")
         try:
             v = float(value)
         except ValueError:
-            raise P.ParamError(f"{where} {text}: {value!r} is not a number") from None
+            raise ParamError(f"{where} {text}: {value!r} is not a number") from None
         sw = grid.SWEEPABLE.get(name)
         if sw is not None and not sw.dotted.startswith("observer."):
-            raise P.ParamError(f"{where} {text}: {name} ({sw.dotted}) is not an observer setting; "
+            raise ParamError(f"{where} {text}: {name} ({sw.dotted}) is not an observer setting; "
                                f"replay runs the observer alone")
         if sw is not None:
             dotted, v = sw.dotted, v * sw.scale
@@ -82,25 +82,25 @@ def observer_settings(texts, where: str = "--set") -> dict:
             dotted = name
         else:
             valid = sorted((fields - {"dt_s"}) | {k for k, s in grid.SWEEPABLE.items() if s.dotted.startswith("observer.")})
-            raise P.ParamError(f"{where} {text}: unknown observer setting {name!r}; valid: {', '.join(valid)}")
+            raise ParamError(f"{where} {text}: unknown observer setting {name!r}; valid: {', '.join(valid)}")
         if dotted == "observer.dt_s":
-            raise P.ParamError(f"{where} {text}: observer.dt_s is the log's sample interval, set by replay")
-        P.with_values(P.SimParams(), {dotted: v}, where=f"{where} {text}")
+            raise ParamError(f"{where} {text}: observer.dt_s is the log's sample interval, set by replay")
+        with_values(SimParams(), {dotted: v}, where=f"{where} {text}")
         out[dotted] = v
     return out
 
 
-def observer_params(dt_s: float, settings: dict | None = None, where="--set") -> P.Observer:
+def observer_params(dt_s: float, settings: dict | None = None, where="--set") -> Observer:
     """The authors' observer at the log's interval, with the fork's mass and thrust model.
 
     The interval is set after the validation of the rest: a SimParams refuses any other than
     the rollout's control period."""
-    P.check_leaf("observer.dt_s", dt_s, "the log's sample interval")
+    check_leaf("observer.dt_s", dt_s, "the log's sample interval")
     values = {"observer.mass_kg": FORK_MASS_KG,
               "observer.k_scale_kg": FORK_THRUST_SCALE_KG, "observer.k_offset_kg": FORK_THRUST_OFFSET_KG}
     values.update(settings or {})
     sources = {k: where for k in (settings or {})}
-    return P.replace(P.with_values(P.SimParams(), values, where=sources).observer, dt_s=dt_s)
+    return replace(with_values(SimParams(), values, where=sources).observer, dt_s=dt_s)
 
 
 def log_inputs(log: dataflash.DataFlashLog) -> dict:
@@ -124,7 +124,7 @@ def log_inputs(log: dataflash.DataFlashLog) -> dict:
 
 
 @jax.jit
-def _scan(z, o: P.Observer):
+def _scan(z, o: Observer):
     def body(state, zk):
         state = observer.step(state, zk, o)
         return state, (observer.freq_hz(state), observer.force_estimate(state, 0.0), observer.amplitude(state))
@@ -132,7 +132,7 @@ def _scan(z, o: P.Observer):
     return f, est, amp
 
 
-def run_observer(force_xy, o: P.Observer) -> dict:
+def run_observer(force_xy, o: Observer) -> dict:
     """The observer over z (n, 2) [N]: frequency [Hz], force estimate d + c [N], amplitude [N] per step."""
     z = np.asarray(force_xy, dtype=np.float32)
     n = z.shape[0]

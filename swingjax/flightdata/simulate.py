@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from swingjax.sim import frames, rollout
-from swingjax.sim import params as P
+from swingjax.sim.params import SimParams, validate
 
 # Traces kept per rollout (the rest of rollout.simulate's trace is dropped on device).
 KEEP = ("t_s", "vehicle_ned", "payload_ned", "accel_frd", "throttle", "euler_rad",
@@ -30,20 +30,20 @@ def _batched(duration_s: float):
     return jax.jit(jax.vmap(one))
 
 
-def stack(configs: list[P.SimParams]) -> P.SimParams:
+def stack(configs: list[SimParams]) -> SimParams:
     """One pytree whose every leaf has a leading axis over `configs`."""
     return jax.tree_util.tree_map(lambda *v: jnp.asarray(np.stack([np.asarray(x, np.float32) for x in v])),
                                   *configs)
 
 
-def run(configs: list[P.SimParams], duration_s: float, seed: int = 0) -> list[dict]:
+def run(configs: list[SimParams], duration_s: float, seed: int = 0) -> list[dict]:
     """Simulate each configuration for `duration_s` (static); returns numpy traces, one dict each.
 
     Positions come back in the MoCap's axes as well (`vehicle_mocap`, `payload_mocap`), so the
     episode figures read simulated and real records alike.
     """
     for i, c in enumerate(configs):
-        P.validate(c, where=f"simulated configuration {i}")
+        validate(c, where=f"simulated configuration {i}")
     keys = jax.random.split(jax.random.PRNGKey(seed), len(configs))
     out = _batched(float(duration_s))(stack(configs), keys)
     out = {k: np.asarray(v) for k, v in out.items()}

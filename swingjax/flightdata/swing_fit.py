@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from swingjax.sim import params as P
+from swingjax.sim.params import GRAVITY_M_S2, SimParams, with_values
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
 
 HOOK_BELOW_CG_M = (0.0, 0.01, 0.02, 0.035, 0.05)
@@ -71,14 +71,14 @@ def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> lis
     return rows
 
 
-def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> P.SimParams:
+def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> SimParams:
     """One swinging log as flown, on the candidate airframe."""
     from swingjax.flightdata import validate
     settings = {**base, **row["settings"], **candidate}
-    p = P.with_values(P.SimParams(), settings, where=row["file"])
-    length = P.GRAVITY_M_S2 / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
+    p = with_values(SimParams(), settings, where=row["file"])
+    length = GRAVITY_M_S2 / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
     m_q = float(p.airframe.mass_kg)
-    theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * P.GRAVITY_M_S2)))
+    theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * GRAVITY_M_S2)))
     ep = {"file": row["file"], "release_s": 0.0, "marker_distance_m": length,
           "amplitude0_x_m": length * math.sin(theta), "window_s": WINDOW_S}
     return validate.episode_config(ep, settings, mass_kg)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from swingjax.sim import params as P
+from swingjax.sim.params import FlightStack, SimParams, with_values
 from swingjax.flightdata import FlightDataError, dataflash, episodes, logfigures, mocap
 
 DURATION_S = 45.0          # static rollout length: pump start + pump + a 20 s window, with room
@@ -72,8 +72,8 @@ def gain_sets(params_log: Path | None, airframe: dict | None = None) -> tuple[di
     return sets, notes
 
 
-def _with(settings: dict, extra: dict, where: str) -> P.SimParams:
-    return P.with_values(P.SimParams(), {**settings, **extra}, where=where)
+def _with(settings: dict, extra: dict, where: str) -> SimParams:
+    return with_values(SimParams(), {**settings, **extra}, where=where)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -103,7 +103,7 @@ def _drel_x(t, vehicle, payload, release_s, window_s, before_s=5.0):
     return np.stack([t[m] - release_s, payload[m, ax] - vehicle[m, ax], vehicle[m, ax] - np.nanmedian(vehicle[m, ax])])
 
 
-def episode_config(row: dict, settings: dict, mass_kg: float) -> P.SimParams:
+def episode_config(row: dict, settings: dict, mass_kg: float) -> SimParams:
     """The episode as flown; the cable is the marker distance less the airframe's own hook below
     the CG (the vehicle's markers sit about its CG), so the CG-to-payload length is the flight's."""
     where = f"{row['file']} episode at {row['release_s']:.1f} s"
@@ -147,9 +147,9 @@ def real_logs(paths: list[Path], progress=None) -> list[dict]:
         f = logfigures.log_figures(log)
         row = {"file": f["file"], "hover_s": f["hover_s"], "hover_throttle": f["hover_throttle"],
                "imu_hz": f["rates"].get("IMU_hz", np.nan), "att_hz": f["rates"].get("ATT_hz", np.nan),
-               "thst_expo": float(log.params.get("MOT_THST_EXPO", P.FlightStack().thst_expo)),
-               "spin_min": float(log.params.get("MOT_SPIN_MIN", P.FlightStack().spin_min)),
-               "spin_max": float(log.params.get("MOT_SPIN_MAX", P.FlightStack().spin_max))}
+               "thst_expo": float(log.params.get("MOT_THST_EXPO", FlightStack().thst_expo)),
+               "spin_min": float(log.params.get("MOT_SPIN_MIN", FlightStack().spin_min)),
+               "spin_max": float(log.params.get("MOT_SPIN_MAX", FlightStack().spin_max))}
         row.update(_log_noise_figures(f))
         rows.append(row)
         if progress:
@@ -180,7 +180,7 @@ def _log_noise_figures(f: dict) -> dict:
     return out
 
 
-def hover_config(row: dict, settings: dict) -> P.SimParams:
+def hover_config(row: dict, settings: dict) -> SimParams:
     mass = NOMINAL_PAYLOAD_KG if row["payload_on"] else PAYLOAD_OFF_KG
     return _with(settings, {
         "flight.thst_expo": row["thst_expo"], "flight.spin_min": row["spin_min"],

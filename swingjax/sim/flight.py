@@ -69,8 +69,7 @@ import jax.numpy as jnp
 from swingjax.sim import frames, plant
 from swingjax.sim.ap_math import shape_pos_vel_accel_ne, sqrt_controller, update_pos_vel_accel_ne
 from swingjax.sim.filters import lowpass_alpha
-from swingjax.sim import params as P
-from swingjax.sim.params import GRAVITY_M_S2, pytree_dataclass
+from swingjax.sim.params import Airframe, FlightStack, GRAVITY_M_S2, Payload, pytree_dataclass
 
 ACCEL_Z_MAX_M_S2 = 2.5  # PILOT_ACCEL_Z 250 cm/s^2: vertical accel limit of the z shaping [AP]
 SPEED_Z_MAX_M_S = 2.5  # PILOT_SPEED_UP 250 cm/s [AP]
@@ -131,12 +130,12 @@ def thrust_curve_inverse(thrust, expo):
     return jnp.where(jnp.abs(expo) < 1e-6, thrust, r)
 
 
-def thrust_to_actuator(thrust, p: P.FlightStack):
+def thrust_to_actuator(thrust, p: FlightStack):
     thrust = jnp.clip(thrust, 0.0, 1.0)
     return p.spin_min + (p.spin_max - p.spin_min) * thrust_curve_inverse(thrust, p.thst_expo)
 
 
-def hover_throttle(airframe: P.Airframe, payload: P.Payload, p: P.FlightStack):
+def hover_throttle(airframe: Airframe, payload: Payload, p: FlightStack):
     """Throttle at which the vehicle hovers: the value MOT_HOVER_LEARN converges to.
 
     The true rotors produce T_max * plant.thrust_curve(r, true_expo); ArduPilot believes
@@ -233,7 +232,7 @@ def init(pos_ned, yaw=0.0) -> FlightState:
         accz_i=jnp.zeros(()), roll_pitch_target=z2, offsets=offsets_init())
 
 
-def _shape_xy(s: FlightState, target_ne, p: P.FlightStack, dt):
+def _shape_xy(s: FlightState, target_ne, p: FlightStack, dt):
     """Kinematic target shaping (shape_pos_vel_accel): sqrt laws, accel and jerk limits."""
     k_v = p.shape_jerk_xy_m_s3 / p.shape_accel_xy_m_s2
     k_p = 0.5 * k_v
@@ -247,7 +246,7 @@ def _shape_xy(s: FlightState, target_ne, p: P.FlightStack, dt):
     return pos, vel, acc
 
 
-def update_offsets(o: Offsets, c: Command, p: P.FlightStack, dt) -> Offsets:
+def update_offsets(o: Offsets, c: Command, p: FlightStack, dt) -> Offsets:
     """AC_PosControl::NE_update_offsets after the script's set_posvelaccel_offset (if any)."""
     set_now = c.offset_set > 0.5
     loops = jnp.where(set_now, 0.0, o.loops_since_set + 1.0)
@@ -265,7 +264,7 @@ def update_offsets(o: Offsets, c: Command, p: P.FlightStack, dt) -> Offsets:
                    loops_since_set=jnp.minimum(loops, timeout_loops + 1.0))  # bounded counter
 
 
-def _position_xy(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, dt):
+def _position_xy(s: FlightState, m: Measurement, c: Command, p: FlightStack, dt):
     pos_t, vel_t, acc_t = _shape_xy(s, c.pos_target_ned[:2], p, dt)
     off = update_offsets(s.offsets, c, p, dt)
     accel_max = GRAVITY_M_S2 * jnp.tan(p.angle_max_rad)
@@ -283,7 +282,7 @@ def _position_xy(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, d
     return accel, (pos_t, vel_t, acc_t, err_f, derr_f, vel_i, off)
 
 
-def _altitude(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, hover_thr, dt):
+def _altitude(s: FlightState, m: Measurement, c: Command, p: FlightStack, hover_thr, dt):
     """AC_PosControl::update_z_controller in ArduPilot's units (cm, throttle/1000 for the PID)."""
     alt, climb = -m.pos_ned[2], -m.vel_ned[2]
     alt_t = -c.pos_target_ned[2]
@@ -315,7 +314,7 @@ def mix(throttle, rpy):
     return jnp.clip(thr + rpy_m, 0.0, 1.0)
 
 
-def step(s: FlightState, m: Measurement, c: Command, p: P.FlightStack, hover_thr, dt):
+def step(s: FlightState, m: Measurement, c: Command, p: FlightStack, hover_thr, dt):
     """One 400 Hz loop. Returns (state, actuator outputs (4,), collective throttle)."""
     # Position and altitude controllers.
     accel_ne, (pos_t, vel_t, acc_t, verr_f, vderr_f, vel_i, offsets) = _position_xy(s, m, c, p, dt)

@@ -30,8 +30,7 @@ import jax
 import jax.numpy as jnp
 
 from swingjax.sim import frames
-from swingjax.sim import params as P
-from swingjax.sim.params import pytree_dataclass
+from swingjax.sim.params import Damper, pytree_dataclass
 
 
 def _f32(v):
@@ -68,7 +67,7 @@ def sample(throttle, accel_frd, quat, k_scale_kg, k_offset_kg, m_q_kg, g_m_s2):
 
 
 def step(s: MassState, throttle, thr_age_s, accel_frd, quat, omega_rad_s, k_scale_kg, k_offset_kg,
-         m_q_kg, g_m_s2, p: P.Damper, dt) -> MassState:
+         m_q_kg, g_m_s2, p: Damper, dt) -> MassState:
     """One observer-rate step (scalar state; vmap for batches)."""
     dt = _f32(dt)
     mass, a_down, cos_tilt = sample(throttle, accel_frd, quat, k_scale_kg, k_offset_kg, m_q_kg, g_m_s2)
@@ -101,17 +100,17 @@ def step(s: MassState, throttle, thr_age_s, accel_frd, quat, omega_rad_s, k_scal
         m_period_kg=jnp.where(accept, m_period, s.m_period_kg), agree=agree)
 
 
-def present(s: MassState, p: P.Damper):
+def present(s: MassState, p: Damper):
     """A payload is hanging from the vehicle (estimated, at least mest_lift_kg)."""
     return (s.periods > 0.0) & (s.m_est_kg >= _f32(p.mest_lift_kg))
 
 
-def settled(s: MassState, p: P.Damper):
+def settled(s: MassState, p: Damper):
     """The estimate has caught up with the period masses (module docstring)."""
     return s.agree >= _f32(p.mest_settle_n)
 
 
-def heavier(s: MassState, p: P.Damper):
+def heavier(s: MassState, p: Damper):
     """(mass, present) of the heavier of the estimate and the latest accepted period: the one
     that asks for the lower gain, which the schedule may follow before the estimate settles."""
     m = jnp.maximum(s.m_est_kg, s.m_period_kg)
@@ -119,7 +118,7 @@ def heavier(s: MassState, p: P.Damper):
 
 
 def replay(throttle, thr_age_s, accel_frd, quat, omega_rad_s, k_scale_kg, k_offset_kg, m_q_kg, g_m_s2,
-           p: P.Damper, dt):
+           p: Damper, dt):
     """The estimator over a recorded series (leading axis = time): returns (m_est_kg, present) per sample.
 
     The same step as onboard, for flight logs and tests; `omega_rad_s` may be a scalar.

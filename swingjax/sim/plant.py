@@ -28,8 +28,7 @@ import mujoco
 import numpy as np
 from swingjax.sim._mjx import mjx
 
-from swingjax.sim import params as P
-from swingjax.sim.params import DT, GRAVITY_M_S2
+from swingjax.sim.params import Airframe, DT, FlightStack, GRAVITY_M_S2, Payload
 
 VEHICLE, CABLE, PAYLOAD = 1, 2, 3  # body ids, fixed by the MJCF below
 CABLE_MASS_KG = 1e-5  # stands in for "massless"; MuJoCo needs a mass on a jointed body
@@ -61,10 +60,10 @@ def _rotor_gear(torque_coef_m):
     return jnp.stack([zeros, zeros, jnp.ones(4), zeros, zeros, -spin * torque_coef_m], axis=-1)
 
 
-def mjcf(airframe: P.Airframe | None = None, payload: P.Payload | None = None) -> str:
+def mjcf(airframe: Airframe | None = None, payload: Payload | None = None) -> str:
     """MJCF text. Numbers here only seed the model; rollouts overwrite them (`apply`)."""
-    a = airframe or P.Airframe()
-    p = payload or P.Payload()
+    a = airframe or Airframe()
+    p = payload or Payload()
     rotors = rotor_positions_flu(a.arm_m, np)
     sites = "\n".join(
         f'      <site name="rotor{i}" pos="{x:.6f} {y:.6f} 0" size="0.01"/>'
@@ -124,7 +123,7 @@ SENSOR_ACCEL = slice(0, 3)
 SENSOR_GYRO = slice(3, 6)
 
 
-def apply(model, airframe: P.Airframe, payload: P.Payload):
+def apply(model, airframe: Airframe, payload: Payload):
     """Write the per-rollout fields into an mjx.Model; all values may be traced arrays."""
     a, p = airframe, payload
     mass = model.body_mass.at[VEHICLE].set(a.mass_kg)
@@ -160,14 +159,14 @@ def thrust_curve(r, expo):
     return (1.0 - expo) * r + expo * r * r
 
 
-def rotor_thrust_n(actuator, airframe: P.Airframe, fs: P.FlightStack):
+def rotor_thrust_n(actuator, airframe: Airframe, fs: FlightStack):
     """True rotor thrust [N] for actuator outputs: the rotors' own curve (Airframe.true_thrust_expo)
     over the MOT_SPIN_MIN..MAX range, not ArduPilot's belief (flight.thrust_to_actuator)."""
     r = jnp.clip((actuator - fs.spin_min) / (fs.spin_max - fs.spin_min), 0.0, 1.0)
     return airframe.rotor_thrust_max_n * thrust_curve(r, airframe.true_thrust_expo)
 
 
-def classic_model(airframe: P.Airframe, payload: P.Payload) -> mujoco.MjModel:
+def classic_model(airframe: Airframe, payload: Payload) -> mujoco.MjModel:
     """A classic MjModel with the same values (concrete floats), for the reference tests/bench."""
     return mujoco.MjModel.from_xml_string(mjcf(airframe, payload))
 

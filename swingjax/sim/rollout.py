@@ -16,8 +16,8 @@ import jax.numpy as jnp
 from swingjax.sim._mjx import mjx
 
 from swingjax.sim import damper, flight, frames, mass_estimate, observer, plant, scenario, sensors
-from swingjax.sim import params as P
-from swingjax.sim.params import CONTROL_HZ, DT, DT_CTRL, PHYSICS_HZ, SUBSTEPS
+from swingjax.sim.params import (CONTROL_HZ, DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS, SimParams,
+                                 replace)
 
 
 def n_ticks(duration_s: float) -> int:
@@ -25,7 +25,7 @@ def n_ticks(duration_s: float) -> int:
     return int(round(float(duration_s) * CONTROL_HZ))
 
 
-def _initial_data(model, params: P.SimParams, hover_thr):
+def _initial_data(model, params: SimParams, hover_thr):
     d = mjx.make_data(model)
     qpos = plant.initial_qpos(params.scenario.hover_alt_m)
     actuator = flight.thrust_to_actuator(hover_thr, params.flight)
@@ -49,7 +49,7 @@ def _point_velocity(d, body):
     return lin + jnp.cross(ang, d.xipos[body] - root_com)
 
 
-def _payload_change(step, params: P.SimParams):
+def _payload_change(step, params: SimParams):
     """(changed, hangs) at physics step `step`: the scenario's payload change (drop or pick-up)
     has happened; a payload hangs from the cable (else the no-payload stand-in does)."""
     mode = jnp.round(params.scenario.payload_change)
@@ -58,12 +58,12 @@ def _payload_change(step, params: P.SimParams):
     return changed, jnp.where(changed, mode != 1.0, mode != 2.0)
 
 
-def payload_kg(params: P.SimParams, hangs):
+def payload_kg(params: SimParams, hangs):
     """The payload body's true mass [kg]: payload.mass_kg while it hangs, else the stand-in."""
     return jnp.where(hangs, params.payload.mass_kg, plant.PAYLOAD_NONE_KG)
 
 
-def _external_forces(d, step, params: P.SimParams, pump_nwu):
+def _external_forces(d, step, params: SimParams, pump_nwu):
     """Quadratic air drag on vehicle and payload, plus the scripted excitation on the payload
     (the kick, and the pump's push when it pumps by force); none on a payload that is not there."""
     a, pl, sc = params.airframe, params.payload, params.scenario
@@ -83,10 +83,10 @@ def _external_forces(d, step, params: P.SimParams, pump_nwu):
     return xfrc
 
 
-def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr, pump_nwu=0.0):
+def _physics_step(carry, substep, model, params: SimParams, command, hover_thr, pump_nwu=0.0):
     d, fs, imu, step, key = carry
     # The applet sets its offset once per 100 Hz tick, i.e. before the first of the four loops.
-    command = P.replace(command, offset_set=(substep == 0).astype(jnp.float32))
+    command = replace(command, offset_set=(substep == 0).astype(jnp.float32))
     key, k_noise = jax.random.split(key)
     accel_flu = d.sensordata[plant.SENSOR_ACCEL]
     gyro_flu = d.sensordata[plant.SENSOR_GYRO]
@@ -100,7 +100,7 @@ def _physics_step(carry, substep, model, params: P.SimParams, command, hover_thr
     return (d, fs, imu, step + 1, key), (acc, throttle)
 
 
-def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = "trace"):
+def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "trace"):
     """Run one closed-loop rollout. Returns a dict of 100 Hz traces (NED, FRD, SI units).
 
     `duration_s` (static) defaults to params.scenario.duration_s, which must then be concrete.
@@ -113,7 +113,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
     # throttle is the one without it.
     hangs0 = _payload_change(jnp.zeros((), jnp.int32), params)[1]
     model = plant.with_payload_mass(model, plant.PAYLOAD_NONE_KG, ~hangs0)
-    empty = P.replace(params.payload, mass_kg=plant.PAYLOAD_NONE_KG)
+    empty = replace(params.payload, mass_kg=plant.PAYLOAD_NONE_KG)
     hover_thr = jnp.where(hangs0, hover_thr, flight.hover_throttle(params.airframe, empty, params.flight))
     d0 = _initial_data(model, params, hover_thr)
     k_imu, k_run = jax.random.split(key)
@@ -126,7 +126,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
     k_scale, k_offset = sensors.thrust_model(params)
     on_step = jnp.round(params.scenario.control_on_s * PHYSICS_HZ).astype(jnp.int32)
     inject_accel = params.damper.inject_accel
-    swing_omega = jnp.sqrt(P.GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
+    swing_omega = jnp.sqrt(GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
 
     def tick(carry, _):
         d, fs, imu, obs, dmp, mest, path, step, key, acc, thr = carry
@@ -152,7 +152,7 @@ def simulate(params: P.SimParams, key, duration_s: float = None, outputs: str = 
         dmp, (dphi, dtheta) = damper.step(dmp, f_est, observer.amplitude(obs), enabled,
                                           params.damper, params.observer.mass_kg, DT_CTRL)
         yaw = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(d.qpos[3:7]))[2]
-        accel_off = damper.accel_offset_ne(dphi, dtheta, yaw, P.GRAVITY_M_S2)
+        accel_off = damper.accel_offset_ne(dphi, dtheta, yaw, GRAVITY_M_S2)
         command = flight.Command(
             pos_target_ned=target, yaw_target_rad=jnp.zeros(()),
             corr_euler=(1.0 - inject_accel) * jnp.stack([dphi, dtheta]),

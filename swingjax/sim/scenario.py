@@ -24,8 +24,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from swingjax.sim import params as P
-from swingjax.sim.params import GRAVITY_M_S2, pytree_dataclass
+from swingjax.sim.params import GRAVITY_M_S2, Scenario, pytree_dataclass, replace
 
 RELEASE_SHARE = 0.8     # of release_amp_m the payload must be out at the release
 
@@ -44,14 +43,14 @@ def init() -> PathState:
 
 
 
-def vertex_ne(k, sc: P.Scenario):
+def vertex_ne(k, sc: Scenario):
     """North-East position of vertex k (k >= 1); the origin for k = 0."""
     north = jnp.where(k % 2 == 1, sc.zigzag_amp_m, -sc.zigzag_amp_m)
     east = (k - 1) * sc.zigzag_east_step_m
     return jnp.where(k >= 1, jnp.stack([north, east]), jnp.zeros(2))
 
 
-def _pump_target(state: PathState, t_s, pos_ned, rel_ned, rel_vel_ned, sc: P.Scenario, omega_rad_s):
+def _pump_target(state: PathState, t_s, pos_ned, rel_ned, rel_vel_ned, sc: Scenario, omega_rad_s):
     """North-East target of the pump and its release latch (rel = payload - vehicle, NED)."""
     pumping = (t_s >= sc.pump_start_s) & ~jnp.isfinite(state.release_s)
     # Swing phase from the North offset and its rate, advanced by pump_phase_rad.
@@ -73,10 +72,10 @@ def _pump_target(state: PathState, t_s, pos_ned, rel_ned, rel_vel_ned, sc: P.Sce
                           jnp.where(t_s >= sc.pump_start_s, drive, jnp.zeros(2)))
     push = pumping & ~let_go & by_force
     force_ned = jnp.where(push, sc.pump_force_n * jnp.sign(rel_vel_ned[0]), 0.0) * jnp.array([1.0, 0.0, 0.0])
-    return P.replace(state, release_s=release_s, hold_ne=hold_ne), target_ne, force_ned
+    return replace(state, release_s=release_s, hold_ne=hold_ne), target_ne, force_ned
 
 
-def step(state: PathState, t_s, pos_ned, sc: P.Scenario, dt, rel_ned=None, rel_vel_ned=None,
+def step(state: PathState, t_s, pos_ned, sc: Scenario, dt, rel_ned=None, rel_vel_ned=None,
          omega_rad_s=1.0):
     """Advance the path one tick; returns (state, position target NED), and with `rel_ned`
     also the pump's force on the payload (NED, zero unless pumping by force).
@@ -94,7 +93,7 @@ def step(state: PathState, t_s, pos_ned, sc: P.Scenario, dt, rel_ned=None, rel_v
     vertex = jnp.where(advance, vertex + 1, vertex)
     dwell = jnp.where(advance, 0.0, dwell)
     target_ne = vertex_ne(vertex, sc)
-    state = P.replace(state, vertex=vertex, dwell_s=dwell)
+    state = replace(state, vertex=vertex, dwell_s=dwell)
     if rel_ned is None:
         return state, jnp.concatenate([target_ne, jnp.stack([-sc.hover_alt_m])])
     pumped, pump_ne, force_ned = _pump_target(state, t_s, pos_ned, rel_ned, rel_vel_ned, sc, omega_rad_s)

@@ -21,8 +21,7 @@ import jax.numpy as jnp
 
 from swingjax.sim import flight, plant
 from swingjax.sim.filters import Biquad, biquad_apply, biquad_init
-from swingjax.sim import params as P
-from swingjax.sim.params import pytree_dataclass
+from swingjax.sim.params import Airframe, FlightStack, Observer, Sensors, SimParams, pytree_dataclass
 
 THRUST_FIT_BAND = (0.2, 0.6)  # throttle range of the "load-cell" fit: around hover
 
@@ -35,7 +34,7 @@ class ImuState:
     lowfreq: jnp.ndarray     # (3,) state of the low-pass part of the shaped noise [m/s^2]
 
 
-def imu_init(key, accel0_frd, gyro0_frd, p: P.Sensors, sample_hz) -> ImuState:
+def imu_init(key, accel0_frd, gyro0_frd, p: Sensors, sample_hz) -> ImuState:
     return ImuState(
         accel=biquad_init(accel0_frd, p.accel_filt_hz, sample_hz),
         gyro=biquad_init(gyro0_frd, p.gyro_filt_hz, sample_hz),
@@ -43,7 +42,7 @@ def imu_init(key, accel0_frd, gyro0_frd, p: P.Sensors, sample_hz) -> ImuState:
         lowfreq=jnp.zeros(3))
 
 
-def vibration(key, t_s, phase, p: P.Sensors):
+def vibration(key, t_s, phase, p: Sensors):
     """Raw vibration acceleration (3,) at time t: two rotor tones plus white noise."""
     amp = jnp.sqrt(2.0) * p.vibration_rms_m_s2  # tone RMS = vibration_rms
     w = 2.0 * jnp.pi * p.rotor_freq_hz
@@ -51,7 +50,7 @@ def vibration(key, t_s, phase, p: P.Sensors):
     return tones + p.vibration_rms_m_s2 * jax.random.normal(key, (3,))
 
 
-def shaped_noise(key, t_s, phase, lowfreq, p: P.Sensors, sample_hz):
+def shaped_noise(key, t_s, phase, lowfreq, p: Sensors, sample_hz):
     """(noise (3,), next low-pass state (3,)): per-axis white, rotor tones and low-pass noise.
 
     The low-pass part is the stationary first-order process x' = a x + sqrt(1 - a^2) s w with
@@ -69,7 +68,7 @@ def shaped_noise(key, t_s, phase, lowfreq, p: P.Sensors, sample_hz):
     return white * jax.random.normal(k_white, (3,)) + tones + lowfreq, lowfreq
 
 
-def imu_step(s: ImuState, key, t_s, accel_frd, gyro_frd, p: P.Sensors, sample_hz):
+def imu_step(s: ImuState, key, t_s, accel_frd, gyro_frd, p: Sensors, sample_hz):
     """One IMU sample: add vibration to the true specific force, filter both channels."""
     noise, lowfreq = shaped_noise(key, t_s, s.tone_phase, s.lowfreq, p, sample_hz)
     raw = accel_frd + vibration(key, t_s, s.tone_phase, p) + noise
@@ -78,7 +77,7 @@ def imu_step(s: ImuState, key, t_s, accel_frd, gyro_frd, p: P.Sensors, sample_hz
     return ImuState(accel=acc_state, gyro=gyr_state, tone_phase=s.tone_phase, lowfreq=lowfreq), acc, gyr
 
 
-def fit_thrust_model(airframe: P.Airframe, fs: P.FlightStack, g_m_s2):
+def fit_thrust_model(airframe: Airframe, fs: FlightStack, g_m_s2):
     """Least-squares line (K_scale, K_offset) [kg] through the true total thrust over the band.
 
     Plays the part of the paper's static load-cell test: thrust against the throttle output u.
@@ -91,7 +90,7 @@ def fit_thrust_model(airframe: P.Airframe, fs: P.FlightStack, g_m_s2):
     return k_scale, t_mean - k_scale * u_mean
 
 
-def thrust_model(params: P.SimParams):
+def thrust_model(params: SimParams):
     """(K_scale, K_offset) the observer uses: explicit values, or the fit, times the mismatch."""
     o = params.observer
     fit_scale, fit_offset = fit_thrust_model(params.airframe, params.flight, o.g_m_s2)
@@ -100,7 +99,7 @@ def thrust_model(params: P.SimParams):
     return k_scale * (1.0 + params.sensors.thrust_mismatch), k_offset
 
 
-def disturbance_force(accel_frd, throttle, k_scale, k_offset, o: P.Observer):
+def disturbance_force(accel_frd, throttle, k_scale, k_offset, o: Observer):
     """F_dist = m_Q f_IMU - T in the body frame (FRD), eq. (total_disturbance) of the paper.
 
     T acts along -z (FRD), so the horizontal components are m_Q f_IMU alone: the thrust model
