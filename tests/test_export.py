@@ -495,3 +495,16 @@ def test_the_committed_study_damps_up_to_the_lightest_payloads_largest_gain():
     assert b.damps_up_to == pytest.approx(0.45 * 0.134 * 9.80665 / 1.4, rel=1e-3)
     assert b.pumps_from == pytest.approx(0.3 * 0.25 * 9.80665 / 1.4, rel=1e-3)
     assert b.source == "results/lean_feedback/summary.csv"
+
+
+def test_a_sweep_on_the_fitted_thrust_line_exports_the_default_thrust_model(tmp_path):
+    """An airframe profile's NaN thrust model means "the simulated airframe's own fit": the file
+    keeps THR_SCALE / THR_OFS at their defaults and says so, instead of refusing NaN."""
+    toml = tmp_path / "tuned.toml"
+    toml.write_text(SCHEDULE_TUNED.replace('"damper.kc" = 0.0\n', '"damper.kc" = 0.0\n'
+                                           '"observer.k_scale_kg" = nan\n"observer.k_offset_kg" = nan\n'))
+    written = export.export(toml, tmp_path / "applet.param")
+    assert written["SWNG_THR_SCALE"] == np.float32(parameters.FORK_THRUST_SCALE_KG)
+    assert written["SWNG_THR_OFS"] == np.float32(parameters.FORK_THRUST_OFFSET_KG)
+    assert "own fitted thrust line (observer.k_offset_kg, observer.k_scale_kg = nan)" in \
+        (tmp_path / "applet.param").read_text()

@@ -20,6 +20,8 @@ from swingjax.vehicle.lean_feedback import LeanBoundary, lean_feedback_per_kg
 from swingjax.vehicle.param_file import write_param_file
 from swingjax.vehicle.parameters import BY_KEY, ExportError, defaults, fmt_si, target_values
 
+THRUST_MODEL_KEYS = ("observer.k_scale_kg", "observer.k_offset_kg")
+
 
 def export_settings(items: list[str]) -> dict:
     """--set NAME=VALUE for export: a sweepable name, group.field, or applet.NAME (vehicle-only rows)
@@ -169,7 +171,13 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
         if name in grid.SWEEPABLE:
             for dotted, arr in grid.leaf_values(name, vals).items():
                 swept_dotted[dotted] = (name, [float(x) for x in np.ravel(arr)])
-    values = {k: v for k, v in fixed.items() if k in BY_KEY}
+    # NaN thrust-model constants mean "the simulated airframe's own fitted thrust line"
+    # (sensors.thrust_model), which has no number a file could carry: the vehicle needs its own.
+    fitted = sorted(k for k in THRUST_MODEL_KEYS if k in fixed and math.isnan(fixed[k]))
+    if fitted:
+        prov.append(f"simulated with the airframe's own fitted thrust line ({', '.join(fitted)} = nan); "
+                    f"this file carries the defaults: set THR_SCALE / THR_OFS from your vehicle's thrust test")
+    values = {k: v for k, v in fixed.items() if k in BY_KEY and k not in fitted}
     values.update(tuned)
     for dotted, (name, options) in swept_dotted.items():
         if dotted in BY_KEY and dotted not in tuned and dotted not in overrides:
