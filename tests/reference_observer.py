@@ -1,8 +1,8 @@
 """Float64 reference of the periodic-disturbance EKF and its robustness gates, written from the
 equations, not from swingjax/sim/observer.py: plain Python loops over axes, rows and columns, no JAX.
 
-Equations (per axis, state x = [d, d_dot, c, omega], see the module docstring of
-swingjax/sim/observer.py for their sources):
+Equations (per axis, state x = [d, d_dot, c, omega], see docs/models.md, "sim/observer.py"
+for their sources):
   hold    = freq_online == 0  or  sqrt(d^2 + (d_dot/max(omega,1e-3))^2) < amp_freeze   (at x_{k-1})
   predict w = clamp(omega); d_dot' = d_dot - dt w^2 d; d' = d + dt d_dot'; c' = c; omega' = w
           F = exact Jacobian (column omega zeroed in frozen mode)

@@ -157,7 +157,7 @@ MASS_FOLLOW_TOL = 0.1  # the estimate follows once within 10 % of the payload's 
 
 def payload_figures(trace: dict, params: SimParams, duration_s: float) -> dict:
     """How the mass estimate and the scheduled gain follow a payload dropped or picked up in
-    flight (scenario.payload_change; issue 18). `duration_s` is static.
+    flight (scenario.payload_change). `duration_s` is static.
 
       mest_settle_s          from the change until mass_est_kg stays within MASS_FOLLOW_TOL of
                              payload.mass_kg around the new true mass (NaN: no change, or never)

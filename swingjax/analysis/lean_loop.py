@@ -2,23 +2,8 @@
 
 An independent reference for what the MJX model shows (studies/lean_feedback): small angles, one
 horizontal axis, ArduPilot's loops reduced to their linear parts, the measured force fed to the
-damper (no estimator). States x, x' (vehicle), alpha, alpha' (cable from the vertical, payload
-ahead > 0), l, l' (lean, forward > 0), e_f (filtered velocity error), d_f (its filtered rate):
-
-    M x''     = (M + m) g l + m g alpha            thrust carries both masses; the cable pulls
-    L alpha'' = -g alpha - x''                     the pendulum on an accelerating pivot
-    F         = m g (alpha + l)                    the cable's pull along body x: what the IMU sees
-    e         = PSC_POSXY_P (0 - x) - x'           AC_PosControl: velocity error of the hold
-    e_f, d_f  = e and d(e_f)/dt through first-order PSC_VELXY_FLTE / _FLTD filters
-    l_cmd     = (PSC_VELXY_P e_f + PSC_VELXY_D d_f) / g + G (alpha + l)
-    TC^2 l'' + TC l' + l = l_cmd                   ATC_INPUT_TC shaping: the sqrt controller's
-                                                   linear part (rate = error / TC) and the rate
-                                                   target's approach with time constant TC
-
-with G = k_c m g / M the lean feedback gain (evaluate.lean_feedback_gain). Left out: the
-velocity I term, the target shaping, the angle and rate loops after the shaping (the MJX vehicle
-follows its shaped target closely: tests/test_lean_loop.py), the sensor filters, drag. The
-damper's boundary is where an eigenvalue crosses into the right half plane.
+damper. `system_matrix(G)`, `growth_1_s`, `critical_gain`, `modes`, `growing_mode_hz`; the
+defaults are the simulator's (SimParams()). The equations: docs/models.md, "analysis/lean_loop.py".
 """
 
 from __future__ import annotations

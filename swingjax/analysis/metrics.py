@@ -1,21 +1,10 @@
 """Evaluation metrics of the paper (section III, "Evaluation Metrics"), computed on device.
 
-Every function is pure JAX, float32, and works under `jit` and `vmap`: array shapes and window
-*lengths* are static Python ints, while window *positions* (`start`) and physical values (`dt`,
-reference frequencies, tolerances) may be traced. So a batched sweep can reduce each rollout's
-traces to a handful of scalars without leaving the device. Traces are sampled at 100 Hz
-(dt = 0.01 s) in swingjax, but nothing here assumes it.
-
-The public functions are already wrapped in `jax.jit` with their structural arguments static
-(listed in each docstring), so calling them repeatedly with new values never recompiles, and
-they can be used inside a larger jitted/vmapped function as they are.
-
-The damping metric follows the paper exactly where the paper is explicit (Hilbert envelope of
-the relative displacement; residual C = median of the final 20 % of the envelope;
-tau from a linear regression of ln(env - C) against t) and documents every choice it had to
-make where the paper is silent (offset removal, FFT padding, which samples enter the
-regression). The paper's estimator has known limits, measured on synthetic decays
-(tests/test_metrics.py) and stated in `decay_fit`'s docstring.
+Every function is pure JAX, float32, already jitted with its structural arguments static (listed
+in each docstring): shapes and window *lengths* are static ints, window *positions* and physical
+values may be traced, so they work as they are inside a jitted, vmapped sweep. Where the paper
+is explicit the estimators follow it, where it is silent the choice is documented in the
+function; the decay estimator's limits are in `decay_fit` (measured in tests/test_metrics.py).
 """
 
 from __future__ import annotations

@@ -1,25 +1,10 @@
 """How closely the observer can follow a swing that decays: its linear steady state.
 
-With the frequency frozen, the paper's EKF is a plain 3-state Kalman filter on x = [d, d_dot, c]
-(observer.py cuts omega out of F in that mode), so after P has settled it is a fixed linear
-filter from the measured force z to the estimate  F_hat = d + t_pred d_dot + c:
-    x+_k = A x+_{k-1} + K z_k,   A = (I - K H) F,   F_hat_k = C x+_k,   C = [1, t_pred, 1].
-Its oscillator has no damping term, so it can follow a decaying swing only as fast as the
-poles of its oscillator part decay (the third pole, the bias c's, is slow by design: Q_C is
-tiny). For an input z_k = Re(lambda^k), lambda = exp((-sigma + j w) dt), the forced response
-is G(lambda) = C (I - A / lambda)^-1 K: a swing that decays with rate sigma is
-estimated |G| times too large (or small) and arg G out of phase. An undamped swing has G = 1.
-When the swing decays faster than the oscillator poles (sigma > `follow_limit_1_s`), the filter's
-own ringing outlasts the swing and G no longer describes the output: the damper then pushes on a
-swing that is gone.
-
-The steady state is reached only once P has forgotten P0: `settle_time_s` says when. With the
-fork's code-default Q (~1e-11) that takes far longer than a flight, and during a flight the
-filter is a growing-memory fit instead (its gain still falling like 1/t).
-
-Steady-state P from scipy's discrete algebraic Riccati equation, in float64 (a design tool, not
-part of the jitted loop; the EKF itself runs float32 in observer.py). The innovation clip and
-the gates are nonlinear and left out: this is the small-signal behaviour.
+With the frequency frozen the EKF is a fixed linear filter once P has settled: `steady_state`
+(from scipy's discrete Riccati equation, float64), `response` (its gain and phase on a swing
+decaying at rate sigma), `follow_limit_1_s` and `settle_time_s`. A design tool, not part of the
+jitted loop; the clip and the gates are left out. The derivation: docs/models.md,
+"analysis/tracking.py".
 """
 
 from __future__ import annotations

@@ -1,25 +1,11 @@
 """The serial baseline of `swingjax bench`: the closed loop a user would otherwise write.
 
 Classic `mujoco.mj_step` on the same MJCF (`plant.classic_model`), with the same 400 Hz flight
-stack, IMU model, 100 Hz EKF and damper as swingjax/sim/rollout.py, ported to float64 Python/numpy
-and run one rollout after another. It is meant to be an honest reference point, neither
-deliberately slow nor heroically optimised: the 400 Hz code is scalar Python (`math` on floats,
-which is what is fast for 2- to 4-vectors in CPython), the 100 Hz EKF is numpy on the two
-axes at once, the vibration noise is drawn once per rollout. No JAX runs inside the loop.
-
-Every equation is the one of the JAX module named in each section, in the same order; read
-those modules for the sources and the reasons. Where the timing of a quantity matters it
-follows rollout.py exactly:
-  * `mj_step` is `mj_forward` then `mj_Euler`, so after a step `sensordata`, `xpos`, `cvel`
-    belong to the state *before* the integration, while `qpos`/`qvel` are the new state: the
-    same as `plant.step` (mjx.euler after plant.forward).
-  * The observer and damper run at the start of each 100 Hz tick on the last filtered IMU
-    sample and throttle of the previous tick; the correction is held for the four 400 Hz steps.
-  * The rotor actuators have first-order filter dynamics (`dyntype="filter"`): their state
-    `act` starts at the hover thrust, as `rollout._initial_data` sets it.
-What differs on purpose: float64 instead of float32, and numpy's random numbers instead of
-JAX's (same distributions, different draws), so with vibration on the two trajectories are
-different samples of the same process.
+stack, IMU model, 100 Hz EKF and damper as swingjax/sim/rollout.py, ported to float64
+Python/numpy and run one rollout after another (`run`, `steps_per_second`). Every section
+ports the JAX module it names, in the same order; read those for sources and reasons. Timing
+details and what differs on purpose (float64, numpy's random draws): docs/models.md,
+"engine/baseline.py".
 """
 
 from __future__ import annotations

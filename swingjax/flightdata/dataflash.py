@@ -1,16 +1,10 @@
 """ArduPilot DataFlash logs (.BIN) through pymavlink's DFReader, and their parameters in this model's terms.
 
-`read_dataflash` gives one pandas frame per message type (a `t_s` column from `TimeUS`, the
-fields as DFReader decodes them, multi-instance types with their instance column such as IMU's
-`I`) and the PARM set. DFReader itself is lenient: it skips bytes it cannot parse, prints to the
-terminal (its C indexer straight to file descriptor 2) and stops silently at a cut-off message.
-So its output is silenced and the log's integrity is judged here from DFReader's own message
-index: every byte must belong to a message; the only tolerated flaw is a last message cut off
-at the end of the file, which every published log of the paper's vehicle has (the files are
-whole 4 KiB logger blocks); it is reported in `DataFlashLog.notes` (refused with strict=True).
-
-`sim_settings` maps a log's PARM set onto dotted SimParams names through one table
-(`AP_PARAMS`: ArduPilot name -> leaf, scale, ArduPilot unit), reporting what it cannot map.
+`read_dataflash` gives one pandas frame per message type (a `t_s` column from `TimeUS`) and the
+PARM set, with DFReader silenced and the log's integrity judged from its message index (a last
+message cut off at the end is tolerated and noted). `sim_settings` maps a PARM set onto dotted
+SimParams names through one table (`AP_TABLE`), reporting what it cannot map. Details:
+docs/models.md, "flightdata/dataflash.py".
 """
 
 from __future__ import annotations

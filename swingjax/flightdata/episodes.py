@@ -1,24 +1,10 @@
 """Hover segments and swing episodes of a MoCap record, and the swing figures of one episode.
 
-`swing_figures` is the one function that turns positions into the simulator's figures, for
-real and simulated traces alike (the simulator's after `frames.ned_to_mocap`, decimated to the
-record's rate so that every sample count below means the same time): it calls the estimators
-of `swingjax.analysis.metrics` (`decay_fit`, `fft_peak_hz`, `hilbert_envelope`, `pivot_energy`), never a
-second implementation. Positions are in MoCap axes (x North, y up, z East) at a uniform rate;
-d_rel = payload - vehicle (the flightdata README's convention; the paper's caption and
-`metrics.relative_displacement` write vehicle - payload, which changes no figure but the pivot
-phase, by 180 deg).
-
-Episodes: in each hover (vehicle above its ground level, climb and descent trimmed off) whose
-payload hangs (marker distance steady, at rest below the vehicle), a swing episode is a pump (the swing envelope grows
-from below `GROW_RATIO` of its peak) and the decay after it. The release is the largest swing
-extremum at the envelope's peak: there the pilot stops adding energy. The decay runs from the
-release to the start of the next pump (the envelope's minimum before it) or the hover's end,
-and the figures use its first `window_s` (20 s, the simulator's window after control ON).
-
-Invalid samples (dropouts of the reader) are never filled: the estimators get a `valid` mask
-(left out of medians, fits and sums, zero in the Hilbert and FFT inputs) and derivatives
-whose stencil touches one are dropped.
+`swing_figures` turns positions into the simulator's figures, for real and simulated traces
+alike, through the estimators of `swingjax.analysis.metrics` (never a second implementation).
+Positions are in MoCap axes (x North, y up, z East) at a uniform rate; d_rel = payload - vehicle.
+`analyse` finds the episodes. The episode rules and the handling of invalid samples:
+docs/models.md, "flightdata/episodes.py".
 """
 
 from __future__ import annotations
@@ -40,7 +26,7 @@ SMOOTH_S = 0.06                 # Savitzky-Golay half-width of the pivot energy'
 FMIN_HZ, FMAX_HZ = 0.2, 2.0     # evaluate.figures' FFT band
 PIVOT_PAD_S = 5.0               # Hilbert transform for the pivot ratio: this much either side
 
-# Episode finder (chosen on the published records; see the module docstring).
+# Episode finder (chosen on the published records; docs/models.md, "flightdata/episodes.py").
 MIN_HEIGHT_M = 0.3              # airborne: vehicle this far above its ground level
 SETTLE_M = 0.15                 # hover: within this of the segment's median height
 MIN_HOVER_S = 10.0

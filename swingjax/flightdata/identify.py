@@ -1,30 +1,10 @@
 """Identify an airframe from DataFlash logs: fit what the hovers determine, refuse what they cannot.
 
-Parts (each a function; `identify` runs those asked for on top of a base profile):
-  * thrust: the rotor curve T(r) = T_max ((1 - e) r + e r^2) from the hover throttle of logs
-    with and without the payload. ArduPilot compensates the battery (MOTB.BatVolt) so that the
-    motors see r = thrust_curve_inverse(ThO, MOT_THST_EXPO) / BatVolt; the rotors follow r x
-    BatVolt (the same hover weight gives the same r x BatVolt at 14-18 V and at either expo), so
-    thrust_curve_inverse(ThO, expo) is the command at MOT_BAT_VOLT_MAX, the model's r (it has no
-    battery). Two hover weights give two points of T(r): T_max and e.
-  * shaping: PSCN.AN is the acceleration of the shaped attitude target (-g tan DesPitch), so
-    TAN -> AN is ArduPilot's input shaping; it tells first order 1 / (1 + TC s) (ArduPilot's
-    input_shaping_angle, flight.shaping_rate_stage 0) from this model's older second order.
-  * noise: the accelerometer of payload-off hovers as the log samples it (logfigures.accel_noise
-    at the IMU rate): swing band 0.3-1 Hz, a mid band 1.5-4 Hz and broadband RMS per axis. The
-    model's shaped noise (white, rotor tones, a 1 Hz low-pass part per axis) adds variance to the
-    simulated vehicle's own: each part's share per unit level comes from the sensor chain itself
-    (sensors.imu_step at 400 Hz, sampled at the log's rate), the vehicle's from a noise-free
-    hover, and non-negative least squares gives the levels; a rollout with them checks the fit.
-  * rate: the logs' 10 Hz RATE/ATT do not resolve the rate loop (its bandwidth is above their
-    5 Hz Nyquist; in hover the rate is driven by disturbances, so cross-spectra measure the
-    controller, not the plant). What they do prove is that the vehicle flew every gain set in
-    their PARM: candidate inertias x motor lags are simulated in one batch with each flown gain
-    set, and the profile keeps the base values if they fly them all, else moves to the stable
-    candidate nearest the base. The bounds are printed; a value inside them is not a fit.
-  * swing (`swing_fit`): the hook below the CG and the roll/pitch inertia from how the attitude
-    follows its target while a pumped swing pulls (the swinging logs, each flown as logged); the
-    logs' free decays are reported beside it as a check.
+Parts (each a function; `identify` runs those asked for on top of a base profile, `profile_text`
+writes the result): thrust (the rotor curve from hovers with and without the payload), shaping
+(ATC_INPUT_TC's order from PSCN.TAN -> AN), noise (the accelerometer's shaped-noise levels),
+rate (the inertia x motor-lag candidates that fly every logged gain set) and swing
+(`swing_fit`). How each part reads the logs: docs/models.md, "flightdata/identify.py".
 """
 
 from __future__ import annotations

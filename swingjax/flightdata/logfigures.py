@@ -3,14 +3,8 @@
 Every estimator takes plain arrays, so the same function applies to a real log and to a simulated
 trace sampled as the log samples it: hover segments, the hover throttle, accelerometer noise in
 the swing band, and how the attitude follows its target. `log_figures` applies them to one log.
-
-Resampling: the log's timestamps are irregular (IMU ~25 Hz per instance, ATT/CTUN ~10 Hz, a few
-ms of jitter). Spectra are taken after linear interpolation onto a uniform grid at the median
-logging interval; at 25 Hz that interpolation passes 0.3-1 Hz with |H| >= 0.997 (|H|^2 of a linear
-interpolator is at least sinc^2(f/fs)), so band figures are not biased. Broadband RMS is taken
-from the logged samples themselves (interpolation would smooth white noise, down to 2/3 of its
-variance). Welch PSDs use Hann segments of `segment_s` with 50 % overlap; a band RMS is the
-square root of the PSD integrated (trapezoid, PSD interpolated at the band edges) over the band.
+How the irregular log timestamps are resampled and why that biases no figure: docs/models.md,
+"flightdata/logfigures.py".
 """
 
 from __future__ import annotations

@@ -1,27 +1,10 @@
 """OptiTrack rigid-body CSV -> vehicle and payload trajectories on one uniform time base.
 
-Axes are MoCap's own, never converted here: OptiTrack Motive is right-handed and **Y-up**, so
-column 0 is x (the paper's "North", its d_rel,x), column 1 is y (up, height above the floor) and
-column 2 is z (the paper's "East"; x cross y = z). `swingjax.sim.frames.ned_to_mocap` brings the
-simulator's NED positions into the same axes.
-
-The file: columns `timestamp` (ns), `rigid_body_id` (1 vehicle, 2 payload; others ignored),
-`pos_x, pos_y, pos_z` (m), `quat_x, quat_y, quat_z, quat_w`; one row per body and camera frame.
-Time base: the timestamps are the recording host's receive times (in the published files the
-rows of one frame differ by up to 16 ms and frame intervals jitter between 1 and 36 ms around
-20 ms, with no cumulative slip), so a frame's time is its index over the camera rate (frames
-over the record's span), and a record's own stamps are kept in `stamp_s`.
-
-Nothing is interpolated. A sample that is not a measurement is kept in its time slot, marked
-invalid in `valid_vehicle` / `valid_payload` (positions NaN) and listed in `dropouts`:
-  - lost marker: a body's row missing from a frame, all-zero or NaN position, or a position
-    bit-identical to the body's previous frame (OptiTrack clients repeat the last pose while a
-    rigid body is lost; a real measurement never repeats to the last bit);
-  - missing frames: a frame interval above `gap_factor` frame periods (above the receive
-    jitter) inserts round(interval / period) - 1 invalid frames;
-  - non-monotonic timestamp (earlier than the previous frame's): that frame is invalid;
-  - repeated frame (same timestamp and same data as the previous frame): dropped, not a slot;
-    a repeated timestamp with new data is counted and kept (the data is the next frame).
+`read_mocap(path)` gives a `MocapRecord` in MoCap's own axes (Motive is right-handed and Y-up:
+x the paper's North, y up, z East; `swingjax.sim.frames.ned_to_mocap` brings simulated NED
+positions into them). Nothing is interpolated: samples that are not measurements keep their
+slot, are marked invalid (`valid_vehicle`, `valid_payload`) and listed in `dropouts`. The file
+format, time base and dropout rules: docs/models.md, "flightdata/mocap.py".
 """
 
 from __future__ import annotations

@@ -1,24 +1,10 @@
 """Replay: this project's observer (swingjax/sim/observer.py) run on a DataFlash log's own accelerometer.
 
-The observer's input is built as the authors' fork builds it (sensors.disturbance_force: F =
-m_Q f_IMU - T in the body frame, thrust T = (6.3157 u - 0.9995) g with u = CTUN.ThO); the
-horizontal components m_Q f_IMU,x/y are the measurement. The log has the accelerometer only at
-its logging rate (IMU ~25 Hz per instance, ATT/CTUN 10 Hz), so the observer runs at that rate:
-IMU instance 0 is interpolated linearly onto a uniform grid at its median interval and
-observer.dt_s is set to it. What that costs against the fork's 100 Hz update:
-  * the accelerometer (INS_ACCEL_FILTER, a 2-pole 20 Hz low-pass: -3 dB at 20 Hz, -12 dB at
-    40 Hz) is sampled at 25 Hz, so vibration between 12.5 and ~40 Hz aliases into 0-12.5 Hz
-    with little attenuation; at 100 Hz only what passes above 50 Hz does. Nyquist (12.5 Hz) is
-    far above any swing (0.3-1 Hz);
-  * the discretisation stays valid: omega dt <= 0.23 rad at the clamp's 0.91 Hz, where the
-    symplectic-Euler oscillator's frequency error is (omega dt)^2 / 24 < 0.3 %;
-  * the fork adds Q and takes one measurement per step: at 25 Hz the filter gets 4x less
-    process noise and 4x fewer measurements per second than onboard (the per-second
-    equivalent of the fork's tuning is q_* x 4, r_meas / 4, through --set).
-The swing window is the longest airborne hover segment (logfigures.hover_segments); the
-reference is the FFT peak (metrics.fft_peak_hz) of the measured force there, and convergence is
-metrics.convergence_time (within 5 % for 2 s) counted from take-off; the observer itself runs
-from the first sample of the log, as onboard.
+The observer's input is built as the authors' fork builds it (sensors.disturbance_force with
+the fork's mass and thrust model, u = CTUN.ThO); it runs at the log's IMU rate (observer.dt_s
+set to the log's interval, `observer_params`) from the log's first sample. Its frequency is held
+against the FFT peak of the measured force over the longest hover. What the lower rate costs
+against the fork's 100 Hz: docs/models.md, "flightdata/replay.py".
 """
 
 from __future__ import annotations

@@ -1,19 +1,9 @@
 """The vehicle under a swinging payload, from DataFlash logs whose gains are known (identify part "swing").
 
-The logs' swinging hovers (the s1_* logs: the pilot pumps the swing in Loiter, lets go, the older
-observer's correction off) show two things the hovers without a swing cannot:
-  * how the attitude follows its shaped target while the cable pulls (ATT.DesPitch -> Pitch in
-    0.3-1.5 Hz, `logfigures.attitude_tracking`): the cable's torque about the CG (hook below the
-    CG) against the attitude loop's stiffness (inertia, rotor authority);
-  * the free decay of the swing under those gains (`logfigures.swing_decays` on the logged
-    accelerometer): the pivot's damping, i.e. the whole loop's phase at the swing.
-Each log is flown as it was: its own PARM, the cable from the decay's frequency
-(g / (2 pi f)^2, hook to payload after the CG-to-hook part), the swing released at the amplitude
-its accelerometer shows (sin theta = m_Q a / (m_L g)), and its figures are taken from the
-simulated accelerometer and attitude sampled as the log samples them. Candidates hook x inertia
-run in one batch; the one nearest the logs' tracking, in units of each figure's target, is
-picked, and the decays are reported beside it.
-The candidates' motor lag stays the base's; roll flies the pitch gains (the model has one set).
+Each swinging log (s1_*) is flown as it was (its PARM, its cable, its release amplitude); the
+candidates hook x inertia run in one batch and the one nearest the logs' attitude tracking is
+picked, the free decays reported beside it. What the logs show and how a log is flown:
+docs/models.md, "flightdata/swing_fit.py".
 """
 
 from __future__ import annotations

@@ -1,25 +1,11 @@
 """Correction angles from the estimated swing force, the authors' output fade, and the two ways
 the correction can enter the flight stack (a quaternion into the attitude target, or a
-feed-forward acceleration through the position controller).
+feed-forward acceleration through the position controller: `accel_offset_ne`).
 
-Frames: ArduPilot body FRD, pitch positive nose-up. A payload swung forward of the vehicle
-pulls it forward (F_x > 0) and gives a nose-down correction (dtheta < 0), which accelerates the
-vehicle forward, following the swing (paper, eq. corr_roll / corr_pitch).
-
-Fade (followed from the authors' fork, AP_Observer.cpp, end of `ekf_update_axis`, run once
-per observer step and per axis, X gain scaling pitch and Y gain scaling roll):
-    A = sqrt(d^2 + (d_dot/omega)^2)   the observer's posterior oscillation amplitude [N]
-                                      (not |z|, not the force estimate; the bias c is excluded)
-    timer = timer + dt  if A < FADE_TH  else 0
-    target = 0 if timer > FADE_DLY else 1
-    tau = FADE_IN_T if target > gain else FADE_OUT_T
-    gain += dt / (dt + tau) * (target - gain)     a discrete first-order lag, not a linear ramp
-Initially timer = 0 and gain = 1, so the correction is available at once and fades out only
-after the amplitude has stayed below FADE_TH for FADE_DLY. In the fork the fade runs inside the
-EKF update, independently of the pilot's control-on switch; we do the same (the switch,
-`enabled`, only gates the output), which is an inference: the fork's switch handling is not in
-the files we could read. Simplified: the fork's MAX(1e-3, tau) guards are replaced by the
-parameter validation (fade_in_s, fade_out_s > 0).
+Frames: ArduPilot body FRD, pitch positive nose-up; a payload swung forward gives a nose-down
+correction that follows the swing (paper, eq. corr_roll / corr_pitch). The fade follows the
+fork's AP_Observer.cpp (`ekf_update_axis`); its equations and what is inferred:
+docs/models.md, "sim/damper.py".
 """
 
 from __future__ import annotations

@@ -1,63 +1,13 @@
 """ArduPilot-Copter-like flight stack at 400 Hz, in ArduPilot's frames (NED earth, FRD body).
 
-Structure followed (ArduPilot 4.x, `AC_PosControl.cpp`, `AC_AttitudeControl.cpp`,
-`AC_AttitudeControl/README.md`, `AP_MotorsMulticopter.cpp`, `AP_MotorsMatrix.cpp`):
-
-  position target --(jerk/accel-limited shaping)--> shaped pos/vel/accel target (+ offsets)
-  pos error --sqrt_controller(PSC_POSXY_P)--> + vel target --PID_2D(PSC_VELXY_*)--> + accel ff
-  accel --limit g tan(ANGLE_MAX)--> lean angles (accel_to_lean_angles)
-  euler target --input_shaping_angle(ATC_INPUT_TC, ATC_ACCEL_*_MAX)--> euler-rate target
-      --> body-rate feed-forward, and the attitude target advanced by it each loop
-  attitude error (quaternion) --sqrt_controller(ATC_ANG_*_P)--> + feed-forward --> rate target
-  rate target (FLTT) - filtered gyro --PID (P, I with IMAX, D with FLTD)--> normalised torques
-  altitude: pos P (sqrt_controller) -> vel P -> accel PID (cm/s^2, output/1000) + hover throttle
-  throttle --angle boost--> mixer (quad-X factors +-0.5, roll/pitch before throttle) -->
-  MOT_THST_EXPO linearisation and MOT_SPIN_MIN/MAX --> actuator in [0, 1].
-
-Reproduced: the square-root controllers and acceleration limits of the attitude input shaping,
-body-rate feed-forward from the shaped target, angle P on the quaternion error, rate PID with
-target/derivative filters and integrator limit, position-target shaping with jerk and accel
-limits, velocity PID with error and derivative filters, the lean-angle and angle-boost
-formulas, the expo linearisation.
-Simplified: the thrust-vector/heading split of the attitude error (one rotation vector; yaw is
-held, so they coincide), the mixer's priority logic (roll/pitch are kept, throttle is shifted,
-then clipped), no motor-saturation limit flags on the integrators, hover throttle taken as
-already learned (MOT_HOVER_LEARN), state estimate = truth (the paper flew with motion capture).
-
-Corrections from the damper enter in one of two places (see `Command`):
-  * attitude: a correction quaternion multiplied into the attitude target used by the angle P
-    (after input shaping), or added to the euler target before shaping;
-  * accel: the offsets a stock-ArduPilot Lua script sets through
-    `poscontrol:set_posvelaccel_offset(pos, vel, accel)`, handled as AC_PosControl does it.
-
-Position/velocity/acceleration offsets (AC_PosControl::set_posvelaccel_offset_target_NE_m and
-NE_update_offsets, ArduPilot 4.5-4.6 and master; `AP_Math/control.cpp` as of 4.6):
-  * the script's call overwrites the offset TARGETS (pos, vel, accel); every loop the targets
-    are integrated forward (update_pos_vel_accel_xy), so between two calls a constant accel
-    target drags its own pos/vel targets along; after 3 s without a call they are zeroed;
-  * the ACTUAL offsets are integrated forward with their own accel, then their accel is
-    shaped towards the targets by shape_pos_vel_accel_xy with the NE speed/accel/jerk limits
-    (square-root position and velocity laws, correction accel limited to the NE accel with
-    the 1/sqrt(2) corner rule, jerk limit on the accel change);
-  * the controller uses pos target = desired + pos offset, vel target += vel offset,
-    accel target += accel offset.
-  So the offset is not a feed-forward acceleration: with pos = vel = 0 (what the applet sends)
-  the actual offset is a kinematic path that must come back to a fixed position, i.e. the
-  commanded acceleration passes a second-order high-pass (small signal: s^2 / (s^2 + K_a s
-  + K_a K_v) with K_a = jerk/accel, K_v = jerk / (2 accel)), and the jerk limit caps how fast
-  it can change; the position loop follows the shaped pos/vel offsets instead of fighting the
-  acceleration. With the default limits (2.5 m/s^2, 5 m/s^3) and one call per 10 ms the
-  actual/commanded accel is 0.97, 1.00, 1.01 with a LEAD of 49, 39, 27 deg at 0.4, 0.5,
-  0.7 Hz while 2 pi f amplitude < 5 m/s^3 (1.6 m/s^2, ~9 deg of lean, at 0.5 Hz); beyond,
-  the jerk limit eats the lead (2 m/s^2 at 0.5 Hz: +16 deg). A constant command settles at
-  a position offset of accel / (K_a K_v) (0.5 m per m/s^2), and one above the accel limit
-  drives the offset away at (command - limit) for as long as it is held.
-  `Command.offset_set` says whether the script's call precedes a loop (its default 1: before
-  every loop; the applet calls every 4th loop, which the rollout can pass per substep).
-  Simplified: the actual offsets' integration ignores AC_PosControl's `_limit_vector` (it
-  only acts while the acceleration target is clipped at the lean-angle limit); master's 2026
-  shaper (PR #31848: k_v = jerk/accel, sqrt_controller_accel bias, braking-first corner
-  limit) is not modelled; the D (vertical) offsets are not modelled (the applet sends 0).
+The cascade of AC_PosControl.cpp, AC_AttitudeControl.cpp and AP_MotorsMulticopter.cpp: shaped
+position target -> velocity PID -> lean angles -> attitude input shaping -> angle P -> rate PID
+-> mixer -> MOT_THST_EXPO linearisation; the altitude loop beside it. `init(pos)`, then
+`step(state, Measurement, Command, FlightStack, hover_throttle, dt)` per loop returns the
+actuator outputs. The damper's correction enters through `Command` (a quaternion into the
+attitude target, `Command.corr_mode`, or AC_PosControl's NE offsets). The shaping laws are in
+ap_math.py. What is reproduced and simplified, and how the offsets respond: docs/models.md,
+"sim/flight.py".
 """
 
 from __future__ import annotations

@@ -1,27 +1,9 @@
-"""Payload mass from hover thrust, as an onboard script can know it (issue 18).
+"""Payload mass from hover thrust, as an onboard script can know it.
 
-The cable's pull on the vehicle is the observer's disturbance F_dist = m_Q f_IMU + T (body FRD,
-T = (K_scale u + K_offset) g along -z: sensors.disturbance_force). Its world-down component is
-m_L (g - a_payload,down); over whole swing periods the payload's mean vertical acceleration is
-zero, so mean(F_dist,down) / g = m_L. In steady hover this is the thrust minus the vehicle's
-weight; the IMU term removes the vehicle's own vertical acceleration to first order.
-
-    sample     valid if throttle, IMU and attitude are finite, the throttle is fresh
-               (age <= mest_stale_s), u >= mest_thr_min (spool-up, landed) and the tilt is
-               below mest_tilt_max_rad; an invalid sample discards the period being summed
-    period     2 pi / omega (the observer's swing frequency): the boxcar mean over one period
-               removes the swing's own vertical force (at omega and 2 omega)
-    accept     a complete period whose mean vertical acceleration (f_down + g) is within
-               mest_acc_max_m_s2 (climbs, descents)
-    filter     m_est += a (m_period - m_est), a = T_p / (T_p + mest_tau_s); the first accepted
-               period sets m_est directly
-    present    m_est >= mest_lift_kg: a payload resting on the ground reads ~0 and is not lifted
-    settled    the last mest_settle_n accepted periods each agreed with the estimate before them
-               (|m_period - m_est| <= mest_settle_kg + mest_settle_rel m_est): the filter has
-               caught up with what the periods say (after a drop or pick-up it walks for several
-               periods). The first accepted period has nothing to agree with.
-
-Rejected samples and periods leave the estimate where it was (hold the last good value).
+Over whole swing periods (2 pi / omega of the observer) the mean world-down component of the
+observer's disturbance F_dist is m_L g. `init()`, then `step(...)` per 100 Hz sample; `present`,
+`heavier` and `settled` say what the damper's gain schedule may do with the estimate. Gates,
+filter and settling rule (the Damper fields mest_*): docs/models.md, "sim/mass_estimate.py".
 """
 
 from __future__ import annotations
@@ -106,7 +88,7 @@ def present(s: MassState, p: Damper):
 
 
 def settled(s: MassState, p: Damper):
-    """The estimate has caught up with the period masses (module docstring)."""
+    """The estimate has caught up with the period masses (docs/models.md, "sim/mass_estimate.py")."""
     return s.agree >= _f32(p.mest_settle_n)
 
 

@@ -1,86 +1,12 @@
 """The periodic-disturbance EKF of the paper (section II-C), as pure float32 functions.
 
-Per horizontal body axis (rows X, Y of every array) the state is x = [d, d_dot, c, omega]:
-an undamped harmonic oscillator d (the pendulum part of the disturbance force, N), its rate,
-a constant bias c (N) and the unknown angular frequency omega (rad/s). The measurement is the
-horizontal disturbance force z = d + c. The two axes are independent filters (as in the
-authors' fork: "no inter-axis frequency fusion"; the `shared_w` gate below couples their omega);
-the per-axis code is written once and `jax.vmap`-ed over the axis dimension.
-
-Where this follows the authors' onboard code (KeitaTK/Ardupilot-UmemotoLab,
-libraries/AP_Observer/AP_Observer.cpp, the version with the output fade) and where not:
-  followed   symplectic-Euler prediction; omega clamped to [w_min, w_max] before it is used in
-             the prediction; Q added per step to the diagonal of P (not scaled by dt);
-             H = [1, 0, 1, 0]; innovation clipped to +-inn_max for the state update only
-             (S, K and P use the unclipped model); symmetrisation of P after the update;
-             P0 = p0 I, d = d_dot = c = 0, omega = clamp(w_init) at init;
-             amplitude sqrt(d^2 + (d_dot / max(omega, 1e-3))^2); force d + t_pred d_dot + c.
-  changed    F is the exact Jacobian of the symplectic map (the fork's F has the first row of
-             the explicit-Euler Jacobian, see `jacobian`); Joseph-form covariance update
-             instead of (I - K H) P (see `update`); omega also clamped after the update (the
-             fork's gated version does this, the fade version only clamps at the next predict).
-  added      the frequency freeze below `amp_freeze_n` (the paper, II-C: "freezing the state
-             update" when d ~ 0). The fade version of the fork has no freeze at all; its
-             earlier "gated" version held omega when |z| <= EKF_FHOLD or an energy gate was
-             closed, by zeroing K[omega], not adding Q_W and keeping omega. We gate on the
-             estimated amplitude instead, as the brief of this package asks, and keep the rest
-             of that mechanism (K[omega] = 0, no Q_W while held). The fork's holds are
-             available as the gates below.
-  omitted    the fork's skip of an update when S is not finite or |S| < 1e-6 (S >= r_meas > 0
-             here by validation), dt measured from the clock (fixed p.dt_s here).
-
-Robustness gates (the fork's gated version, docs/research-notes.md A.1b and A.5 section 5),
-each OFF by default and switched per rollout by a 0/1 field of params.Observer (traced data, so a
-sweep compares them without recompiling; every branch is a jnp.where, so with all flags 0 `step`
-computes exactly the ungated EKF above, bit for bit). Applied in the fork's order:
-  gate_energy  band proxy LPF2p(en_fast_hz)(z) - LPF2p(en_slow_hz)(z) of the raw z, its square
-               smoothed by an EMA (alpha = 1 - exp(-dt/en_tau_s)), a trust flag with hysteresis
-               (opens at power >= en_on^2, closes at power <= min(en_off, en_on)^2, starts
-               closed). While closed: omega held and z := 0 ("zero injection", so d and d_dot
-               decay instead of ringing on). The filters and the EMA run always (state
-               `gate`); the filters start in steady state on the first sample, as ArduPilot's
-               LowPassFilter2p does, and the EMA starts at that sample's proxy^2.
-  gate_amp     |z| <= f_hold_n: omega held and z := 0; |z| >= max(f_rej_n, f_hold_n + 1e-3):
-               no update at all (x, P = the prediction), as the fork.
-  (both holds, like the reject, also withhold Q_W from P_ww in the prediction, as the fork)
-  gate_nis     NIS = r^2/S with the unclipped innovation and the nominal R. Above nis_max the
-               update uses R * clamp(NIS/nis_max, 1, 50); above nis_max * rb_nis it is skipped
-               (x, P = the prediction). The innovation clip stays on (the paper's EKF); the
-               fork's EKF_RB_EN switches clip and NIS together.
-  gate_nan     after the update, if x or P is not finite: d = d_dot = c = 0, omega = its value
-               before this step (clamped), P = p0 I. The energy-gate state is protected too: a
-               sample that would make it non-finite (a NaN/Inf z) leaves it unchanged (the
-               fork's filters would stay NaN forever).
-  shared_w     one omega for X and Y (the pendulum has one frequency). Design (the fork's README
-               draws an "XY frequency fusion" box; its older code blended donor axes, its later
-               code dropped fusion): both axes enter the step with the same omega; an axis
-               whose |innovation| (unclipped) exceeds inn_max_n is left out of the frequency
-               update (K[omega] = 0 for it, as for a hold); after the per-axis updates the
-               shared omega is the average of the participating axes' posterior omegas
-               weighted by their 1/P_ww (the more certain axis counts more); with no
-               participant it is unchanged. The mean is shared, each axis keeps its own P (a
-               heuristic, not a joint filter: P_ww of an axis describes its own update only).
-Where the gated update departs from the fork's code: a hold keeps the Schmidt/Joseph update of
-the ungated EKF (K[omega] = 0, Joseph form) instead of the fork's (I - KH) P with row/column
-omega restored afterwards; the NIS-inflated R also enters the Joseph term R K K^T (the
-covariance of the gain actually used).
-
-Behaviour of the gates worth knowing (measured in tests/test_gates.py and a closed-loop run):
-the energy gate closes only EN_TAU ln(P_swing / EN_OFF^2) after a swing stops (~19 s after a
-3 N swing with EN_TAU = 4 s), and the zero injection then shrinks the estimated amplitude only
-as fast as the gains allow: with the code-default Q (gains ~1/k) it is still 0.60 N 40 s after
-closing (0.63 N ungated), with the flight-script Q it is ~0 within seconds. In the simulator at the calibrated vibration level the
-noise alone has ~0.24 N RMS in the band, above EN_ON = 0.20 N, so the gate never closes there.
-Without the NaN guard one NaN sample leaves the band filters NaN, the energy gate closes and
-never reopens (omega frozen and zeros injected for good). After a NaN reset P_ww restarts at
-p0, so omega makes a transient (up to ~20 % in the test) before it reconverges.
-
-Behaviour of the fork's code defaults worth knowing (measured in tests/test_observer.py):
-EKF_Q_D, Q_DD, Q_C (~1e-11) are below the float32 resolution of P once P is above ~1e-4, so
-they act as zero: d, d_dot and c get infinite memory and their gains decay like 1/k. With the
-0.7 N innovation clip the amplitude estimate of a 3 N swing is still ~40 % low after 15 s and
-c keeps the bias it picked up in the first second. The Q values in the authors' flight
-parameter script are exactly 1e9 times the code defaults and do not have this lag.
+Per horizontal body axis (rows X, Y) the state is x = [d, d_dot, c, omega] (an undamped
+oscillator, its rate, a bias, the angular frequency) and the measurement is z = d + c.
+`init(p)`, then `step(state, z, p)` every p.dt_s; read `freq_hz`, `amplitude`,
+`force_estimate`. The robustness gates of the authors' fork (KeitaTK/Ardupilot-UmemotoLab,
+libraries/AP_Observer/AP_Observer.cpp) are 0/1 fields of params.Observer, off by default
+(then `step` is the plain EKF bit for bit). What follows the fork and what departs, the gates
+and their measured behaviour: docs/models.md, "sim/observer.py".
 """
 
 from __future__ import annotations
@@ -278,7 +204,7 @@ def update(state: ObserverState, z, p: params.Observer) -> ObserverState:
 
 
 # ---------------------------------------------------------------------------------------------
-# gates around the update (all jnp.where on traced flags; see the module docstring)
+# gates around the update (all jnp.where on traced flags; docs/models.md, "sim/observer.py")
 
 
 def _energy_gate(g: GateState, z, p: params.Observer) -> GateState:

@@ -12,8 +12,10 @@ Sources named below:
   [est]    engineering estimate for a 450 mm, 1.4 kg, Pixhawk-6C-class quad-X; see the comment.
   [cal]    calibrated once against the paper (only two such numbers exist; see README).
 
-This module imports no JAX (so the command line checks its arguments in milliseconds): the
-groups are registered as JAX pytrees when JAX is imported, before or after this module.
+The model's fixed constants live here too: GRAVITY_M_S2 and the loop rates (PHYSICS_HZ,
+CONTROL_HZ and their periods DT, DT_CTRL). This module imports no JAX (so the command line checks
+its arguments in milliseconds): the groups are registered as JAX pytrees when JAX is imported,
+before or after this module.
 """
 
 from __future__ import annotations
@@ -129,9 +131,8 @@ class Payload:
     mass_kg: float = field(0.378, "kg", "[paper] Table 2", lo=0.0, lo_open=True, hi=20.0)
     cable_length_m: float = field(1.04, "m", "[paper] Table 2", lo=0.0, lo_open=True, hi=20.0)
     # Payload quadratic drag c = 0.5 rho Cd A: a 10 cm sphere-like load, Cd 0.5, rho 1.2 kg/m^3.
-    # It was meant to be the passive-decay calibration, but with ArduPilot's default position
-    # gains the position loop itself damps the swing faster than the paper's 6.43 s and drag
-    # can only shorten tau further (README "Calibration"), so it stays at the physical estimate.
+    # The physical estimate, not a calibration: the position loop alone already damps the swing
+    # faster than the paper's 6.43 s, and drag only shortens tau (README "Calibration").
     drag_coef_ns2_m2: float = field(0.0024, "N s^2/m^2", "[est] 0.5*1.2*0.5*pi*0.05^2", lo=0.0)
 
 
@@ -181,8 +182,8 @@ class FlightStack:
     # (left-multiplied into the attitude target every loop, before input shaping), 1 into the
     # shaped target seen by the angle P only, 2 added to the euler target before shaping.
     corr_mode: float = field(0.0, "enum", "[fork] AC_AttitudeControl::update_attitude_target", lo=0.0, hi=2.0)
-    # 1: a second ATC_INPUT_TC stage on the shaped target rate (this model before issue 15, and
-    # lean_loop.py); 0: ArduPilot's input_shaping_angle, whose target rate is the sqrt law on the
+    # 1: a second ATC_INPUT_TC stage on the shaped target rate (as lean_loop.py models it);
+    # 0: ArduPilot's input_shaping_angle, whose target rate is the sqrt law on the
     # angle error itself, only its change limited to ATC_ACCEL_*_MAX (AC_AttitudeControl.cpp).
     shaping_rate_stage: float = field(1.0, "flag", "0 = [AP] AC_AttitudeControl::input_shaping_angle",
                                       lo=0.0, hi=1.0)
@@ -300,7 +301,7 @@ class Damper:
     # Diagnostic, not the paper's method: 1 feeds the damper the measured body-frame disturbance
     # F_dist itself (no EKF, no PRED_TIME lead), to tell the estimator's part from the loop's.
     measured_force: float = field(0.0, "flag", "diagnostic (README, Findings)", lo=0.0, hi=1.0)
-    # Gain schedule (issue 18, beyond the paper): hold the lean feedback G = k_c m_L g / m_Q at
+    # Gain schedule (beyond the paper): hold the lean feedback G = k_c m_L g / m_Q at
     # g_target with m_L estimated from hover thrust (swingjax/sim/mass_estimate.py). 0 = fixed k_c
     # (the paper, bit for bit); 1 = k_c = clip(g_target m_Q / (m_L g), kc_min, kc_max), rate
     # limited, rising only once the estimate has settled; until a payload is detected the gain
@@ -366,7 +367,7 @@ class Scenario:
     pump_max_s: float = field(60.0, "s", "let go after this long whatever the swing", lo=0.0, lo_open=True)
     pump_force_n: float = field(0.0, "N", "0 = the vehicle pumps; > 0 a force on the payload does", lo=0.0, hi=20.0)
     pump_force_after_s: float = field(0.0, "s", "the force takes over from the vehicle this far into the pump", lo=0.0)
-    # A payload dropped or picked up in flight (issue 18): 1 = payload.mass_kg is released at
+    # A payload dropped or picked up in flight: 1 = payload.mass_kg is released at
     # payload_change_s; 2 = the cable end hangs at no weight until then and takes payload.mass_kg
     # there, swinging however the empty cable was (a hook that takes the load, not a lift-off
     # from the ground). "No payload" is plant.PAYLOAD_NONE_KG; the payload's drag, kick and push

@@ -1,21 +1,10 @@
-"""The plant: MJCF of a quad-X with a payload on a rigid massless cable, and per-rollout fields.
+"""The plant: MJCF of a quad-X with a payload on a rigid massless cable, per-rollout fields, rotors.
 
-Topology (fixed, so one compile serves every rollout):
-  world
-   └ vehicle  (free joint; rigid body with the airframe's mass and inertia; IMU and rotor sites)
-      └ cable  (ball joint at the hook, just below the CG; a negligible mass)
-         └ payload (welded to the cable at distance L; a point mass with a tiny sphere inertia)
-
-The cable is rigid and massless (the paper's pendulum model; slack is outside its scope).
-Everything that a sweep changes (masses, inertias, cable length, hook offset, rotor positions,
-motor lag, yaw torque coefficient) is written into the `mjx.Model` with `tree_replace` from
-traced values, so vmapping over parameters batches just those fields and never recompiles.
-The payload is moved through its body's `body_pos` (a geom position would not change the
-dynamics after compilation). A payload dropped or picked up in flight switches the payload
-body's mass inside the scan (`with_payload_mass`); "none" is a stand-in mass, not another
-topology. Contacts are off, so MJX skips the constraint solver.
-
-Frames: MuJoCo world NWU and body FLU (see frames.py).
+world -> vehicle (free joint, IMU and rotor sites) -> cable (ball joint at the hook) -> payload
+(a point mass at distance L). The topology is fixed, so one compile serves every rollout: `apply`
+writes the swept values into the mjx.Model, `with_payload_mass` switches the payload's mass
+inside the scan, `step` advances it. `rotor_thrust_n` is the rotors' true thrust. Frames: MuJoCo
+world NWU, body FLU (frames.py). Why each field is set the way it is: docs/models.md, "sim/plant.py".
 """
 
 from __future__ import annotations

@@ -1,22 +1,9 @@
 """Excitation and trajectories: where the position target is at each 100 Hz tick.
 
-Hover-and-kick (path 0): the target stays at the origin, 1 m up; the swing comes from the
-force pulse on the payload (rollout._external_forces). Zigzag (path 1), the paper's III-F:
-"jumped waypoint tracking" of a triangular wave. Vertex k = 1, 2, ... lies at North +amp for
-odd k and -amp for even k, East (k - 1) * step; the target jumps to vertex 1 at zigzag_start_s
-and to the next vertex once the vehicle has been within arrival_radius_m of the current one for
-zigzag_dwell_s; after `reversals` reversals it stays at the last vertex (reversals + 1 vertices).
-ArduPilot's position controller shapes each jump with its jerk and acceleration limits.
-
-Pump-then-release (path 2), the excitation of the authors' MoCap flights: from pump_start_s the
-pilot moves the vehicle in North by +-pump_amp_m in step with the swing (the target follows the
-sign of the swing's phase advanced by pump_phase_rad, like a pilot who leads the payload), and lets
-go once the swing's North amplitude reaches release_amp_m (or pump_max_s has
-passed): the target then stays where the vehicle was at that moment, as Loiter brakes and holds.
-With pump_force_n > 0, from pump_force_after_s into the pump on, the vehicle holds instead and a
-horizontal force of that size pushes the payload along its velocity (an invisible hand): it
-reaches any release amplitude, also on short cables where the simulated vehicle cannot move fast
-enough to pump the swing itself.
+Paths (Scenario.path): 0 hover-and-kick (the swing from a force pulse on the payload,
+rollout._external_forces), 1 the paper's III-F zigzag of jumped waypoints, 2 pump-then-release
+(the excitation of the authors' MoCap flights). `init()`, then `step(state, t, pos, Scenario,
+dt, rel, rel_vel, omega)` per tick. The rules of each path: docs/models.md, "sim/scenario.py".
 """
 
 from __future__ import annotations

@@ -1,17 +1,11 @@
 """What the flight controller senses: filtered IMU specific force and gyro, and the throttle.
 
-* Specific force comes from MuJoCo's accelerometer at the IMU site (body FLU -> FRD), plus
-  motor vibration: rotor-frequency tones (fundamental and first harmonic, random phase per
-  axis and rollout) and broadband noise, scaled by `Sensors.vibration_rms_m_s2`, plus a
-  shaped noise per axis (`shaped_noise`: white, rotor tones and a first-order low-pass part,
-  each with its own level; all off by default) that an airframe profile fits to hover logs.
-* ArduPilot filters both with a 2-pole low-pass (LowPassFilter2p, INS_ACCEL_FILTER and
-  INS_GYRO_FILTER, 20 Hz); the authors' observer reads `AP::ins().get_accel()`, the filtered
-  value, so the simulator does too.
-* The observer's thrust model T = (K_scale u + K_offset) g is a straight line; the true rotors
-  follow their own curve (plant.rotor_thrust_n), so the two differ (the paper's load-cell
-  fit). By default K_scale and K_offset are the least-squares line through the true curve over
-  the hover band, and `Sensors.thrust_mismatch` scales K_scale on top.
+`imu_init`, then `imu_step` per 400 Hz sample: MuJoCo's accelerometer plus motor vibration and
+the shaped noise (all levels in params.Sensors), through ArduPilot's INS_*_FILTER low-pass
+(filters.py); the observer reads the filtered value, as the authors' does. `thrust_model` is
+the straight line T = (K_scale u + K_offset) g the observer believes (by default the least-squares
+fit of the rotors' curve over the hover band), `disturbance_force` its input.
+Details: docs/models.md, "sim/sensors.py".
 """
 
 from __future__ import annotations
