@@ -17,9 +17,9 @@ from scipy.signal import find_peaks, hilbert
 
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata.mocap import EAST_AXIS, NORTH_AXIS, UP_AXIS, MocapRecord, true_runs
-from swingjax.sim.params import GRAVITY_M_S2
+from swingjax.sim.params import GRAVITY_M_S2, SimParams
 
-HOOK_BELOW_CG_M = 0.05          # the simulator's airframe.hook_below_cg_m (params.Airframe)
+HOOK_BELOW_CG_M = SimParams().airframe.hook_below_cg_m  # the simulator's default hook below the CG
 WINDOW_S = 20.0                 # evaluate.figures: tau over the 20 s after control ON
 DOWN_MOCAP = (0.0, -1.0, 0.0)   # gravity in MoCap axes (y up)
 SMOOTH_S = 0.06                 # Savitzky-Golay half-width of the pivot energy's derivatives
