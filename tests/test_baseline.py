@@ -21,7 +21,7 @@ import pytest
 from swingjax.engine import baseline
 from swingjax.analysis import evaluate
 from swingjax.sim import rollout, sensors
-from swingjax.sim import params as P
+from swingjax.sim.params import ParamError, Payload, SimParams, replace, with_values
 
 DURATION_S = 10.0
 CONTROL_ON_S = 3.0
@@ -38,7 +38,7 @@ def case(**values):
     # out two seconds after it starts, i.e. the damper really acts during the comparison.
     base = {"sensors.vibration_rms_m_s2": 0.0, "scenario.control_on_s": CONTROL_ON_S,
             "damper.fade_th_n": 0.3}
-    return P.with_values(P.SimParams(), {**base, **values})
+    return with_values(SimParams(), {**base, **values})
 
 
 CASES = {
@@ -156,7 +156,7 @@ def test_vibration_matches_the_jax_formula():
 
     Early times only: JAX's float32 tone phase 2 pi 170 Hz t loses ~eps_32 * 2 pi 170 t rad
     (5e-4 rad at 7 s, which on a 4.5 m/s^2 tone is the whole 1e-4 tolerance)."""
-    sn = P.SimParams().sensors
+    sn = SimParams().sensors
     key = jax.random.PRNGKey(3)
     phase = np.asarray(jax.random.uniform(jax.random.PRNGKey(4), (2, 3), maxval=2 * np.pi))
     normal = np.asarray(jax.random.normal(key, (3,)))
@@ -168,11 +168,11 @@ def test_vibration_matches_the_jax_formula():
 
 
 def test_vibration_reaches_the_loop_and_seeds_repeat():
-    p = P.with_values(P.SimParams(), {"scenario.kick_force_n": 0.0})
+    p = with_values(SimParams(), {"scenario.kick_force_n": 0.0})
     a = baseline.run(p, seed=1, duration_s=2.0)
     b = baseline.run(p, seed=1, duration_s=2.0)
     c = baseline.run(p, seed=2, duration_s=2.0)
-    quiet = baseline.run(P.with_values(p, {"sensors.vibration_rms_m_s2": 0.0}), seed=1, duration_s=2.0)
+    quiet = baseline.run(with_values(p, {"sensors.vibration_rms_m_s2": 0.0}), seed=1, duration_s=2.0)
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
     assert np.max(np.abs(a["vehicle_ned"] - c["vehicle_ned"])) > 1e-5
@@ -191,7 +191,7 @@ def test_a_diverging_run_turns_nan_and_is_flagged(monkeypatch):
         if calls["n"] == 400:
             d.qvel[0] = np.nan
     monkeypatch.setattr(baseline.mujoco, "mj_step", blow_up_at_step_400)
-    p = P.with_values(P.SimParams(), {"sensors.vibration_rms_m_s2": 0.0})
+    p = with_values(SimParams(), {"sensors.vibration_rms_m_s2": 0.0})
     trace = baseline.run(p, duration_s=3.0)
     assert np.all(np.isfinite(trace["vehicle_ned"][:99]))
     assert np.all(np.isnan(trace["vehicle_ned"][-100:]))
@@ -199,18 +199,18 @@ def test_a_diverging_run_turns_nan_and_is_flagged(monkeypatch):
 
 
 def test_steps_per_second_counts_400hz_steps():
-    r = baseline.steps_per_second(P.SimParams(), n_rollouts=2, duration_s=0.5)
+    r = baseline.steps_per_second(SimParams(), n_rollouts=2, duration_s=0.5)
     assert r["n_steps"] == 2 * 50 * 4
     assert r["wall_s"] > 0 and math.isclose(r["steps_per_s"], r["n_steps"] / r["wall_s"])
 
 
 def test_bad_input_is_refused_with_one_line():
-    batched = P.replace(P.SimParams(), payload=P.replace(P.Payload(), cable_length_m=np.array([1.0, 2.0])))
-    with pytest.raises(P.ParamError, match="payload.cable_length_m"):
+    batched = replace(SimParams(), payload=replace(Payload(), cable_length_m=np.array([1.0, 2.0])))
+    with pytest.raises(ParamError, match="payload.cable_length_m"):
         baseline.run(batched)
-    with pytest.raises(P.ParamError, match="payload.mass_kg"):
-        baseline.run(P.replace(P.SimParams(), payload=P.replace(P.Payload(), mass_kg=-1.0)))
-    with pytest.raises(P.ParamError, match="duration_s"):
-        baseline.run(P.SimParams(), duration_s=-1.0)
-    with pytest.raises(P.ParamError, match="n_rollouts"):
-        baseline.steps_per_second(P.SimParams(), n_rollouts=0, duration_s=1.0)
+    with pytest.raises(ParamError, match="payload.mass_kg"):
+        baseline.run(replace(SimParams(), payload=replace(Payload(), mass_kg=-1.0)))
+    with pytest.raises(ParamError, match="duration_s"):
+        baseline.run(SimParams(), duration_s=-1.0)
+    with pytest.raises(ParamError, match="n_rollouts"):
+        baseline.steps_per_second(SimParams(), n_rollouts=0, duration_s=1.0)

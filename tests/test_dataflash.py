@@ -6,8 +6,8 @@ import os
 import numpy as np
 import pytest
 
-import dataflash_writer as W
-from swingjax.sim import params as P
+import dataflash_writer
+from swingjax.sim.params import SimParams, field_meta, with_values
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata.dataflash import AP_PARAMS, read_dataflash, sim_settings
 
@@ -20,21 +20,21 @@ def _flight(seconds=8.0, jitter_s=0.004, seed=0):
     t_imu = T0 + np.arange(0.0, seconds, 0.04) + rng.uniform(-jitter_s, jitter_s, int(round(seconds / 0.04)))
     acc = np.stack([0.1 * np.sin(t_imu), 0.2 * np.cos(t_imu), -9.8 + 0.01 * t_imu], axis=1)
     t_ctl = T0 + np.arange(0.0, seconds, 0.1)
-    records = W.by_time(
-        W.parm_records({"ATC_INPUT_TC": 0.2, "PSC_POSXY_P": 5.0}, time_us=int(T0 * 1e6) - 10),
-        W.parm_records({"ATC_INPUT_TC": 0.15}, time_us=int((T0 + 1) * 1e6)),  # re-set in flight: last wins
-        W.imu_records(t_imu, acc, instance=0),
-        W.imu_records(t_imu + 0.002, acc + 0.5, instance=1),
-        W.att_records(t_ctl, 0.5 * np.ones_like(t_ctl), 0.4 * np.ones_like(t_ctl), -1.0 + 0 * t_ctl, -1.1 + 0 * t_ctl),
-        W.ctun_records(t_ctl, 0.45 + 0 * t_ctl, 1.0 + 0 * t_ctl, 1.0 + 0 * t_ctl),
-        W.msg_records([T0 + 0.5], ["ArduCopter V4.7.0-dev"]))
+    records = dataflash_writer.by_time(
+        dataflash_writer.parm_records({"ATC_INPUT_TC": 0.2, "PSC_POSXY_P": 5.0}, time_us=int(T0 * 1e6) - 10),
+        dataflash_writer.parm_records({"ATC_INPUT_TC": 0.15}, time_us=int((T0 + 1) * 1e6)),  # re-set in flight: last wins
+        dataflash_writer.imu_records(t_imu, acc, instance=0),
+        dataflash_writer.imu_records(t_imu + 0.002, acc + 0.5, instance=1),
+        dataflash_writer.att_records(t_ctl, 0.5 * np.ones_like(t_ctl), 0.4 * np.ones_like(t_ctl), -1.0 + 0 * t_ctl, -1.1 + 0 * t_ctl),
+        dataflash_writer.ctun_records(t_ctl, 0.45 + 0 * t_ctl, 1.0 + 0 * t_ctl, 1.0 + 0 * t_ctl),
+        dataflash_writer.msg_records([T0 + 0.5], ["ArduCopter V4.7.0-dev"]))
     return records, t_imu, acc
 
 
 @pytest.fixture
 def log_file(tmp_path):
     records, t_imu, acc = _flight()
-    return W.write_log(tmp_path / "flight.BIN", W.formats(), records), t_imu, acc
+    return dataflash_writer.write_log(tmp_path / "flight.BIN", dataflash_writer.formats(), records), t_imu, acc
 
 
 def test_read_back_frames_rates_and_params(log_file):
@@ -63,7 +63,7 @@ def test_scaled_and_string_formats_round_trip(tmp_path):
                                              "n", "N", "Z", "f", "d"))}
     values = (123456, -45.67, 300.25, -1234.56, 9876.54, 35.6812345, -123, 65000, -5, 250, 7,
               "abcd", "sixteen-chars-ok", "a longer message", 1.5, math.pi)
-    path = W.write_log(tmp_path / "t.BIN", W.formats(layouts), [("TST", values)])
+    path = dataflash_writer.write_log(tmp_path / "t.BIN", dataflash_writer.formats(layouts), [("TST", values)])
     row = read_dataflash(path, types=["TST"], strict=True).frame("TST").iloc[0]
     for name, v in zip(layouts["TST"][1], values):
         if isinstance(v, str):
@@ -91,7 +91,7 @@ def _one_line_error(path, **kw):
 
 
 def test_malformed_files_are_refused_with_one_line(tmp_path, capfd):
-    good = W.log_bytes(W.formats(), _flight()[0])
+    good = dataflash_writer.log_bytes(dataflash_writer.formats(), _flight()[0])
     first_data = good.index(b"\xa3\x95\x81")  # after the FMT block (type 129 = first data format)
     cases = {
         "empty": (b"", "empty file"),
@@ -100,8 +100,8 @@ def test_malformed_files_are_refused_with_one_line(tmp_path, capfd):
         "header_only": (good[:3], "truncated inside its message definitions"),
         "cut_in_fmt": (good[:first_data - 40], "truncated inside its message definitions"),
         "corrupt_middle": (good[:5000] + os.urandom(300).replace(b"\xa3", b"\x00") + good[5000:], "corrupt"),
-        "unknown_format_char": (W.fmt_message(W.FMT) + W._pack(W.FMT, (129, 11, "BAD", "Qy", "TimeUS,X"))
-                                + good[W.FMT.length:], "DFReader cannot parse it"),
+        "unknown_format_char": (dataflash_writer.fmt_message(dataflash_writer.FMT) + dataflash_writer._pack(dataflash_writer.FMT, (129, 11, "BAD", "Qy", "TimeUS,X"))
+                                + good[dataflash_writer.FMT.length:], "DFReader cannot parse it"),
     }
     for name, (data, needle) in cases.items():
         path = tmp_path / f"{name}.BIN"
@@ -115,8 +115,8 @@ def test_malformed_files_are_refused_with_one_line(tmp_path, capfd):
 def test_cut_off_last_message_is_a_note_unless_strict(tmp_path):
     """Every published log ends inside its last message (whole 4 KiB logger blocks): read it,
     say so; strict=True (a log this project wrote must be complete) refuses it."""
-    good = W.log_bytes(W.formats(), _flight()[0])
-    whole = read_dataflash(W.write_log(tmp_path / "whole.BIN", W.formats(), _flight()[0]), types=["IMU"])
+    good = dataflash_writer.log_bytes(dataflash_writer.formats(), _flight()[0])
+    whole = read_dataflash(dataflash_writer.write_log(tmp_path / "whole.BIN", dataflash_writer.formats(), _flight()[0]), types=["IMU"])
     path = tmp_path / "cut.BIN"
     path.write_bytes(good[:-20])  # the last record is a 54-byte IMU row
     log = read_dataflash(path, types=["IMU"])
@@ -126,7 +126,7 @@ def test_cut_off_last_message_is_a_note_unless_strict(tmp_path):
     path.write_bytes(good + b"\xa3\x95")  # cut inside the next message's header
     assert "header" in read_dataflash(path, types=["IMU"]).notes[0]
     # Truncation that loses a required type is refused as missing.
-    ctun = b"\xa3\x95" + bytes([W.formats()["CTUN"].type_id])
+    ctun = b"\xa3\x95" + bytes([dataflash_writer.formats()["CTUN"].type_id])
     first_ctun = good.index(ctun, good.index(b"\xa3\x95\x81"))  # the first CTUN row, after the FMT block
     path.write_bytes(good[:first_ctun + 10])
     assert "no CTUN messages" in _one_line_error(path, require=("CTUN",))
@@ -167,12 +167,12 @@ def test_sim_settings_maps_converts_and_reports():
     assert "ATC_RAT_PIT_FF" not in text and "ATC_ANG_RLL_P" not in text
     assert "ATC_SLEW_YAW" in note("ATC_*")
     assert note("2 other parameters")
-    P.with_values(P.SimParams(), settings)  # the contract
+    with_values(SimParams(), settings)  # the contract
     # Every mapped leaf exists in the model and its scale turns ArduPilot's unit into the model's.
     for p in AP_PARAMS.values():
         if p.dotted is not None:
             group, _, leaf = p.dotted.partition(".")
-            assert P.field_meta(group, leaf) is not None
+            assert field_meta(group, leaf) is not None
 
 
 def test_sim_settings_of_arducopter_defaults_reproduce_the_model_defaults():
@@ -187,7 +187,7 @@ def test_sim_settings_of_arducopter_defaults_reproduce_the_model_defaults():
                 "ANGLE_MAX": 3000.0, "WPNAV_ACCEL": 250.0, "WPNAV_SPEED": 500.0, "PSC_JERK_XY": 5.0}
     settings, notes = sim_settings(defaults, "defaults")
     assert notes == []
-    base = P.SimParams()
+    base = SimParams()
     for dotted, v in settings.items():
         group, _, leaf = dotted.partition(".")
         assert v == pytest.approx(float(getattr(getattr(base, group), leaf)), rel=1e-6), dotted

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from swingjax.sim import damper, frames
-from swingjax.sim import mass_estimate as M
-from swingjax.sim import params as P
+from swingjax.sim import mass_estimate
+from swingjax.sim.params import Damper, ParamError, SimParams, replace, with_values
 
 G = 9.7985
 M_Q = 1.4
@@ -21,7 +21,7 @@ K_SCALE, K_OFFSET = 5.33, -0.07
 DT = 0.01
 PERIOD_S = 2.0
 OMEGA = 2.0 * math.pi / PERIOD_S
-DAMP = P.Damper()
+DAMP = Damper()
 
 
 def _hover_series(n, throttle, tilt_rad=0.0, a_up_m_s2=0.0):
@@ -38,7 +38,7 @@ def _expected(throttle, tilt_rad=0.0):
 
 
 def _replay(u, acc, q, age=0.0, omega=OMEGA, p=DAMP):
-    m, present = M.replay(u, age, acc, q, omega, K_SCALE, K_OFFSET, M_Q, G, p, DT)
+    m, present = mass_estimate.replay(u, age, acc, q, omega, K_SCALE, K_OFFSET, M_Q, G, p, DT)
     return np.asarray(m), np.asarray(present)
 
 
@@ -55,7 +55,7 @@ def test_steady_state_is_thrust_minus_vehicle_mass(tilt_deg):
 
 def test_filter_lag_is_first_order_per_period():
     tau = 3.0
-    p = P.replace(DAMP, mest_tau_s=tau)
+    p = replace(DAMP, mest_tau_s=tau)
     n_per = int(PERIOD_S / DT)
     u0, u1 = 0.30, 0.36
     u, acc, q = _hover_series(10 * n_per, u0)
@@ -134,7 +134,7 @@ def test_payload_resting_on_the_ground_is_not_lifted():
 
 
 def test_scheduled_gain_holds_g_target_and_never_exceeds_kc_max():
-    p = P.replace(DAMP, kc_mode=1.0, g_target=0.34, kc_min=0.02, kc_max=0.6, kc=0.128)
+    p = replace(DAMP, kc_mode=1.0, g_target=0.34, kc_min=0.02, kc_max=0.6, kc=0.128)
     m = jnp.array([0.134, 0.378, 0.756, 0.0, -1.0, 1e-9, np.inf, np.nan, 50.0], jnp.float32)
     kc = np.asarray(damper.scheduled_kc_target(m, True, p, M_Q, G))
     np.testing.assert_allclose(kc[:3], 0.34 * M_Q / (np.array([0.134, 0.378, 0.756]) * G), rtol=1e-6)
@@ -147,7 +147,7 @@ def test_scheduled_gain_holds_g_target_and_never_exceeds_kc_max():
 
 
 def test_rate_limit_and_first_step():
-    p = P.replace(DAMP, kc_mode=1.0, kc_rate=0.1, kc_max=0.6, kc=0.128)
+    p = replace(DAMP, kc_mode=1.0, kc_rate=0.1, kc_max=0.6, kc=0.128)
     s = damper.init()
     s = damper.schedule_step(s, 0.378, False, 0.378, False, False, p, M_Q, G, DT)
     assert float(s.kc) == pytest.approx(0.128)  # starts at its target, no ramp from NaN
@@ -161,7 +161,7 @@ def test_rate_limit_and_first_step():
     assert ks[-1] == pytest.approx(0.34 * M_Q / (0.134 * G), abs=1e-5)
     # the kc in use is the schedule's only in kc_mode 1
     assert float(damper.gain(s, p)) == pytest.approx(ks[-1])
-    assert float(damper.gain(s, P.replace(p, kc_mode=0.0))) == pytest.approx(0.128)
+    assert float(damper.gain(s, replace(p, kc_mode=0.0))) == pytest.approx(0.128)
 
 
 def _schedule(u, p, acc, q):
@@ -169,11 +169,11 @@ def _schedule(u, p, acc, q):
     def body(carry, x):
         mest, dmp = carry
         ui, ai, qi = x
-        mest = M.step(mest, ui, 0.0, ai, qi, OMEGA, K_SCALE, K_OFFSET, M_Q, G, p, DT)
-        dmp = damper.schedule_step(dmp, mest.m_est_kg, M.present(mest, p), *M.heavier(mest, p),
-                                   M.settled(mest, p), p, M_Q, G, DT)
-        return (mest, dmp), (mest.m_est_kg, dmp.kc, M.settled(mest, p))
-    return jax.lax.scan(body, (M.init(), damper.init()), (u, acc, q))[1]
+        mest = mass_estimate.step(mest, ui, 0.0, ai, qi, OMEGA, K_SCALE, K_OFFSET, M_Q, G, p, DT)
+        dmp = damper.schedule_step(dmp, mest.m_est_kg, mass_estimate.present(mest, p), *mass_estimate.heavier(mest, p),
+                                   mass_estimate.settled(mest, p), p, M_Q, G, DT)
+        return (mest, dmp), (mest.m_est_kg, dmp.kc, mass_estimate.settled(mest, p))
+    return jax.lax.scan(body, (mass_estimate.init(), damper.init()), (u, acc, q))[1]
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +191,7 @@ def payload_change():
     return change, k
 
 
-SCHED = P.replace(DAMP, kc_mode=1.0, kc=0.128, g_target=0.34, kc_min=0.0, kc_max=0.6, kc_rate=0.1)
+SCHED = replace(DAMP, kc_mode=1.0, kc=0.128, g_target=0.34, kc_min=0.0, kc_max=0.6, kc_rate=0.1)
 
 
 def _kc_of(m):
@@ -210,7 +210,7 @@ def test_gain_does_not_rise_while_the_estimate_moves_after_a_drop(payload_change
     assert walk.sum() > 200 and not settled[k:][walk].any()   # light masses, never settled
     assert kc[k:].max() <= before + 1e-6                        # no rise while it moves
     assert kc[-1] == pytest.approx(0.128, abs=1e-6)            # the fallback once no payload is seen
-    _, kc_free, _ = change(0.378, 0.0, P.replace(SCHED, mest_settle_n=0.0))
+    _, kc_free, _ = change(0.378, 0.0, replace(SCHED, mest_settle_n=0.0))
     assert kc_free[k:].max() > 2.0 * before
 
 
@@ -232,22 +232,22 @@ def test_gain_falls_promptly_after_a_pick_up(payload_change):
     m, kc, _ = change(0.0, 0.378, SCHED)
     assert ((m[k:] > 0.1) & (m[k:] < 0.3)).any()
     assert kc[k:].max() <= 1.02 * _kc_of(0.378)
-    _, kc_free, _ = change(0.0, 0.378, P.replace(SCHED, mest_settle_n=0.0))
+    _, kc_free, _ = change(0.0, 0.378, replace(SCHED, mest_settle_n=0.0))
     assert kc_free[k:].max() > 1.25 * _kc_of(0.378)
 
 
 def test_kc_min_above_kc_max_is_refused():
-    with pytest.raises(P.ParamError, match="kc_min"):
-        P.with_values(P.SimParams(), {"damper.kc_min": 0.5, "damper.kc_max": 0.4})
+    with pytest.raises(ParamError, match="kc_min"):
+        with_values(SimParams(), {"damper.kc_min": 0.5, "damper.kc_max": 0.4})
 
 
 @pytest.mark.slow
 def test_rollout_fixed_mode_ignores_the_schedule_and_scheduled_mode_follows_the_mass(compiled_rollout):
-    base = P.with_values(P.SimParams(), {"damper.kc": 0.1, "flight.corr_mode": 2.0, "scenario.control_on_s": 1.0,
+    base = with_values(SimParams(), {"damper.kc": 0.1, "flight.corr_mode": 2.0, "scenario.control_on_s": 1.0,
                                           "scenario.kick_force_n": 0.0, "scenario.duration_s": 8.0})
-    other = P.replace(base, damper=P.replace(base.damper, g_target=1.5, kc_min=0.3, kc_max=0.4, kc_rate=5.0,
+    other = replace(base, damper=replace(base.damper, g_target=1.5, kc_min=0.3, kc_max=0.4, kc_rate=5.0,
                                              mest_tau_s=0.0, mest_lift_kg=0.0, mest_settle_n=0.0))
-    sched = P.replace(base, damper=P.replace(base.damper, kc_mode=1.0))
+    sched = replace(base, damper=replace(base.damper, kc_mode=1.0))
     out = compiled_rollout([base, other, sched], jax.random.PRNGKey(0), 8.0)
     a, b, c = ({k: v[i] for k, v in out.items()} for i in range(3))
     for name in a:  # everything but the estimate itself (its own tau changed) is bit-identical

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from swingjax.analysis import metrics as M
+from swingjax.analysis import metrics
 
 DT = 0.01                      # 100 Hz, as the rollout's metric traces
 WIN = 3000                     # 30 s analysis window
@@ -53,7 +53,7 @@ def _decay_batch(noise_rel, seed):
 def fit_batch():
     # One jit(vmap(...)) per static configuration, shared by the tests of this module.
     def make(c_iters):
-        return jax.jit(jax.vmap(lambda x, s: M.decay_fit(x, DT, s, WIN, c_iters=c_iters)))
+        return jax.jit(jax.vmap(lambda x, s: metrics.decay_fit(x, DT, s, WIN, c_iters=c_iters)))
     return {0: make(0), 3: make(3)}
 
 
@@ -61,7 +61,7 @@ def fit_batch():
 def peak_batch():
     def one(x, s):
         w = jax.lax.dynamic_slice_in_dim(x, s, WIN)
-        return M.fft_peak_hz(w, DT, pad_to=8192)
+        return metrics.fft_peak_hz(w, DT, pad_to=8192)
     return jax.jit(jax.vmap(one))
 
 
@@ -127,11 +127,11 @@ def test_fft_peak_interpolation_beats_bin_width():
     t = np.arange(2000) * DT
     for f in (0.4737, 0.6123, 0.9361):
         x = jnp.asarray(np.sin(2 * np.pi * f * t) + 0.5, jnp.float32)
-        assert abs(float(M.fft_peak_hz(x, DT)) - f) < 0.01
-        assert abs(float(M.fft_peak_hz(x, DT, hann=True)) - f) < 0.003
+        assert abs(float(metrics.fft_peak_hz(x, DT)) - f) < 0.01
+        assert abs(float(metrics.fft_peak_hz(x, DT, hann=True)) - f) < 0.003
     # Nothing in band, or an all-zero signal -> NaN.
-    assert np.isnan(float(M.fft_peak_hz(jnp.zeros(2000), DT)))
-    assert np.isnan(float(M.fft_peak_hz(jnp.ones(64), DT, fmin_hz=0.2, fmax_hz=1.0)))
+    assert np.isnan(float(metrics.fft_peak_hz(jnp.zeros(2000), DT)))
+    assert np.isnan(float(metrics.fft_peak_hz(jnp.ones(64), DT, fmin_hz=0.2, fmax_hz=1.0)))
 
 
 # ------------------------------------------------------------------------------------------
@@ -143,12 +143,12 @@ def test_hilbert_envelope_matches_scipy(n):
     rng = np.random.default_rng(n)
     x = rng.standard_normal((3, n)) * 2.0 + 0.7
     ref = np.abs(scipy.signal.hilbert(x, axis=-1))
-    got = np.asarray(M.hilbert_envelope(jnp.asarray(x, jnp.float32)))
+    got = np.asarray(metrics.hilbert_envelope(jnp.asarray(x, jnp.float32)))
     assert got.dtype == np.float32 and got.shape == x.shape
     np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4 * np.abs(ref).max())
     # Zero padding as scipy's N, cut back to the input samples.
     refp = np.abs(scipy.signal.hilbert(x, N=2 * n + 3, axis=-1))[..., :n]
-    gotp = np.asarray(M.hilbert_envelope(jnp.asarray(x, jnp.float32), n_fft=2 * n + 3))
+    gotp = np.asarray(metrics.hilbert_envelope(jnp.asarray(x, jnp.float32), n_fft=2 * n + 3))
     np.testing.assert_allclose(gotp, refp, rtol=1e-4, atol=1e-4 * np.abs(refp).max())
 
 
@@ -166,7 +166,7 @@ def test_decay_fit_flags_growth_steady_and_noise():
            np.sin(2 * np.pi * 0.6 * t) + 0.02 * rng.standard_normal(WIN)]  # steady, noisy
     noise = [rng.standard_normal(WIN) for _ in range(6)]                   # no swing at all
     x = jnp.asarray(np.stack(sig + noise), jnp.float32)
-    r = jax.tree.map(np.asarray, jax.vmap(lambda v: M.decay_fit(v, DT, 0, WIN))(x))
+    r = jax.tree.map(np.asarray, jax.vmap(lambda v: metrics.decay_fit(v, DT, 0, WIN))(x))
     # No decay -> +inf, never a finite (let alone negative) time constant.
     assert np.all(np.isposinf(r["tau_s"])), r["tau_s"]
     assert np.all(r["end_to_start"][:2] > 2.0)                  # growing
@@ -190,9 +190,9 @@ def test_decay_fit_refuses_a_sustained_oscillation_around_a_transient():
            settle * np.sin(2 * np.pi * 0.5 * t),
            settle * np.sin(2 * np.pi * 0.5 * t) + 0.02 * rng.standard_normal(2000)]
     x = jnp.asarray(np.stack(sig), jnp.float32)
-    r = jax.tree.map(np.asarray, jax.vmap(lambda v: M.decay_fit(v, DT, 0, 2000))(x))
+    r = jax.tree.map(np.asarray, jax.vmap(lambda v: metrics.decay_fit(v, DT, 0, 2000))(x))
     assert np.all(np.isposinf(r["tau_s"])), r["tau_s"]
-    assert np.all((r["end_to_start"] > M.STEADY_RATIO) & (r["end_to_start"] < 0.9)), r["end_to_start"]
+    assert np.all((r["end_to_start"] > metrics.STEADY_RATIO) & (r["end_to_start"] < 0.9)), r["end_to_start"]
     # the residual is the sustained swing, not a remainder of the decay
     np.testing.assert_allclose(r["residual_c"][1:], 1.0, rtol=0.1)
 
@@ -206,18 +206,18 @@ def test_decay_fit_keeps_every_decay_that_halves_in_the_window():
     noise = np.repeat([0.0, 0.02], 6)
     x = np.exp(-t / taus[:, None]) * np.sin(2 * np.pi * 0.5 * t + 0.7) + 0.2
     x = jnp.asarray(x + noise[:, None] * rng.standard_normal(x.shape), jnp.float32)
-    fit = lambda ratio: jax.tree.map(np.asarray, jax.vmap(lambda v: M.decay_fit(v, DT, 0, 2000,
+    fit = lambda ratio: jax.tree.map(np.asarray, jax.vmap(lambda v: metrics.decay_fit(v, DT, 0, 2000,
                                                                               steady_ratio=ratio))(x))
-    r, unruled = fit(M.STEADY_RATIO), fit(np.inf)
+    r, unruled = fit(metrics.STEADY_RATIO), fit(np.inf)
     assert np.all(np.isfinite(r["tau_s"])), r["tau_s"]
     np.testing.assert_array_equal(r["tau_s"], unruled["tau_s"])
-    assert np.all(r["end_to_start"] < M.STEADY_RATIO), r["end_to_start"]
+    assert np.all(r["end_to_start"] < metrics.STEADY_RATIO), r["end_to_start"]
 
 
 def test_decay_fit_too_few_samples_is_nan():
     t = np.arange(WIN) * DT
     x = jnp.asarray(np.exp(-t / 2.5) * np.sin(2 * np.pi * 0.6 * t), jnp.float32)
-    r = M.decay_fit(x, DT, 0, WIN, min_samples=WIN)
+    r = metrics.decay_fit(x, DT, 0, WIN, min_samples=WIN)
     assert np.isnan(float(r["tau_s"])) and np.isnan(float(r["r2"]))
     assert np.isnan(float(r["amplitude0"]))
 
@@ -227,9 +227,9 @@ def test_decay_fit_valid_mask():
     t = np.arange(WIN) * DT
     clean = np.exp(-t / 2.5) * np.sin(2 * np.pi * 0.64 * t + 1.0) + 0.3 \
         + 0.005 * rng.standard_normal(WIN)
-    ref = M.decay_fit(jnp.asarray(clean, jnp.float32), DT, 0, WIN)
+    ref = metrics.decay_fit(jnp.asarray(clean, jnp.float32), DT, 0, WIN)
     # All-valid mask == no mask.
-    same = M.decay_fit(jnp.asarray(clean, jnp.float32), DT, 0, WIN,
+    same = metrics.decay_fit(jnp.asarray(clean, jnp.float32), DT, 0, WIN,
                        valid=jnp.ones(WIN, bool))
     for k in ref:
         np.testing.assert_allclose(np.asarray(same[k]), np.asarray(ref[k]), rtol=1e-6)
@@ -238,7 +238,7 @@ def test_decay_fit_valid_mask():
     bad[2500:2530] = np.nan
     bad[2700:2710] = 1e3
     valid = np.isfinite(bad) & (np.abs(bad) < 10)
-    r = M.decay_fit(jnp.asarray(bad, jnp.float32), DT, 0, WIN, valid=jnp.asarray(valid))
+    r = metrics.decay_fit(jnp.asarray(bad, jnp.float32), DT, 0, WIN, valid=jnp.asarray(valid))
     assert np.isfinite(float(r["tau_s"]))
     assert abs(float(r["tau_s"]) / float(ref["tau_s"]) - 1) < 0.01
 
@@ -273,7 +273,7 @@ CONV_CASES = [
 
 @pytest.fixture(scope="module")
 def conv_fns():
-    return {(h, u): jax.jit(jax.vmap(partial(M.convergence_time, hold=h, until_end=u),
+    return {(h, u): jax.jit(jax.vmap(partial(metrics.convergence_time, hold=h, until_end=u),
                                      in_axes=(0, None, None)))
             for h in (100, 200) for u in (False, True)}
 
@@ -294,17 +294,17 @@ def test_convergence_time_edges():
     # NaN estimates are outside the band.
     e2 = est.copy()
     e2[400] = np.nan
-    assert abs(float(M.convergence_time(e2, REF, DT)) - 4.01) < 1e-5
+    assert abs(float(metrics.convergence_time(e2, REF, DT)) - 4.01) < 1e-5
     # A per-sample reference, the tolerance and dt are traced values.
-    assert abs(float(M.convergence_time(est, jnp.full(1500, REF), 0.02)) - 6.0) < 1e-5
-    assert float(M.convergence_time(est, REF, DT, tol=0.25)) == 0.0
+    assert abs(float(metrics.convergence_time(est, jnp.full(1500, REF), 0.02)) - 6.0) < 1e-5
+    assert float(metrics.convergence_time(est, REF, DT, tol=0.25)) == 0.0
     # Trace shorter than hold -> NaN.
-    assert np.isnan(float(M.convergence_time(est[:150], REF, DT)))
+    assert np.isnan(float(metrics.convergence_time(est[:150], REF, DT)))
 
 
 def test_final_freq_error():
     est = np.concatenate([np.full(500, 0.6), np.full(200, 0.49)]).astype(np.float32)
-    r = M.final_freq_error(est, 0.5, 200)
+    r = metrics.final_freq_error(est, 0.5, 200)
     assert abs(float(r["mean_hz"]) - 0.49) < 1e-6
     assert abs(float(r["err_hz"]) + 0.01) < 1e-6
     assert abs(float(r["err_pct"]) + 2.0) < 1e-4
@@ -318,14 +318,14 @@ def test_rms_max_against_numpy():
     rng = np.random.default_rng(3)
     x = np.abs(rng.standard_normal((5, 1000))).astype(np.float32)
     starts = np.array([0, 17, 400, 800, 999 - 200])
-    f = jax.jit(jax.vmap(partial(M.rms_max, length=200)))
+    f = jax.jit(jax.vmap(partial(metrics.rms_max, length=200)))
     r = f(jnp.asarray(x), jnp.asarray(starts))
     for i, s in enumerate(starts):
         w = x[i, s:s + 200].astype(np.float64)
         np.testing.assert_allclose(float(r["rms"][i]), np.sqrt(np.mean(w * w)), rtol=1e-5)
         assert float(r["max"][i]) == w.max()
     # A start past the end is clamped (dynamic_slice): the last `length` samples.
-    rr = M.rms_max(x[0], 950, 200)
+    rr = metrics.rms_max(x[0], 950, 200)
     assert float(rr["max"]) == x[0, -200:].max()
 
 
@@ -333,7 +333,7 @@ def test_relative_displacement():
     rng = np.random.default_rng(4)
     v = rng.standard_normal((7, 3)).astype(np.float32)
     p = rng.standard_normal((7, 3)).astype(np.float32)
-    r = M.relative_displacement(v, p)
+    r = metrics.relative_displacement(v, p)
     np.testing.assert_allclose(np.asarray(r["dx_m"]), v[:, 0] - p[:, 0], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(r["dy_m"]), v[:, 1] - p[:, 1], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(r["norm_m"]),
@@ -349,42 +349,42 @@ def test_vmap_matches_unbatched(fit_batch, peak_batch, batches):
     rb = fit_batch[0](x, s)
     pb = peak_batch(x, s)
     for i in (0, 13, 35):
-        r1 = M.decay_fit(x[i], DT, s[i], WIN)
+        r1 = metrics.decay_fit(x[i], DT, s[i], WIN)
         for k in r1:
             assert rb[k].dtype == r1[k].dtype
             np.testing.assert_allclose(np.asarray(rb[k][i]), np.asarray(r1[k]), rtol=1e-4)
         w = x[i, int(s[i]):int(s[i]) + WIN]
-        np.testing.assert_allclose(float(pb[i]), float(M.fft_peak_hz(w, DT, pad_to=8192)),
+        np.testing.assert_allclose(float(pb[i]), float(metrics.fft_peak_hz(w, DT, pad_to=8192)),
                                    rtol=1e-5)
     assert rb["tau_s"].dtype == jnp.float32 and pb.dtype == jnp.float32
     est = jnp.asarray(np.stack([_trace(c[0]) for c in CONV_CASES]))
-    cb = jax.vmap(M.convergence_time, in_axes=(0, None, None))(est, REF, DT)
+    cb = jax.vmap(metrics.convergence_time, in_axes=(0, None, None))(est, REF, DT)
     for i in range(len(CONV_CASES)):
         np.testing.assert_array_equal(np.asarray(cb[i]),
-                                      np.asarray(M.convergence_time(est[i], REF, DT)))
+                                      np.asarray(metrics.convergence_time(est[i], REF, DT)))
 
 
 def test_new_values_do_not_recompile():
     # Window position, dt, thresholds are traced: new values reuse the compiled function.
     rng = np.random.default_rng(11)
     x = jnp.asarray(rng.standard_normal(1200), jnp.float32)
-    M.decay_fit(x, DT, 0, 1000)
-    n0 = M.decay_fit._cache_size()
+    metrics.decay_fit(x, DT, 0, 1000)
+    n0 = metrics.decay_fit._cache_size()
     for s, dt, fr in ((10, 0.01, 0.1), (150, 0.02, 0.2), (200, 0.005, 0.05)):
-        M.decay_fit(x, dt, s, 1000, floor_rel=fr, steady_ratio=0.8)
+        metrics.decay_fit(x, dt, s, 1000, floor_rel=fr, steady_ratio=0.8)
     # +1: passing defaulted keywords is a new call signature for jit, new values are not.
-    assert M.decay_fit._cache_size() == n0 + 1
-    M.convergence_time(x, 0.5, DT, tol=0.05)
-    n1 = M.convergence_time._cache_size()
-    M.convergence_time(x + 1, 0.7, 0.02, tol=0.1)
-    assert M.convergence_time._cache_size() == n1
+    assert metrics.decay_fit._cache_size() == n0 + 1
+    metrics.convergence_time(x, 0.5, DT, tol=0.05)
+    n1 = metrics.convergence_time._cache_size()
+    metrics.convergence_time(x + 1, 0.7, 0.02, tol=0.1)
+    assert metrics.convergence_time._cache_size() == n1
 
 
 def test_valid_mask_under_vmap():
     x, s, _, _ = _decay_batch(0.005, 7)
     valid = jnp.ones(x.shape, bool).at[:, -100:].set(False)
-    rb = jax.vmap(lambda a, b, v: M.decay_fit(a, DT, b, WIN, valid=v))(x[:4], s[:4], valid[:4])
+    rb = jax.vmap(lambda a, b, v: metrics.decay_fit(a, DT, b, WIN, valid=v))(x[:4], s[:4], valid[:4])
     for i in range(4):
-        r1 = M.decay_fit(x[i], DT, s[i], WIN, valid=valid[i])
+        r1 = metrics.decay_fit(x[i], DT, s[i], WIN, valid=valid[i])
         np.testing.assert_allclose(np.asarray(rb["tau_s"][i]), np.asarray(r1["tau_s"]),
                                    rtol=1e-4)

@@ -4,17 +4,17 @@ frames.ned_to_mocap. Synthetic CSVs only (tests/mocap_writer.py)."""
 import numpy as np
 import pytest
 
-import mocap_writer as MW
+import mocap_writer
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata.mocap import read_mocap
 
-FLIGHT = MW.Flight(duration_s=20.0, releases_s=(12.0,), takeoff_s=1.0, landing_s=19.0)
+FLIGHT = mocap_writer.Flight(duration_s=20.0, releases_s=(12.0,), takeoff_s=1.0, landing_s=19.0)
 
 
 def _clean(tmp_path, **kw):
-    t, veh, pay = MW.sample(FLIGHT, noise_m=2e-4)
+    t, veh, pay = mocap_writer.sample(FLIGHT, noise_m=2e-4)
     path = tmp_path / "rec.csv"
-    MW.write(path, MW.rows(t, veh, pay, **kw))
+    mocap_writer.write(path, mocap_writer.rows(t, veh, pay, **kw))
     return path, t, veh, pay
 
 
@@ -25,7 +25,7 @@ def test_pairs_bodies_of_a_frame_despite_receive_jitter(tmp_path, order):
     path, t, veh, pay = _clean(tmp_path, order=order, jitter_ns=8_000_000, second_delay_ns=16_000_000)
     rec = read_mocap(path)
     assert rec.t_s.size == t.size
-    assert rec.rate_hz == pytest.approx(MW.RATE_HZ, rel=2e-3)
+    assert rec.rate_hz == pytest.approx(mocap_writer.RATE_HZ, rel=2e-3)
     np.testing.assert_allclose(rec.t_s, np.arange(t.size) / rec.rate_hz)
     np.testing.assert_array_equal(rec.vehicle, veh)
     np.testing.assert_array_equal(rec.payload, pay)
@@ -37,8 +37,8 @@ def test_pairs_bodies_of_a_frame_despite_receive_jitter(tmp_path, order):
 
 
 def test_dropouts_are_marked_invalid_and_reported(tmp_path):
-    t, veh, pay = MW.sample(FLIGHT, noise_m=2e-4)
-    table = MW.rows(t, veh, pay)           # rows 2k (vehicle), 2k+1 (payload) of frame k
+    t, veh, pay = mocap_writer.sample(FLIGHT, noise_m=2e-4)
+    table = mocap_writer.rows(t, veh, pay)           # rows 2k (vehicle), 2k+1 (payload) of frame k
     hold = range(300, 310)                 # payload held: its row repeats frame 299's position
     for k in hold:
         table[2 * k + 1][2:5] = table[2 * 299 + 1][2:5]
@@ -61,7 +61,7 @@ def test_dropouts_are_marked_invalid_and_reported(tmp_path):
         if i == 2 * 600 + 1:
             out.extend([dup[0], dup[1]])
     path = tmp_path / "drop.csv"
-    MW.write(path, out)
+    mocap_writer.write(path, out)
 
     rec = read_mocap(path)
     assert rec.t_s.size == t.size           # the duplicate is dropped, the gap's frames inserted
@@ -97,11 +97,11 @@ def _write_text(tmp_path, name, text):
 
 @pytest.mark.parametrize("name, text, needle", [
     ("empty.csv", "", "empty"),
-    ("header.csv", MW.HEADER + "\n", "no data rows"),
+    ("header.csv", mocap_writer.HEADER + "\n", "no data rows"),
     ("cols.csv", "time,id,x,y,z\n1,1,0,0,0\n", "missing column"),
-    ("trunc.csv", MW.HEADER + "\n1000,1,0.1,0.2,0.3,0,0,0,1\n1000,2,0.1,0.2", "truncated"),
-    ("text.csv", MW.HEADER + "\n1000,1,0.1,abc,0.3,0,0,0,1\n1000,2,0.1,0.2,0.3,0,0,0,1\n", "not a number"),
-    ("nopayload.csv", MW.HEADER + "\n" + "".join(f"{1000 + 20_000_000 * k},1,0.1,0.2,0.3,0,0,0,1\n"
+    ("trunc.csv", mocap_writer.HEADER + "\n1000,1,0.1,0.2,0.3,0,0,0,1\n1000,2,0.1,0.2", "truncated"),
+    ("text.csv", mocap_writer.HEADER + "\n1000,1,0.1,abc,0.3,0,0,0,1\n1000,2,0.1,0.2,0.3,0,0,0,1\n", "not a number"),
+    ("nopayload.csv", mocap_writer.HEADER + "\n" + "".join(f"{1000 + 20_000_000 * k},1,0.1,0.2,0.3,0,0,0,1\n"
                                                  for k in range(10)), "rigid body 2"),
 ])
 def test_bad_files_are_refused_with_one_line_naming_the_file(tmp_path, name, text, needle):

@@ -24,13 +24,12 @@ import numpy as np
 import pytest
 
 from swingjax.sim import flight, rollout
-from swingjax.sim import params as P
+from swingjax.sim.params import DT, FlightStack, SimParams, replace, with_values
 from swingjax.sim.filters import lowpass_alpha
 
-DT = P.DT  # 400 Hz loop
 SCRIPT_LOOPS = 4  # the applet's 10 ms update: one set_posvelaccel_offset call per 4 loops
 N_LOOPS = 8000  # 20 s: every case has the same length, so one compile
-FP = P.FlightStack()
+FP = FlightStack()
 A_MAX, J_MAX, V_MAX = FP.shape_accel_xy_m_s2, FP.shape_jerk_xy_m_s3, FP.shape_vel_xy_m_s
 K_A = J_MAX / A_MAX  # shape_vel_accel_xy's velocity gain [1/s]
 K_V = 0.5 * J_MAX / A_MAX  # shape_pos_vel_accel_xy's position gain [1/s]
@@ -340,7 +339,7 @@ def test_without_accel_injection_the_rollout_is_bit_identical(monkeypatch, compi
     base = {"sensors.vibration_rms_m_s2": 1.0, "scenario.control_on_s": 1.0,
             "scenario.kick_time_s": 0.2, "damper.fade_th_n": 0.3, "damper.kc": 0.3,
             "flight.corr_mode": 1.0}
-    cases = [P.with_values(P.SimParams(), {**base, "damper.inject_accel": v}) for v in (0.0, 1.0)]
+    cases = [with_values(SimParams(), {**base, "damper.inject_accel": v}) for v in (0.0, 1.0)]
     keys = jax.random.split(jax.random.PRNGKey(5), 2)
     new = compiled_rollout(cases, keys, 4.0)
     monkeypatch.setattr(rollout, "flight", _flight_before_offsets())
@@ -356,7 +355,7 @@ def test_without_accel_injection_the_rollout_is_bit_identical(monkeypatch, compi
 @pytest.mark.parametrize("err_m", [0.005, 0.05, 0.3])
 def test_position_p_is_a_sqrt_controller_limited_by_the_modes_correction_accel(err_m):
     """Loiter's LOIT_ACC_MAX (0.5 m/s^2 in the authors' logs) softens PSC_POSXY_P 5 beyond 2 cm."""
-    fp = P.replace(FP, pos_p=5.0, pos_corr_accel_m_s2=0.5, shape_accel_xy_m_s2=5.0)
+    fp = replace(FP, pos_p=5.0, pos_corr_accel_m_s2=0.5, shape_accel_xy_m_s2=5.0)
     s = flight.init(jnp.array([err_m, 0.0, -1.0]))   # the shaped target sits at the target
     m = flight.Measurement(pos_ned=jnp.array([0.0, 0.0, -1.0]), vel_ned=jnp.zeros(3),
                            quat=jnp.array([1.0, 0.0, 0.0, 0.0]), gyro_frd=jnp.zeros(3), accel_frd=jnp.zeros(3))

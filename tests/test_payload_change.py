@@ -8,7 +8,7 @@ import pytest
 
 from swingjax.analysis import evaluate
 from swingjax.sim import flight, plant
-from swingjax.sim import params as P
+from swingjax.sim.params import CONTROL_HZ, DT_CTRL, ParamError, SimParams, replace, with_values
 
 DURATION_S = 14.0
 CHANGE_S = 3.0
@@ -19,7 +19,7 @@ def _case(**values):
     base = {"damper.kc": 0.128, "damper.kc_mode": 1.0, "flight.corr_mode": 2.0, "damper.fade_th_n": 0.3,
             "sensors.vibration_rms_m_s2": 0.0, "observer.r_meas": 1.0, "observer.q_d": 1e-3,
             "observer.q_dd": 1e-2, "scenario.control_on_s": 1.0, "scenario.payload_change_s": CHANGE_S}
-    return P.with_values(P.SimParams(), {**base, **values})
+    return with_values(SimParams(), {**base, **values})
 
 
 CASES = [_case(), _case(**{"scenario.payload_change": 1.0}),
@@ -35,19 +35,19 @@ def result(compiled_rollout):
 
 
 def _hover(p, mass_kg):
-    return float(flight.hover_throttle(p.airframe, P.replace(p.payload, mass_kg=mass_kg), p.flight))
+    return float(flight.hover_throttle(p.airframe, replace(p.payload, mass_kg=mass_kg), p.flight))
 
 
 @pytest.mark.slow
 def test_the_mass_switches_at_the_change_step(result):
     tr, _ = result
-    k = int(round(CHANGE_S * P.CONTROL_HZ))  # tick k-1 ends at CHANGE_S: the last before it
+    k = int(round(CHANGE_S * CONTROL_HZ))  # tick k-1 ends at CHANGE_S: the last before it
     assert np.all(tr["payload_kg"][DROP, :k] == np.float32(0.378))
     assert np.all(tr["payload_kg"][DROP, k:] == np.float32(plant.PAYLOAD_NONE_KG))
     assert np.all(tr["payload_kg"][PICK, :k] == np.float32(plant.PAYLOAD_NONE_KG))
     assert np.all(tr["payload_kg"][PICK, k:] == np.float32(HEAVY_KG))
     # The plant feels it at once: released of 0.378 kg the vehicle climbs, loaded with 0.756 it sinks.
-    vz = np.diff(tr["vehicle_ned"][:, :, 2], axis=1) * P.CONTROL_HZ  # NED: down positive
+    vz = np.diff(tr["vehicle_ned"][:, :, 2], axis=1) * CONTROL_HZ  # NED: down positive
     assert np.all(np.abs(vz[:, k - 50:k - 1]) < 0.01)
     assert vz[DROP, k + 10] < -0.05 and vz[PICK, k + 10] > 0.05
 
@@ -55,7 +55,7 @@ def test_the_mass_switches_at_the_change_step(result):
 @pytest.mark.slow
 def test_before_the_change_nothing_differs(result):
     tr, _ = result
-    k = int(round(CHANGE_S * P.CONTROL_HZ))
+    k = int(round(CHANGE_S * CONTROL_HZ))
     for name, v in tr.items():
         if name != "payload_kg":
             np.testing.assert_array_equal(v[DROP, :k], v[NONE, :k], err_msg=name)
@@ -71,7 +71,7 @@ def test_hover_throttle_settles_at_the_new_weight(result):
     # The near-massless pendulum stays integrable at 400 Hz: the empty cable of the drop keeps
     # swinging (~4 deg at the release, ~7 deg after the climb), the one waiting for the pick-up
     # hangs still (nothing kicks a payload that is not there).
-    k = int(round(CHANGE_S * P.CONTROL_HZ))
+    k = int(round(CHANGE_S * CONTROL_HZ))
     for name in ("vehicle_ned", "payload_ned", "euler_rad", "throttle", "accel_frd", "ekf_state"):
         assert np.all(np.isfinite(tr[name])), name
     assert np.all(tr["cable_angle_rad"][DROP, k:] < np.deg2rad(15.0))
@@ -99,7 +99,7 @@ def test_the_scheduled_gain_stays_within_kc_max_and_its_rate(result):
     d = CASES[NONE].damper
     kc = tr["kc"]
     assert np.all(kc <= d.kc_max) and np.all(kc >= d.kc_min)
-    assert np.all(np.abs(np.diff(kc, axis=1)) <= d.kc_rate * P.DT_CTRL * (1 + 1e-4) + 1e-7)
+    assert np.all(np.abs(np.diff(kc, axis=1)) <= d.kc_rate * DT_CTRL * (1 + 1e-4) + 1e-7)
     np.testing.assert_array_equal(figs["kc_peak"], kc.max(axis=1))
     # After the drop the estimate passes through light masses (targets up to kc_max) and falls
     # below mest_lift_kg, where the target is the fallback kc: the gain, which may rise only on a
@@ -116,5 +116,5 @@ def test_the_scheduled_gain_stays_within_kc_max_and_its_rate(result):
 
 
 def test_payload_change_settings_are_checked():
-    with pytest.raises(P.ParamError, match="payload_change"):
-        P.with_values(P.SimParams(), {"scenario.payload_change": 3.0})
+    with pytest.raises(ParamError, match="payload_change"):
+        with_values(SimParams(), {"scenario.payload_change": 3.0})

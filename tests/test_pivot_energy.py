@@ -5,7 +5,7 @@ on a synthetic swing with known derivatives, frame independence, and the valid m
 import numpy as np
 import pytest
 
-import mocap_writer as MW
+import mocap_writer
 from swingjax.analysis import metrics
 from swingjax.sim.frames import ned_to_mocap
 from swingjax.sim.params import GRAVITY_M_S2
@@ -57,8 +57,8 @@ def test_smoothing_at_50_hz_against_exact_derivatives():
     # A known swing (0.5 Hz, the vehicle at 0.12 of d_rel and -30 deg) sampled at 50 Hz with
     # 0.3 mm white noise on both markers (above what the published records show: vehicle
     # <= 0.06, payload <= 0.28 mm); the reference uses the analytic positions' derivatives.
-    fl = MW.Flight()
-    t, veh, pay = MW.sample(fl, noise_m=3e-4, seed=0)
+    fl = mocap_writer.Flight()
+    t, veh, pay = mocap_writer.sample(fl, noise_m=3e-4, seed=0)
     i0, n = 1050, 1000                      # 21-41 s: inside the first decay, off its kink
     r_dot, a_veh, r = fl.derivatives(t[i0:i0 + n])
     power = -np.sum(a_veh * r_dot, axis=1)

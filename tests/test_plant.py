@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from swingjax.sim import flight, plant
-from swingjax.sim import params as P
+from swingjax.sim.params import DT, GRAVITY_M_S2, SimParams
 
 STEPS = 800  # 2 s at 400 Hz
 
@@ -21,12 +21,12 @@ def _controls(t):
 
 @pytest.fixture(scope="module")
 def both():
-    p = P.SimParams()
+    p = SimParams()
     m = plant.classic_model(p.airframe, p.payload)
     d = mujoco.MjData(m)
     d.qpos[:] = np.asarray(plant.initial_qpos(1.0))
     d.act[:] = 4.4
-    ctrl = np.stack([_controls(k * P.DT) for k in range(STEPS)])
+    ctrl = np.stack([_controls(k * DT) for k in range(STEPS)])
     classic = np.zeros((STEPS, m.nq))
     accel = np.zeros((STEPS, 3))
     for k in range(STEPS):
@@ -70,9 +70,9 @@ def test_mjx_accelerometer_matches_classic(both):
 
 
 def test_hover_throttle_balances_weight():
-    p = P.SimParams()
+    p = SimParams()
     u = flight.hover_throttle(p.airframe, p.payload, p.flight)
     thrust = 4 * plant.rotor_thrust_n(flight.thrust_to_actuator(u, p.flight), p.airframe, p.flight)
-    weight = (p.airframe.mass_kg + p.payload.mass_kg) * P.GRAVITY_M_S2
+    weight = (p.airframe.mass_kg + p.payload.mass_kg) * GRAVITY_M_S2
     assert abs(float(thrust) - weight) < 1e-3 * weight
     assert 0.25 < float(u) < 0.45  # next to ArduPilot's MOT_THST_HOVER default 0.35

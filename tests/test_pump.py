@@ -4,13 +4,13 @@ import jax
 import numpy as np
 import pytest
 
-from swingjax.sim import params as P
+from swingjax.sim.params import DT_CTRL, SimParams, with_values
 
 DURATION_S = 20.0
 
 
 def _config(**extra):
-    return P.with_values(P.SimParams(), {
+    return with_values(SimParams(), {
         "scenario.path": 2.0, "scenario.kick_force_n": 0.0, "scenario.duration_s": DURATION_S,
         "scenario.release_amp_m": 0.5, "payload.cable_length_m": 0.95,
         "sensors.vibration_rms_m_s2": 0.0, **extra})
@@ -42,7 +42,7 @@ def test_pump_releases_at_the_asked_amplitude_and_then_holds(pumped):
     # Before the pump starts nothing swings; after the release the target no longer moves.
     assert np.abs(dx[t < 2.0]).max() < 1e-3
     # (t_s is the end of each 100 Hz tick; the scenario saw its start.)
-    held = t >= release + 1.5 * P.DT_CTRL
+    held = t >= release + 1.5 * DT_CTRL
     target = pumped["target_ned"][held, :2]
     assert np.ptp(target, axis=0).max() == 0.0
     # The target held is where the vehicle was when the pilot let go.

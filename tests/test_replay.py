@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import dataflash_writer as W
-from swingjax.sim import params as P
+import dataflash_writer
+from swingjax.sim.params import ParamError
 from swingjax.flightdata import FlightDataError, dataflash
-from swingjax.flightdata import replay as R
+from swingjax.flightdata import replay
 
 ROOT = Path(__file__).resolve().parents[1]
 SWING_HZ = 0.5          # away from W_INIT (0.6 Hz), inside the clamp (0.35-0.91 Hz)
@@ -29,22 +29,22 @@ def write_swing_log(path, seconds=80.0, seed=0):
     t_imu = np.arange(n) / 25.0 + rng.uniform(-0.004, 0.004, n)
     after = np.clip(t_imu - 10.0, 0.0, None)
     force_x = np.where(t_imu > 10.0, SWING_N * np.exp(-after / SWING_TAU_S) * np.sin(2 * np.pi * SWING_HZ * after), 0.0)
-    acc = np.stack([force_x / R.FORK_MASS_KG, 0 * t_imu, -9.8 + 0 * t_imu], axis=1) + rng.normal(0, 0.1, (n, 3))
+    acc = np.stack([force_x / replay.FORK_MASS_KG, 0 * t_imu, -9.8 + 0 * t_imu], axis=1) + rng.normal(0, 0.1, (n, 3))
     t_ctl = np.arange(0.0, seconds, 0.1)
     target = np.interp(t_ctl, [0, 5, 7, 75, 77, seconds], [0, 0, 1, 1, 0, 0])
     thr = np.where((t_ctl > 5) & (t_ctl < 77), 0.45, 0.0)
     t_msg = np.arange(1.0, seconds, 1.0)
-    records = W.by_time(W.parm_records({"ATC_INPUT_TC": 0.15}), W.imu_records(t_imu, acc),
-                        W.ctun_records(t_ctl, thr, target, target),
-                        W.msg_records(t_msg, [f"RLS[0]: t={t:.2f}s \u03c9={RLS_W:.3f} sin=0.1 cos=0.2" for t in t_msg]))
-    return W.write_log(path, W.formats(), records), t_imu, acc
+    records = dataflash_writer.by_time(dataflash_writer.parm_records({"ATC_INPUT_TC": 0.15}), dataflash_writer.imu_records(t_imu, acc),
+                        dataflash_writer.ctun_records(t_ctl, thr, target, target),
+                        dataflash_writer.msg_records(t_msg, [f"RLS[0]: t={t:.2f}s \u03c9={RLS_W:.3f} sin=0.1 cos=0.2" for t in t_msg]))
+    return dataflash_writer.write_log(path, dataflash_writer.formats(), records), t_imu, acc
 
 
 @pytest.fixture(scope="module")
 def swing(tmp_path_factory):
     """One replay (one compile) for the module's tests."""
     path, t_imu, acc = write_swing_log(tmp_path_factory.mktemp("replay") / "swing.BIN")
-    return path, t_imu, acc, R.replay_file(path)
+    return path, t_imu, acc, replay.replay_file(path)
 
 
 def test_replay_converges_to_the_fft_peak_of_a_decaying_swing(swing):
@@ -66,40 +66,40 @@ def test_replay_input_is_the_forks_disturbance_force(swing):
     """Horizontal: m_Q f_IMU; vertical: m_Q f_z + (6.3157 u - 0.9995) g (the fork's thrust model)."""
     path, t_imu, acc, _ = swing
     t_imu = np.round(t_imu * 1e6) * 1e-6  # as logged (TimeUS)
-    inp = R.log_inputs(dataflash.read_dataflash(path, types=["IMU", "CTUN"]))
+    inp = replay.log_inputs(dataflash.read_dataflash(path, types=["IMU", "CTUN"]))
     t = inp["t_s"]
     np.testing.assert_allclose(np.diff(t), np.median(np.diff(t_imu)), rtol=1e-9)
-    fx = R.FORK_MASS_KG * np.interp(t, t_imu, acc[:, 0])
+    fx = replay.FORK_MASS_KG * np.interp(t, t_imu, acc[:, 0])
     np.testing.assert_allclose(inp["force_n"][:, 0], fx, atol=1e-4)
     hover = (t > 10) & (t < 70)
-    fz = R.FORK_MASS_KG * np.interp(t, t_imu, acc[:, 2]) + (6.3157 * 0.45 - 0.9995) * 9.7985
+    fz = replay.FORK_MASS_KG * np.interp(t, t_imu, acc[:, 2]) + (6.3157 * 0.45 - 0.9995) * 9.7985
     np.testing.assert_allclose(inp["force_n"][hover, 2], fz[hover], atol=1e-3)
 
 
 def test_fork_constants_are_the_exported_ones():
     from swingjax.vehicle import parameters
-    assert (R.FORK_MASS_KG, R.FORK_THRUST_SCALE_KG, R.FORK_THRUST_OFFSET_KG) == \
+    assert (replay.FORK_MASS_KG, replay.FORK_THRUST_SCALE_KG, replay.FORK_THRUST_OFFSET_KG) == \
         (parameters.FORK_MASS_KG, parameters.FORK_THRUST_SCALE_KG, parameters.FORK_THRUST_OFFSET_KG)
 
 
 def test_observer_settings_names_units_and_refusals():
-    s = R.observer_settings(["q_w=0.002", "observer.r_meas=4.6", "w_init=0.5", "rmeas=5"])
+    s = replay.observer_settings(["q_w=0.002", "observer.r_meas=4.6", "w_init=0.5", "rmeas=5"])
     assert s == {"observer.q_w": 0.002, "observer.r_meas": 5.0, "observer.w_init_rad_s": pytest.approx(math.pi)}
     for text, needle in (("bogus=1", "unknown observer setting"), ("kc=0.3", "not an observer setting"),
                          ("dt_s=0.01", "set by replay"), ("q_w=-1", "--set q_w=-1"), ("q_w", "NAME=VALUE"),
                          ("q_w=x", "not a number")):
-        with pytest.raises(P.ParamError, match=needle):
-            R.observer_settings([text])
+        with pytest.raises(ParamError, match=needle):
+            replay.observer_settings([text])
 
 
 def test_replay_of_a_log_without_hover_says_so(tmp_path):
     t = np.arange(0, 20, 0.04)
-    imu = W.imu_records(t, np.tile([0.0, 0.0, -9.8], (t.size, 1)))
-    records = W.by_time(imu, W.ctun_records(t[::3], 0 * t[::3], 0 * t[::3], 0 * t[::3]))
-    out = R.replay_file(W.write_log(tmp_path / "ground.BIN", W.formats(), records))
-    assert out["figures"]["window"] is None and "no airborne hover" in R.format_replay(out["figures"])
+    imu = dataflash_writer.imu_records(t, np.tile([0.0, 0.0, -9.8], (t.size, 1)))
+    records = dataflash_writer.by_time(imu, dataflash_writer.ctun_records(t[::3], 0 * t[::3], 0 * t[::3], 0 * t[::3]))
+    out = replay.replay_file(dataflash_writer.write_log(tmp_path / "ground.BIN", dataflash_writer.formats(), records))
+    assert out["figures"]["window"] is None and "no airborne hover" in replay.format_replay(out["figures"])
     with pytest.raises(FlightDataError, match="no CTUN"):
-        R.replay_file(W.write_log(tmp_path / "imu_only.BIN", W.formats(), imu))
+        replay.replay_file(dataflash_writer.write_log(tmp_path / "imu_only.BIN", dataflash_writer.formats(), imu))
 
 
 @pytest.mark.slow

@@ -7,7 +7,7 @@ import pytest
 
 from swingjax.analysis import evaluate
 from swingjax.sim import observer
-from swingjax.sim import params as P
+from swingjax.sim.params import DT_CTRL, SimParams, replace, with_values
 
 # Every test here reads the first 20 s of the session's compiled rollout (conftest.py).
 pytestmark = pytest.mark.slow
@@ -26,10 +26,10 @@ FIGURES = jax.jit(jax.vmap(_figures))
 
 def case(L=1.04, m=0.378, kick=1.2, kc=0.0, vibration=None, on=3.0, fade_th=1.0, measured=0.0, mode=0.0,
          observer=None):
-    p = P.SimParams()
+    p = SimParams()
     vib = {} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}
     obs = {f"observer.{k}": v for k, v in (observer or {}).items()}
-    return P.with_values(p, {"payload.cable_length_m": L, "payload.mass_kg": m,
+    return with_values(p, {"payload.cable_length_m": L, "payload.mass_kg": m,
                              "scenario.kick_force_n": kick, "damper.kc": kc,
                              "scenario.control_on_s": on, "damper.fade_th_n": fade_th,
                              "damper.measured_force": measured, "flight.corr_mode": mode, **vib, **obs})
@@ -205,5 +205,5 @@ def test_observer_runs_at_the_control_rate(result):
 
     o = CASES[i].observer
     assert np.allclose(np.asarray(freq(o)), trace["ekf_freq_hz"][i], rtol=1e-4, atol=1e-5)
-    wrong = np.asarray(freq(P.replace(o, dt_s=2.0 * P.DT_CTRL)))
+    wrong = np.asarray(freq(replace(o, dt_s=2.0 * DT_CTRL)))
     assert np.max(np.abs(wrong - trace["ekf_freq_hz"][i])) > 0.05

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-import dataflash_writer as W
+import dataflash_writer
 from swingjax.flightdata import FlightDataError, logfigures, swing_fit
 
 
@@ -59,9 +59,9 @@ def test_logs_without_a_free_swing_are_refused(tmp_path):
     thr = np.where((t_ctl > 5) & (t_ctl < 52), 0.38, 0.0)
     t_imu = np.arange(0.0, 60.0, 0.04)
     acc = np.tile([0.0, 0.0, -9.8], (t_imu.size, 1)) + np.random.default_rng(3).normal(0, 0.05, (t_imu.size, 3))
-    log = W.write_log(tmp_path / "hover.BIN", W.formats(), W.by_time(
-        W.parm_records({"MOT_THST_EXPO": 0.0}), W.imu_records(t_imu, acc), W.ctun_records(t_ctl, thr, target, target),
-        W.att_records(t_ctl, 0 * t_ctl, 0 * t_ctl, 0 * t_ctl, 0 * t_ctl)))
+    log = dataflash_writer.write_log(tmp_path / "hover.BIN", dataflash_writer.formats(), dataflash_writer.by_time(
+        dataflash_writer.parm_records({"MOT_THST_EXPO": 0.0}), dataflash_writer.imu_records(t_imu, acc), dataflash_writer.ctun_records(t_ctl, thr, target, target),
+        dataflash_writer.att_records(t_ctl, 0 * t_ctl, 0 * t_ctl, 0 * t_ctl, 0 * t_ctl)))
     with pytest.raises(FlightDataError, match="no log with a free decay"):
         swing_fit.real_swings([log])
 
@@ -88,11 +88,11 @@ def test_round_trip_recovers_the_hook_from_logs_the_simulator_writes(tmp_path, m
         imu, ctl = slice(3, None, 4), slice(9, None, 10)
         alt = -tr["vehicle_ned"][ctl, 2]
         deg = np.degrees
-        paths.append(W.write_log(tmp_path / name, W.formats(), W.by_time(
-            W.parm_records(parm, time_us=int(t0 * 1e6) - 100),
-            W.imu_records(t0 + t[imu], tr["accel_frd"][imu]),
-            W.ctun_records(t0 + t[ctl], tr["throttle"][ctl], alt, np.full_like(alt, 1.0)),
-            W.att_records(t0 + t[ctl], deg(tr["att_target_euler_rad"][ctl, 0]), deg(tr["euler_rad"][ctl, 0]),
+        paths.append(dataflash_writer.write_log(tmp_path / name, dataflash_writer.formats(), dataflash_writer.by_time(
+            dataflash_writer.parm_records(parm, time_us=int(t0 * 1e6) - 100),
+            dataflash_writer.imu_records(t0 + t[imu], tr["accel_frd"][imu]),
+            dataflash_writer.ctun_records(t0 + t[ctl], tr["throttle"][ctl], alt, np.full_like(alt, 1.0)),
+            dataflash_writer.att_records(t0 + t[ctl], deg(tr["att_target_euler_rad"][ctl, 0]), deg(tr["euler_rad"][ctl, 0]),
                           deg(tr["att_target_euler_rad"][ctl, 1]), deg(tr["euler_rad"][ctl, 1])))))
     monkeypatch.setattr(swing_fit, "HOOK_BELOW_CG_M", (0.0, 0.02, 0.05))
     monkeypatch.setattr(swing_fit, "INERTIA_KGM2", (0.0063,))

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from swingjax.sim import observer as ob
-from swingjax.sim import params as P
+from swingjax.sim.params import SimParams, replace
 from swingjax.analysis import tracking
 
 DT = 0.01
@@ -17,8 +17,8 @@ N = 3000  # 30 s
 
 def observer_params(r_meas, q_d=1e-3, q_dd=1e-2, q_c=1e-4):
     """Frozen at the swing's frequency, no innovation clip (the small-signal regime)."""
-    o = P.SimParams().observer
-    return P.replace(o, r_meas=r_meas, q_d=q_d, q_dd=q_dd, q_c=q_c, freq_online=0.0,
+    o = SimParams().observer
+    return replace(o, r_meas=r_meas, q_d=q_d, q_dd=q_dd, q_c=q_c, freq_online=0.0,
                      w_init_rad_s=2 * np.pi * F_HZ, inn_max_n=100.0)
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import dataflash_writer as W
-import mocap_writer as M
+import dataflash_writer
+import mocap_writer
 from swingjax.flightdata import episodes, simulate, validate, validation_report
 
 DT_RECORD = 1.0 / validate.MOCAP_HZ
@@ -37,8 +37,8 @@ def own_flight():
 
 
 def flight_with_vehicle_pump(config):
-    from swingjax.sim import params as P
-    return P.with_values(config, {"scenario.pump_force_n": 0.0})
+    from swingjax.sim.params import with_values
+    return with_values(config, {"scenario.pump_force_n": 0.0})
 
 
 @pytest.mark.slow
@@ -65,8 +65,9 @@ def test_simulated_hover_figures_are_sampled_as_the_logs_are(own_flight):
     assert not figs["sim_diverged"]
     # Hover throttle of a 1.4 kg vehicle (1 g payload) with MOT_THST_EXPO 0: the model's own
     # hover point, T = m g, through its rotor curve (flight.hover_throttle).
-    from swingjax.sim import flight, params as P
-    p = P.with_values(P.SimParams(), {"flight.thst_expo": 0.0, "payload.mass_kg": validate.PAYLOAD_OFF_KG})
+    from swingjax.sim import flight
+    from swingjax.sim.params import SimParams, with_values
+    p = with_values(SimParams(), {"flight.thst_expo": 0.0, "payload.mass_kg": validate.PAYLOAD_OFF_KG})
     assert figs["sim_hover_throttle"] == pytest.approx(float(flight.hover_throttle(p.airframe, p.payload, p.flight)),
                                                        rel=0.02)
     for ax in "xyz":
@@ -112,20 +113,20 @@ def test_gaps_list_what_is_outside_the_bands_largest_first():
 
 @pytest.mark.slow
 def test_validate_end_to_end_on_written_files(tmp_path, own_flight):
-    flight = M.Flight(length_m=0.75, freq_hz=0.55, tau_s=3.0, a0_m=0.5, releases_s=(20.0,), landing_s=50.0,
+    flight = mocap_writer.Flight(length_m=0.75, freq_hz=0.55, tau_s=3.0, a0_m=0.5, releases_s=(20.0,), landing_s=50.0,
                       duration_s=56.0)
-    t, veh, pay = M.sample(flight)
+    t, veh, pay = mocap_writer.sample(flight)
     csv = tmp_path / "record_test.csv"
-    M.write(csv, M.rows(t, veh, pay))
+    mocap_writer.write(csv, mocap_writer.rows(t, veh, pay))
     t_ctl = np.arange(0.0, 60.0, 0.1)
     target = np.interp(t_ctl, [0, 5, 7, 50, 52, 60], [0, 0, 1, 1, 0, 0])
     thr = np.where((t_ctl > 5) & (t_ctl < 52), 0.38, 0.0)
     t_imu = np.arange(0.0, 60.0, 0.04)
     acc = np.tile([0.0, 0.0, -9.8], (t_imu.size, 1)) + np.random.default_rng(3).normal(0, 0.05, (t_imu.size, 3))
     att = 0.5 * np.sin(2 * np.pi * 0.6 * t_ctl)
-    log = W.write_log(tmp_path / "log.BIN", W.formats(), W.by_time(
-        W.parm_records({"MOT_THST_EXPO": 0.0}), W.imu_records(t_imu, acc), W.ctun_records(t_ctl, thr, target, target),
-        W.att_records(t_ctl, 0 * att, 0 * att, att, att)))
+    log = dataflash_writer.write_log(tmp_path / "log.BIN", dataflash_writer.formats(), dataflash_writer.by_time(
+        dataflash_writer.parm_records({"MOT_THST_EXPO": 0.0}), dataflash_writer.imu_records(t_imu, acc), dataflash_writer.ctun_records(t_ctl, thr, target, target),
+        dataflash_writer.att_records(t_ctl, 0 * att, 0 * att, att, att)))
     result = validate.run([csv], [log])
     (ep,) = result["episodes"].to_dict("records")
     assert ep["freq_x_hz"] == pytest.approx(0.55, rel=0.01) and np.isfinite(ep["sim_freq_x_hz"])
@@ -149,7 +150,7 @@ def test_cli_validate_bad_input_is_one_line_exit_2(tmp_path, args, needle):
     from pathlib import Path
 
     (tmp_path / "notes.txt").write_text("x")
-    (tmp_path / "record.csv").write_text(M.HEADER + "\n")
+    (tmp_path / "record.csv").write_text(mocap_writer.HEADER + "\n")
     (tmp_path / "taken").mkdir()
     (tmp_path / "taken" / "report.md").write_text("an earlier report")
     cli = Path(__file__).resolve().parents[1] / "cli.py"
