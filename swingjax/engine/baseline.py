@@ -290,7 +290,7 @@ def _limit_correction_accel_ne(vel_input, accel, accel_max):
 
 
 def _shape_pos_vel_accel_ne(pos_in, vel_in, acc_in, pos, vel, acc, fp, dt):
-    """flight.shape_pos_vel_accel_ne: the new accel of the shaped path."""
+    """ap_math.shape_pos_vel_accel_ne: the new accel of the shaped path."""
     a_max, j_max = fp.shape_accel_xy_m_s2, fp.shape_jerk_xy_m_s3
     vel_t = _sqrt_controller_ne((pos_in[0] - pos[0], pos_in[1] - pos[1]), 0.5 * j_max / a_max, 0.5 * a_max, dt)
     vel_t = _limit_length(vel_t, fp.shape_vel_xy_m_s)
