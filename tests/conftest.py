@@ -15,11 +15,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import pytest  # noqa: E402
 
-# The session's one compiled closed loop: compiling the rollout (30-60 s on a CPU) is most of what
-# a rollout test costs, running it a few seconds, so every test that needs whole traces shares one
-# static configuration and reads the first `duration_s` of it (the loop is causal: a run of
-# 30 s starts exactly as a shorter one). Every SimParams leaf is batched, so any value may differ
-# per rollout without recompiling.
+# The session's one compiled closed loop: the compile is most of what a rollout test costs, so
+# every test that needs whole traces shares one static configuration and reads the first
+# `duration_s` of it (the loop is causal and nothing in it reads the end time, so a longer run
+# starts as a shorter one does). Every SimParams leaf is batched: any value may differ per
+# rollout without recompiling.
 ROLLOUT_DURATION_S = 30.0   # the longest trace a sharing test reads (test_identify's zigzags)
 ROLLOUT_BATCH = 8           # rollouts per call: fewer are padded, more are run in several calls
 
@@ -53,7 +53,6 @@ class Rollouts:
         return jax.tree.map(lambda *xs: np.stack([np.asarray(x, np.float32) for x in xs]), *configs)
 
     def __call__(self, configs, keys, duration_s):
-        import jax
         import numpy as np
         from swingjax.sim import rollout
         if not 0 < duration_s <= ROLLOUT_DURATION_S:
@@ -61,7 +60,8 @@ class Rollouts:
         n, ticks = len(configs), rollout.n_ticks(duration_s)
         keys = np.asarray(keys)
         keys = np.broadcast_to(keys, (n, *keys.shape)) if keys.ndim == 1 else keys
-        assert len(keys) == n, (len(keys), n)
+        if len(keys) != n:
+            raise ValueError(f"{len(keys)} keys for {n} configurations")
         parts = []
         for i in range(0, n, ROLLOUT_BATCH):
             chunk, k = list(configs[i:i + ROLLOUT_BATCH]), keys[i:i + ROLLOUT_BATCH]
