@@ -1,6 +1,7 @@
 """swingjax/study/plots.py on small synthetic inputs: what each figure draws (its axes, the data of
 its lines and markers, labels and titles), read from the Figure it saves, besides the PNG itself."""
 
+import itertools
 import math
 
 import numpy as np
@@ -10,7 +11,9 @@ from matplotlib.figure import Figure
 
 from swingjax.sim import params as P
 from swingjax.study import plots, regions
-from test_regions import DIV0, DIV1, KC, LENGTHS, MASSES, damping_table, known_largest_safe_kc, known_ratio
+from test_regions import (CONV_LENGTHS, CONV_SEEDS, DIV0, DIV1, KC, LENGTHS, MASSES, QWS, SHORTEST, convergence_table,
+                          damping_table, known_converged_seeds, known_error_pct, known_largest_safe_kc, known_ratio,
+                          known_time)
 
 T = np.arange(1, 2001) * 0.01                    # 20 s at 100 Hz
 TAU_S, F_HZ, A0_M = 4.0, 0.5, 0.2
@@ -285,3 +288,51 @@ def test_ratio_line_draws_the_ratio_over_kc_and_the_largest_safe_gain(drawn, tmp
     safe = known_largest_safe_kc(0.471)
     assert list(got[f"largest safe k_c = {safe:g}"].get_xdata()) == [safe, safe]
     assert ax.get_xlabel() == regions.label("kc") and ax.get_ylabel() == "tau_on / tau_off"
+
+
+def test_convergence_map_panels_are_rate_time_and_error_over_qw_and_length(drawn, tmp_path):
+    conv = regions.convergence(convergence_table())
+    bound = regions.length_boundary(conv, along="qw")
+    plots.convergence_map(conv, bound, tmp_path / "cm.png")
+    fig = only(drawn, tmp_path / "cm.png")
+    panels = [ax for ax in fig.axes if ax.get_images()]          # the colour bars have their own axes
+    assert [ax.get_title() for ax in panels] == ["convergence rate", "median convergence time [s] (grey: never)",
+                                                  "median |EKF - FFT| [%] (log colour)"]
+    rate, time, err = (np.asarray(ax.get_images()[0].get_array()) for ax in panels)
+    for (j, length), (i, qw) in itertools.product(enumerate(CONV_LENGTHS), enumerate(QWS)):
+        n = known_converged_seeds(qw, length)
+        assert rate[j, i] == pytest.approx(n / CONV_SEEDS)
+        if n == CONV_SEEDS:
+            assert time[j, i] == pytest.approx(known_time(qw, length))
+        elif n < CONV_SEEDS / 2:
+            assert np.isnan(time[j, i])                              # never: grey
+        assert err[j, i] == pytest.approx(np.log10(known_error_pct(qw)))
+    # orange: under the shortest length from which every longer one converges (above the map: none)
+    for ax in panels:
+        marks = sorted((ln.get_xdata()[0] + 0.5, ln.get_ydata()[0] + 0.5) for ln in ax.get_lines()
+                       if ln.get_color() == "#ffb000")
+        want = sorted((i, CONV_LENGTHS.index(SHORTEST[qw]) if np.isfinite(SHORTEST[qw]) else len(CONV_LENGTHS))
+                      for i, qw in enumerate(QWS))
+        assert marks == want
+        assert ax.get_xlabel() == regions.label("qw") and ax.get_ylabel() == regions.label("length")
+    assert fig._suptitle.get_text().startswith("EKF convergence over Q_W and L")
+
+
+def test_convergence_line_marks_never_converged_and_the_shortest_converging_length(drawn, tmp_path):
+    qw = 1e-4                    # converges at 0.28 m, in 2 of 8 seeds at 0.40 m, always from 0.74 m
+    conv = regions.convergence(convergence_table(qws=(qw,)), by=["qw", "length"])
+    bound = regions.length_boundary(conv)
+    plots.convergence_line(conv, "length", bound, tmp_path / "cl.png")
+    rate, time, err = only(drawn, tmp_path / "cl.png").axes
+    curve = rate.get_lines()[0]
+    np.testing.assert_allclose(curve.get_xdata(), CONV_LENGTHS)
+    np.testing.assert_allclose(curve.get_ydata(), [known_converged_seeds(qw, L) / CONV_SEEDS for L in CONV_LENGTHS])
+    assert list(lines(rate)[f"shortest converging L = {SHORTEST[qw]:g} m"].get_xdata()) == [SHORTEST[qw]] * 2
+    times = time.get_lines()[0].get_ydata()
+    assert np.isnan(times[1]) and times[[0, 2, 3]] == pytest.approx([known_time(qw, L) for L in (0.28, 0.74, 1.04)])
+    never = lines(time)["never converged (drawn at the top)"]
+    assert list(never.get_xdata()) == [0.40] and never.get_ydata()[0] == pytest.approx(1.1 * np.nanmax(times))
+    np.testing.assert_allclose(err.get_lines()[0].get_ydata(), known_error_pct(qw))
+    assert [a.get_title() for a in (rate, time, err)] == ["convergence rate", "median convergence time [s]",
+                                                          "median |EKF - FFT| [%]"]
+    assert rate.get_xlabel() == regions.label("length")
