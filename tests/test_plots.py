@@ -336,3 +336,41 @@ def test_convergence_line_marks_never_converged_and_the_shortest_converging_leng
     assert [a.get_title() for a in (rate, time, err)] == ["convergence rate", "median convergence time [s]",
                                                           "median |EKF - FFT| [%]"]
     assert rate.get_xlabel() == regions.label("length")
+
+
+def test_swing_episode_draws_the_window_with_envelopes_fits_and_the_vehicles_share(drawn, tmp_path):
+    t = np.arange(0.0, 40.0, 0.02)                                     # MoCap at 50 Hz
+    rel, win, tau = 10.0, 20.0, 5.0
+    after = np.clip(t - rel, 0.0, None)
+    dx = 0.3 * np.exp(-after / tau) * np.cos(2 * np.pi * 0.5 * after)
+    veh = np.column_stack([-0.1 * dx + 0.05, np.zeros_like(t), np.full_like(t, 1.5)])
+    pay = veh + np.column_stack([dx, np.zeros_like(t), np.full_like(t, -1.0)])
+    valid = np.ones(t.size, bool)
+    valid[1000:1010] = False                                           # a dropout 10 s after the release
+    figs = {"release_s": rel, "window_s": win, "offset_x_m": 0.0, "offset_z_m": -1.0, "tau_s": tau,
+            "residual_c_m": 0.01, "fit_amplitude_m": 0.3, "tau_r2": 0.99, "marker_distance_m": 1.0,
+            "freq_x_hz": 0.5, "amplitude0_x_m": 0.3, "amplitude0_x_deg": 17.0, "tau_mag_s": math.inf,
+            "residual_c_mag_m": 0.0, "fit_amplitude_mag_m": 0.0, "pivot_ratio_x": -0.1,
+            "pivot_phase_x_deg": 180.0, "pivot_share": 0.3}
+    plots.swing_episode(t, veh, pay, figs, tmp_path / "s.png", valid=valid, title="run 3")
+    top, vertical, vehicle = only(drawn, tmp_path / "s.png").axes
+    got = lines(top)
+    shown = (t >= rel - 15.0) & (t <= rel + win + 2.0)
+    np.testing.assert_allclose(got["d_rel,x (payload - vehicle)"].get_ydata(), np.where(valid, dx, np.nan)[shown],
+                               atol=1e-12)
+    env = got["Hilbert envelope"].get_ydata()
+    tw = t[(t >= rel) & (t < rel + win)] - rel
+    assert np.all(np.isnan(env[(tw >= 10.0) & (tw < 10.2)]))            # not drawn where not measured
+    middle = (tw > 3.0) & (tw < 8.0)
+    np.testing.assert_allclose(env[middle], 0.3 * np.exp(-tw[middle] / tau), rtol=0.05)
+    fit = got[f"fit: tau {tau:.2f} s, r2 0.99, C 0.010 m"].get_ydata()
+    np.testing.assert_allclose(fit, 0.01 + 0.3 * np.exp(-tw / tau))
+    assert top.get_title() == "run 3  L marker 1.000 m, f_x 0.500 Hz, A0 0.30 m (17 deg)"
+    assert not any(k.startswith("fit: tau_mag") for k in lines(vertical))     # no decay of the magnitude: no fit
+    np.testing.assert_allclose(lines(vertical)["d_rel,z"].get_ydata(), np.where(valid, 0.0, np.nan)[shown], atol=1e-12)
+    got = lines(vehicle)
+    np.testing.assert_allclose(got["vehicle x - its window median"].get_ydata(),
+                               (veh[:, 0] - np.median(veh[(t >= rel) & (t < rel + win), 0]))[shown])
+    share = got["-0.100 x d_rel,x (vehicle at 180 deg; pivot share of the decay 0.30)"]
+    np.testing.assert_allclose(share.get_ydata(), -0.1 * np.where(valid, dx, np.nan)[shown], atol=1e-12)
+    assert vehicle.get_xlabel() == "time [s]"
