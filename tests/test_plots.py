@@ -58,7 +58,8 @@ def trace(t=T):
             "corr_rad": np.column_stack([0.01 * np.sin(t), 0.02 * np.cos(t)]),
             "euler_rad": np.column_stack([np.zeros(n), 0.03 * np.sin(2 * t), np.zeros(n)]),
             "mass_est_kg": 0.378 * (1 - np.exp(-t / 2)), "payload_kg": np.full(n, 0.378),
-            "kc": np.minimum(0.1 + 0.01 * t, 0.25), "target_ned": np.column_stack([np.sign(np.sin(t)), 0.1 * t, -np.ones(n)])}
+            "kc": np.minimum(0.1 + 0.01 * t, 0.25),
+            "target_ned": np.column_stack([np.sign(np.sin(t)), 0.1 * t, -np.ones(n)])}
 
 
 def test_rollout_draws_the_swing_its_envelope_fit_frequencies_and_corrections(drawn, tmp_path):
