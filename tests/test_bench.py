@@ -2,6 +2,8 @@
 and whether its rates and ratios agree with their own parts; the report's layout and the
 refusals without running anything."""
 
+import contextlib
+import io
 import json
 import math
 import statistics
@@ -10,7 +12,7 @@ import pytest
 
 import cli
 from swingjax.engine import bench
-from swingjax.sim import params as P
+from swingjax.sim.params import PHYSICS_HZ
 
 DURATION_S, REPEATS = 6.0, 2   # the shortest run the command accepts (control ON at 5 s)
 TOP = {"device", "platform", "host", "cpu_count", "jax", "duration_s", "repeats", "serial", "batches",
@@ -34,23 +36,26 @@ def positive(x):
 
 @pytest.fixture(scope="module")
 def measured():
-    """One bench run: batch 1, 6 s rollouts, two timed repeats, one serial rollout. (It compiles
-    the sweep engine's chunk function: bench times that one, not the tests' shared rollout.)"""
-    lines = []
-    result = bench.run([1], "cpu", DURATION_S, REPEATS, serial_rollouts=1, progress=lines.append)
-    return result, lines
+    """`swingjax bench --json` in this process: batch 1, 6 s rollouts, two timed repeats, one
+    serial rollout; (the JSON, the progress lines). It compiles the sweep engine's chunk
+    function: bench times that one, not the tests' shared rollout."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), pytest.raises(SystemExit) as e:
+        cli.main(["bench", "--batch", "1", "--duration", str(DURATION_S), "--repeats", str(REPEATS),
+                  "--serial-rollouts", "1", "--json"])
+    assert e.value.code in (0, None), err.getvalue()
+    return json.loads(out.getvalue()), err.getvalue().splitlines()
 
 
 @pytest.mark.slow
 def test_json_has_the_documented_keys_and_sane_rates(measured):
     r, progress = measured
-    r = json.loads(cli._json(r))                      # what --json prints
     assert set(r) - {"device_peak_bytes"} == TOP      # the device peak only where the device reports it
     assert r["platform"] == "cpu" and r["duration_s"] == DURATION_S and r["repeats"] == REPEATS
     assert positive(r["cpu_count"]) and positive(r["host_peak_rss_bytes"])
     (row,) = r["batches"]
     assert set(row) == ROW and row["batch"] == 1 == r["best_batch"]
-    steps = round(DURATION_S * P.PHYSICS_HZ)         # batch 1: one rollout's 400 Hz physics steps
+    steps = round(DURATION_S * PHYSICS_HZ)         # batch 1: one rollout's 400 Hz physics steps
     for kind in ("closed_loop", "physics"):
         times = row[f"{kind}_times_s"]
         assert len(times) == REPEATS and all(positive(t) for t in times)

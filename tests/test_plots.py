@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from swingjax.sim import params as P
+from swingjax.sim.params import SimParams, with_values
 from swingjax.study import plots, regions
 from test_regions import (CONV_LENGTHS, CONV_SEEDS, DIV0, DIV1, KC, LENGTHS, MASSES, QWS, SHORTEST, convergence_table,
                           damping_table, known_converged_seeds, known_error_pct, known_largest_safe_kc, known_ratio,
@@ -64,7 +64,7 @@ def trace(t=T):
 
 def test_rollout_draws_the_swing_its_envelope_fit_frequencies_and_corrections(drawn, tmp_path):
     tr = trace()
-    params = P.with_values(P.SimParams(), {"scenario.control_on_s": 3.0, "damper.kc": 0.3})
+    params = with_values(SimParams(), {"scenario.control_on_s": 3.0, "damper.kc": 0.3})
     plots.rollout(tr, {"tau_s": TAU_S, "fft_freq_hz": F_HZ}, params, tmp_path / "r.png")
     fig = only(drawn, tmp_path / "r.png")
     top, freq, corr = fig.axes

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from swingjax.sim import scenario
-from swingjax.sim import params as P
+from swingjax.sim.params import DT_CTRL, SimParams, with_values
 
-DT = P.DT_CTRL
+DT = DT_CTRL
 AMP, STEP, RADIUS, DWELL_S, START_S, ALT = 0.25, 0.125, 0.1, 0.5, 0.5, 1.0  # AMP, STEP exact in float32
 DWELL_TICKS = int(round(DWELL_S / DT))
 
 
 def zigzag(**values):
-    return P.with_values(P.SimParams(), {
+    return with_values(SimParams(), {
         "scenario.path": 1.0, "scenario.zigzag_amp_m": AMP, "scenario.zigzag_east_step_m": STEP,
         "scenario.arrival_radius_m": RADIUS, "scenario.zigzag_dwell_s": DWELL_S,
         "scenario.zigzag_start_s": START_S, "scenario.zigzag_reversals": 3.0, "scenario.hover_alt_m": ALT,
