@@ -478,7 +478,8 @@ def ratio_heatmap(ratios: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Pa
     cells = regions.worst_case(ratios, ["kc", axis])
     xs, ys, ratio = _grid(cells, "kc", axis, "ratio")
     _, _, region = _grid(cells, "kc", axis, "region")
-    shade = np.clip(np.log2(np.where(np.isnan(ratio), np.inf, ratio)), -_RATIO_LOG2_SPAN, _RATIO_LOG2_SPAN)
+    with np.errstate(divide="ignore"):  # a ratio of 0 (swing gone at once) shades as the best colour
+        shade = np.clip(np.log2(np.where(np.isnan(ratio), np.inf, ratio)), -_RATIO_LOG2_SPAN, _RATIO_LOG2_SPAN)
     fig = Figure(figsize=(1.2 + 0.75 * max(len(xs), 4), 1.6 + 0.5 * max(len(ys), 3)))
     ax = fig.add_subplot()
     image = ax.imshow(np.where(np.isin(region, ["diverged", "no decay"]), np.nan, shade), origin="lower",
