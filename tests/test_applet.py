@@ -59,9 +59,8 @@ import lupa.lua53 as lua53
 import numpy as np
 import pytest
 
-from swingjax.sim import damper, flight, observer, sensors
+from swingjax.sim import damper, observer, params, sensors
 from swingjax.vehicle import applet_docs, param_file, parameters
-from swingjax.sim import params as P
 
 ROOT = Path(__file__).resolve().parents[1]
 BINDINGS = (ROOT / "tests" / "lua_bindings.lua").read_text()
@@ -177,7 +176,7 @@ def run_applet(values: dict, inputs: dict, count_at=()) -> dict:
 # the JAX reference
 
 
-def _reference(inputs, p: P.SimParams):
+def _reference(inputs, p: params.SimParams):
     k_scale, k_offset = p.observer.k_scale_kg, p.observer.k_offset_kg
     f32 = lambda v: jnp.asarray(v, jnp.float32)
     on = lambda flag: f32(flag) >= 0.5
@@ -185,7 +184,7 @@ def _reference(inputs, p: P.SimParams):
     def body(carry, u):
         obs, dmp = carry
         acc, thr, yaw, enabled, valid, dt = u
-        po = P.replace(p.observer, dt_s=dt)
+        po = params.replace(p.observer, dt_s=dt)
         f = sensors.disturbance_force(acc, thr, k_scale, k_offset, po)
         stepped = observer.step(obs, f[:2], po)
         predicted = observer.predict(obs, po)
@@ -193,7 +192,7 @@ def _reference(inputs, p: P.SimParams):
         force = observer.force_estimate(obs, p.damper.pred_time_s)
         dmp, (dphi, dtheta) = damper.step(dmp, force, observer.amplitude(obs), enabled, p.damper,
                                           p.observer.mass_kg, dt)
-        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, P.GRAVITY_M_S2)
+        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, params.GRAVITY_M_S2)
         innov = f[:2] - (obs.x[:, 0] + obs.x[:, 2])
         # the gates' decisions as the state shows them (observer.step), as the applet's bits
         abs_z, f_hold = jnp.abs(f[:2]), f32(po.f_hold_n)
@@ -209,7 +208,7 @@ def _reference(inputs, p: P.SimParams):
     return jax.lax.scan(body, (observer.init(p.observer), damper.init()), inputs)[1]
 
 
-def ekf_inputs(inputs: dict, p: P.SimParams):
+def ekf_inputs(inputs: dict, p: params.SimParams):
     """(usable, accel for the EKF, dt) as the applet hands them over: every sample it gets, except
     a non-finite one while the NaN guard is off (then, like a missing one, it leaves the prediction
     only); dt measured from millis() and clamped to [1, 50] ms."""
@@ -225,7 +224,7 @@ def reference():
     run = jax.jit(_reference)
 
     def ref(values: dict, inputs: dict) -> dict:
-        p = P.with_values(P.SimParams(), values)
+        p = params.with_values(params.SimParams(), values)
         usable, acc, dt = ekf_inputs(inputs, p)
         xs = tuple(jnp.asarray(a) for a in (acc, inputs["throttle"], inputs["yaw"],
                                             inputs["enabled"].astype(np.float32),
@@ -240,7 +239,7 @@ def reference():
 @pytest.fixture(scope="module")
 def closed_loop(compiled_rollout):
     """A 15 s closed-loop rollout with the accel injection, and the inputs of each of its ticks."""
-    p = P.with_values(P.SimParams(), CLOSED_LOOP)
+    p = params.with_values(params.SimParams(), CLOSED_LOOP)
     out = compiled_rollout([p], jax.random.PRNGKey(3), float(p.scenario.duration_s))
     trace = {k: v[0] for k, v in out.items()}
     m = np.float32(p.observer.mass_kg)
@@ -260,14 +259,14 @@ def tolerances(ref_table: np.ndarray, values: dict) -> np.ndarray:
     the estimator outputs (force, omega, fade gain), propagated through the correction,
     angle = clip(k_c/m F gain) and accel = g tan(angle), for the angles and the offset (their
     own maxima would understate it where the clip caps them)."""
-    p = P.with_values(P.SimParams(), values)
+    p = params.with_values(params.SimParams(), values)
     base = TOL_UNITS * U32 * np.sqrt(len(ref_table))
     t_fx, t_fy, t_wx, t_wy, t_gx, t_gy = base * np.abs(ref_table[:, :6]).max(axis=0)
     f_max = np.abs(ref_table[:, :2]).max(axis=0)
     s = float(p.damper.kc) / float(p.observer.mass_kg)
     t_cr = s * (t_fy + f_max[1] * t_gy)
     t_cp = s * (t_fx + f_max[0] * t_gx)
-    t_acc = P.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
+    t_acc = params.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
     return np.array([t_fx, t_fy, t_wx, t_wy, t_gx, t_gy, t_cr, t_cp, t_acc, t_acc])
 
 
@@ -333,7 +332,7 @@ def test_parity_with_spikes_and_dropouts(closed_loop, reference):
     _, inputs = closed_loop
     spiked, steps = _spikes_and_dropouts(inputs)
     ref = reference(CLOSED_LOOP, spiked)
-    inn_max = P.Observer().inn_max_n
+    inn_max = params.Observer().inn_max_n
     assert (np.abs(ref["innov"][steps]).max(axis=1) > 10 * inn_max).all()  # spikes were clipped
     assert np.all(np.isfinite(ref["x"][900:910]))  # predict-only steps
     assert_parity(run_applet(CLOSED_LOOP, spiked)["table"], ref["table"], CLOSED_LOOP)
@@ -423,7 +422,7 @@ def gate_trace():
     z[1100:1200, 0] = 6.0
     z[1300:1400, 0] = 0.0
     z[1500:1530, 0] = np.nan
-    mass = np.float32(P.Observer().mass_kg)
+    mass = np.float32(params.Observer().mass_kg)
     accel = np.column_stack([z / mass, np.full(n, -9.80665)]).astype(np.float32)
     valid = np.ones(n, bool)
     valid[1600:1610] = False
@@ -504,7 +503,7 @@ def test_tolerance_catches_a_gate_threshold_change(gates_trace, reference):
     case = GATE_CASES["gate_energy"][0]
     ref = reference(case, inputs)
     for key, factor in (("observer.en_off_n", 1.02), ("observer.en_fast_hz", 1.001)):
-        changed = {**case, key: getattr(P.Observer(), key.split(".")[1]) * factor}
+        changed = {**case, key: getattr(params.Observer(), key.split(".")[1]) * factor}
         lua = run_applet(changed, inputs)
         assert max(mismatch(lua["table"], ref["table"], case).values()) > 20.0, key
         assert ((lua["status"] ^ ref["bits"]) & ENERGY_HOLD).any(), key

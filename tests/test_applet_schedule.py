@@ -37,23 +37,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import test_applet as A
-from swingjax.sim import damper, flight, mass_estimate, observer, sensors
-from swingjax.sim import params as P
+import test_applet
+from swingjax.sim import damper, flight, mass_estimate, observer, params, sensors
 
 # The closed loop's thrust line is the simulated rotors' own fit (what `swingjax identify` gives a
 # user for theirs): with the fork's line the estimate would be off by the vehicles' difference.
 FIT = dict(zip(("observer.k_scale_kg", "observer.k_offset_kg"),
-               (float(np.float32(v)) for v in sensors.thrust_model(P.SimParams()))))
-CLOSED_LOOP = {**A.CLOSED_LOOP, **FIT, "damper.kc_mode": 1.0}
+               (float(np.float32(v)) for v in sensors.thrust_model(params.SimParams()))))
+CLOSED_LOOP = {**test_applet.CLOSED_LOOP, **FIT, "damper.kc_mode": 1.0}
 # The synthetic trace's case: a fallback KC above KC_MAX (so its clip shows), KC_MAX low enough
 # that the light payload's gain sits on it, a quick rate and filter so the schedule follows each
 # payload within the trace.
 SYNTH = {"damper.kc": 0.3, "damper.fade_th_n": 0.3, "damper.inject_accel": 1.0, "damper.kc_mode": 1.0,
          "damper.kc_max": 0.15, "damper.kc_min": 0.01, "damper.kc_rate": 0.2, "damper.mest_tau_s": 0.5,
-         **A.THRUST}
-COLUMNS = A.QUANTITIES + ("ML", "KC")
-G = P.Observer().g_m_s2
+         **test_applet.THRUST}
+COLUMNS = test_applet.QUANTITIES + ("ML", "KC")
+G = params.Observer().g_m_s2
 G_IMU = 9.80665
 
 
@@ -72,7 +71,7 @@ def _quat(roll, pitch, yaw):
 def run_applet(values: dict, inputs: dict) -> dict:
     """The applet over `inputs` (test_applet's, plus quat, quat_valid, thr_nil): "table" (N,
     len(COLUMNS)) of its logs and offset, "periods" and "present" from its SWNM log."""
-    app = A.applet_for(values)
+    app = test_applet.applet_for(values)
     s, lua = app.sim, app.lua
     n = len(inputs["dt_ms"])
     table, periods, present = np.empty((n, len(COLUMNS))), np.empty(n), np.empty(n)
@@ -82,11 +81,11 @@ def run_applet(values: dict, inputs: dict) -> dict:
         s.throttle = None if inputs["thr_nil"][k] else float(inputs["throttle"][k])
         s.quat = lua.table(*[float(q) for q in inputs["quat"][k]]) if inputs["quat_valid"][k] else None
         s.yaw = float(inputs["yaw"][k])
-        s.aux[A.SWITCH_FN] = A.HIGH if inputs["enabled"][k] else A.LOW
+        s.aux[test_applet.SWITCH_FN] = test_applet.HIGH if inputs["enabled"][k] else test_applet.LOW
         app.fn, app.delay = app._run(app.fn)
         log, sched, off = app.log(), dict(s.log["SWNM"]), app.offset()
         an, ae = (off[0], off[1]) if off is not None else (0.0, 0.0)
-        table[k] = [log[q] for q in A.QUANTITIES[:8]] + [an, ae, sched["ML"], sched["KC"]]
+        table[k] = [log[q] for q in test_applet.QUANTITIES[:8]] + [an, ae, sched["ML"], sched["KC"]]
         periods[k], present[k] = sched["NP"], sched["MP"]
     assert not [t for t in app.texts() if t[1] <= 3], app.texts()
     return dict(table=table, periods=periods, present=present)
@@ -96,14 +95,14 @@ def run_applet(values: dict, inputs: dict) -> dict:
 # the JAX reference
 
 
-def _reference(inputs, p: P.SimParams):
+def _reference(inputs, p: params.SimParams):
     k_scale, k_offset = p.observer.k_scale_kg, p.observer.k_offset_kg
     m_q, g = p.observer.mass_kg, p.observer.g_m_s2
 
     def body(carry, u):
         obs, dmp, mest = carry
         acc_ekf, acc, thr, quat, yaw, enabled, usable, dt, age = u
-        po = P.replace(p.observer, dt_s=dt)
+        po = params.replace(p.observer, dt_s=dt)
         f = sensors.disturbance_force(acc_ekf, thr, k_scale, k_offset, po)
         stepped, predicted = observer.step(obs, f[:2], po), observer.predict(obs, po)
         obs = jax.tree_util.tree_map(lambda a, b: jnp.where(usable, a, b), stepped, predicted)
@@ -114,7 +113,7 @@ def _reference(inputs, p: P.SimParams):
                                    mass_estimate.settled(mest, p.damper), p.damper, m_q, g, dt)
         force = observer.force_estimate(obs, p.damper.pred_time_s)
         dmp, (dphi, dtheta) = damper.step(dmp, force, observer.amplitude(obs), enabled, p.damper, m_q, dt)
-        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, P.GRAVITY_M_S2)
+        acc_ne = damper.accel_offset_ne(dphi, dtheta, yaw, params.GRAVITY_M_S2)
         return (obs, dmp, mest), dict(x=obs.x, force=force, gain=dmp.fade_gain, corr=jnp.stack([dphi, dtheta]),
                                       acc_ne=acc_ne, m_est=mest.m_est_kg, kc=damper.gain(dmp, p.damper),
                                       periods=mest.periods, present=present)
@@ -128,8 +127,8 @@ def reference():
     run = jax.jit(_reference)
 
     def ref(values: dict, inputs: dict) -> dict:
-        p = P.with_values(P.SimParams(), values)
-        usable, acc_ekf, dt = A.ekf_inputs(inputs, p)
+        p = params.with_values(params.SimParams(), values)
+        usable, acc_ekf, dt = test_applet.ekf_inputs(inputs, p)
         nan = np.float32(np.nan)
         acc = np.where(inputs["valid"][:, None], inputs["accel"], nan).astype(np.float32)
         thr = np.where(inputs["thr_nil"], nan, inputs["throttle"]).astype(np.float32)
@@ -147,9 +146,9 @@ def reference():
 
 def tolerances(ref: dict, values: dict) -> np.ndarray:
     """Allowed |Lua - JAX| per column of COLUMNS (module docstring)."""
-    p = P.with_values(P.SimParams(), values)
+    p = params.with_values(params.SimParams(), values)
     table, m_q = ref["table"], float(p.observer.mass_kg)
-    base = A.TOL_UNITS * A.U32 * np.sqrt(len(table))
+    base = test_applet.TOL_UNITS * test_applet.U32 * np.sqrt(len(table))
     t_fx, t_fy, t_wx, t_wy, t_gx, t_gy = base * np.abs(table[:, :6]).max(axis=0)
     t_ml = base * (np.abs(ref["m_est"]).max() + m_q)
     # |d k_c / d m_L| = k_c / m_L where the schedule's target is inside its clip (0 on the clip)
@@ -163,7 +162,7 @@ def tolerances(ref: dict, values: dict) -> np.ndarray:
     f_max = np.abs(table[:, :2]).max(axis=0)
     t_cr = (kc_max * (t_fy + f_max[1] * t_gy) + f_max[1] * t_kc) / m_q
     t_cp = (kc_max * (t_fx + f_max[0] * t_gx) + f_max[0] * t_kc) / m_q
-    t_acc = P.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
+    t_acc = params.GRAVITY_M_S2 * (1.0 + np.tan(float(p.damper.theta_max_rad)) ** 2) * (t_cr + t_cp)
     return np.array([t_fx, t_fy, t_wx, t_wy, t_gx, t_gy, t_cr, t_cp, t_acc, t_acc, t_ml, t_kc])
 
 
@@ -188,7 +187,7 @@ def assert_parity(lua: dict, ref: dict, values: dict):
 @pytest.fixture(scope="module")
 def closed_loop(compiled_rollout):
     """A 15 s closed-loop rollout with the schedule on, and the inputs of each of its ticks."""
-    p = P.with_values(P.SimParams(), CLOSED_LOOP)
+    p = params.with_values(params.SimParams(), CLOSED_LOOP)
     out = compiled_rollout([p], jax.random.PRNGKey(3), float(p.scenario.duration_s))
     trace = {k: v[0] for k, v in out.items()}
     m = np.float32(p.observer.mass_kg)
@@ -231,11 +230,11 @@ def schedule_trace():
     down = np.column_stack([-np.sin(pitch), np.sin(roll) * np.cos(pitch), np.cos(roll) * np.cos(pitch)])
     swing_n = np.column_stack([3.0 * np.sin(2 * np.pi * 0.5 * t), 1.0 * np.sin(2 * np.pi * 0.5 * t + 1.0)])
     accel = -(G_IMU + a_up)[:, None] * down
-    accel[:, :2] += swing_n / np.float32(P.Observer().mass_kg)
+    accel[:, :2] += swing_n / np.float32(params.Observer().mass_kg)
     accel[:, 2] += rng.normal(0.0, 0.05, n) + 0.2 * np.cos(2 * np.pi * 1.0 * t)  # noise, the swing's 2 omega
     # thrust along body -z holding the vehicle and the payload: (K u + K0) g cos(tilt) = (m_Q + m_L)(g + a)
-    k_scale, k_off = A.THRUST["observer.k_scale_kg"], A.THRUST["observer.k_offset_kg"]
-    thrust_kg = (P.Observer().mass_kg * (G_IMU + a_up) + m_l * (G + a_up)) / G / down[:, 2]
+    k_scale, k_off = test_applet.THRUST["observer.k_scale_kg"], test_applet.THRUST["observer.k_offset_kg"]
+    thrust_kg = (params.Observer().mass_kg * (G_IMU + a_up) + m_l * (G + a_up)) / G / down[:, 2]
     throttle = (thrust_kg - k_off) / k_scale + rng.normal(0.0, 0.002, n)
     throttle[t < 2.0] = 0.1                                         # spool-up: below MEST_THR
     throttle[1000] = np.nan                                         # a NaN throttle
@@ -295,7 +294,7 @@ def test_parity_synthetic_trace(synth, reference):
     assert abs(m_est[at(29.9)] - 0.6) < 0.025                         # picked up: followed
     assert not ref["present"][at(39.9)]                               # dropped: no payload
     assert kc.max() <= np.float32(SYNTH["damper.kc_max"]) and kc[at(49.9)] == np.float32(SYNTH["damper.kc_max"])
-    p = P.with_values(P.SimParams(), SYNTH)
+    p = params.with_values(params.SimParams(), SYNTH)
     target = lambda m: float(p.damper.g_target * p.observer.mass_kg / (m * p.observer.g_m_s2))  # noqa: E731
     # 0.5 kg picked up: the gain falls from the first period's mass, below the lagging estimate's target
     assert m_est[at(53.0)] < 0.9 * 0.5 and kc[at(53.0)] < 0.95 * target(m_est[at(53.0)])
@@ -318,7 +317,7 @@ def test_gain_never_exceeds_kc_max_in_the_applet(synth):
     # and the correction never uses more: |angle| <= KC_MAX |F| / MASS
     force = np.abs(lua["table"][:, [1, 0]])
     angles = np.abs(lua["table"][:, [6, 7]])
-    assert (angles <= kc_max * force / P.Observer().mass_kg * (1 + 1e-6) + 1e-12).all()
+    assert (angles <= kc_max * force / params.Observer().mass_kg * (1 + 1e-6) + 1e-12).all()
 
 
 def test_tolerance_catches_a_small_g_target_change(synth, reference):

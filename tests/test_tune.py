@@ -206,9 +206,9 @@ def test_scheduled_sweep_tunes_g_target_with_the_kc_criteria(damping):
     assert result["kc"]["tuned"] is False and "G* is tuned instead" in result["kc"]["reason"]
     assert "g_target" in result["source"]["swept"] and "kc" not in result["source"]["swept"]
     # what export reads back: the sweep name g_target maps to the applet's SWNG_G_TGT
-    from swingjax.vehicle import export as E
+    from swingjax.vehicle import export
     back = tomllib.loads(to_toml(result))
-    assert E.tuned_values(back["values"], "tuned.toml") == {"damper.g_target": result["values"]["g_target"]}
+    assert export.tuned_values(back["values"], "tuned.toml") == {"damper.g_target": result["values"]["g_target"]}
 
 
 def test_scheduled_sweep_refusals():

@@ -263,7 +263,7 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
         raise ValueError("swing_figures: under half of the window is measured")
     d = pay - veh
     dx, dz = d[sl, NORTH_AXIS], d[sl, EAST_AXIS]
-    dx0, dz0 = np.where(v, dx, 0.0), np.where(v, dz, 0.0)
+    dx0 = np.where(v, dx, 0.0)
     dist = float(np.median(np.linalg.norm(d[sl], axis=1)[v]))
 
     decay = {k: float(x) for k, x in metrics.decay_fit(dx0, dt, 0, n_win, valid=v).items()}

@@ -126,7 +126,7 @@ def write(result: dict, out_dir: Path, command: str, wall_s: float) -> list[Path
 
 
 def render(result: dict, command: str, wall_s: float) -> str:
-    ep, lg, summ = result["episodes"], result["logs"], result["summary"]
+    lg, summ = result["logs"], result["summary"]
     names = list(result["gain_sets"])
     lines = [
         "# Model vs flight",
