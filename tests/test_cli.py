@@ -348,7 +348,9 @@ def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
     sw = tmp_path / "sw"
     argv = [sys.executable, str(ROOT / "cli.py"), "sweep", "--param", "kc=0:0.04:12", "--seeds", "1",
             "--out", str(sw), *CHAIN]
-    p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # A shell's background job inherits SIGINT ignored, and so would the child: give it the default.
+    p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 500
     while not list((sw / store.TABLE).glob("part-*.parquet")) and p.poll() is None and time.time() < deadline:
         time.sleep(0.1)
