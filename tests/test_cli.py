@@ -348,9 +348,13 @@ def test_ctrl_c_exits_cleanly_and_the_sweep_resumes(tmp_path):
     sw = tmp_path / "sw"
     argv = [sys.executable, str(ROOT / "cli.py"), "sweep", "--param", "kc=0:0.04:12", "--seeds", "1",
             "--out", str(sw), *CHAIN]
-    # A shell's background job inherits SIGINT ignored, and so would the child: give it the default.
-    p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    # A shell's background job runs with SIGINT ignored, which a child inherits; a handler is not
+    # inherited (exec resets it), so with one in place here the child starts with the default.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        p = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     deadline = time.time() + 500
     while not list((sw / store.TABLE).glob("part-*.parquet")) and p.poll() is None and time.time() < deadline:
         time.sleep(0.1)
