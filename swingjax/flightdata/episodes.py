@@ -15,12 +15,12 @@ import numpy as np
 import pandas as pd
 from scipy.signal import find_peaks, hilbert
 
+from swingjax.engine.grid import WINDOW_S  # the paper's window: tau over the 20 s after control ON
 from swingjax.flightdata import FlightDataError
 from swingjax.flightdata.mocap import EAST_AXIS, NORTH_AXIS, UP_AXIS, MocapRecord, true_runs
 from swingjax.sim.params import GRAVITY_M_S2, SimParams
 
 HOOK_BELOW_CG_M = SimParams().airframe.hook_below_cg_m  # the simulator's default hook below the CG
-WINDOW_S = 20.0                 # evaluate.figures: tau over the 20 s after control ON
 DOWN_MOCAP = (0.0, -1.0, 0.0)   # gravity in MoCap axes (y up)
 SMOOTH_S = 0.06                 # Savitzky-Golay half-width of the pivot energy's derivatives
 FMIN_HZ, FMAX_HZ = 0.2, 2.0     # evaluate.figures' FFT band
