@@ -103,6 +103,23 @@ def _numbers(table, what: str, where: str) -> dict:
     return table
 
 
+def _table(doc: dict, key: str) -> dict:
+    return doc[key] if isinstance(doc.get(key), dict) else {}
+
+
+def _num(table: dict, key: str) -> str:
+    """A tuned.toml figure as the header prints it ("?" where the file lacks it)."""
+    value = table.get(key, "?")
+    return f"{value:.4g}" if isinstance(value, (int, float)) else str(value)
+
+
+def _gain_line(part: dict, sym: str, what: str, safe_means: str) -> str:
+    """The header line of a tuned gain (k_c or G*): the pick, its safe region and margin."""
+    return (f"{sym} {_num(part, 'value')}{what}: safe{safe_means} up to {sym} {_num(part, 'largest_safe_kc')} "
+            f"everywhere in the band; picked within {_num(part, 'margin')} x that = {_num(part, 'kc_limit')}; "
+            f"worst tau ratio {_num(part, 'worst_ratio')}")
+
+
 def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, str]:
     """(SI values, header lines, warnings, where) for a tuned.toml: its tuned constants on top of
     every fixed setting of the sweep that is a vehicle parameter, so the file holds exactly the
@@ -140,31 +157,21 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
                             f"per-loop injection acts about 29 times as strongly, against the correction at rest)"
                             + (f": export with --target {other}" if other else
                                f": sweep with the {flown} path ({'--inject accel' if flown == 'applet' else '--inject attitude --corr-mode fork'})"))
-    band = doc.get("band", {}) if isinstance(doc.get("band"), dict) else {}
+    band = _table(doc, "band")
     if band.get("description"):
         prov.append(f"band: {band['description']}")
     src = doc.get("source", {})
     if isinstance(src, dict):
         prov += [f"source.{k} = {v}" for k, v in src.items() if not isinstance(v, dict)]
-    kc_part = doc.get("kc", {}) if isinstance(doc.get("kc"), dict) else {}
-    g = lambda table, key: (f"{table[key]:.4g}" if isinstance(table.get(key), (int, float))  # noqa: E731
-                            else str(table.get(key, "?")))
+    kc_part, gt_part, qw_part = (_table(doc, key) for key in ("kc", "g_target", "qw"))
     if kc_part.get("tuned"):
-        prov.append(f"k_c {g(kc_part, 'value')}: safe (helps or neutral, no diverged seed) up to "
-                    f"k_c {g(kc_part, 'largest_safe_kc')} everywhere in the band; picked within "
-                    f"{g(kc_part, 'margin')} x that = {g(kc_part, 'kc_limit')}; worst tau ratio "
-                    f"{g(kc_part, 'worst_ratio')}")
-    gt_part = doc.get("g_target", {}) if isinstance(doc.get("g_target"), dict) else {}
+        prov.append(_gain_line(kc_part, "k_c", "", " (helps or neutral, no diverged seed)"))
     if gt_part.get("tuned"):
-        prov.append(f"G* {g(gt_part, 'value')} (g_target, gain scheduled: KC_MODE 1): safe up to G* "
-                    f"{g(gt_part, 'largest_safe_kc')} everywhere in the band; picked within "
-                    f"{g(gt_part, 'margin')} x that = {g(gt_part, 'kc_limit')}; worst tau ratio "
-                    f"{g(gt_part, 'worst_ratio')}")
-    qw_part = doc.get("qw", {}) if isinstance(doc.get("qw"), dict) else {}
+        prov.append(_gain_line(gt_part, "G*", " (g_target, gain scheduled: KC_MODE 1)", ""))
     if qw_part.get("tuned"):
-        prov.append(f"Q_W {g(qw_part, 'value')}: worst convergence rate "
-                    f"{g(qw_part, 'worst_convergence_rate')}, worst median time "
-                    f"{g(qw_part, 'worst_median_convergence_time_s')} s (judged on {qw_part.get('judged_on', '?')})")
+        prov.append(f"Q_W {_num(qw_part, 'value')}: worst convergence rate "
+                    f"{_num(qw_part, 'worst_convergence_rate')}, worst median time "
+                    f"{_num(qw_part, 'worst_median_convergence_time_s')} s (judged on {qw_part.get('judged_on', '?')})")
     # What the sweep simulated, by dotted key: fixed settings, and each swept name's values.
     swept_dotted: dict[str, tuple[str, list]] = {}
     for name, vals in swept.items():
@@ -203,7 +210,7 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
                                 f"{band.get('description', 'the band')}: 0 <= {sym} <= {safe:g}")
             elif v > float(part.get("kc_limit", safe)) * (1 + 1e-9):
                 prov.append(f"set on export: {sym} = {v:g}, inside the safe region but beyond the "
-                            f"{g(part, 'margin')} margin ({sym} <= {g(part, 'kc_limit')})")
+                            f"{_num(part, 'margin')} margin ({sym} <= {_num(part, 'kc_limit')})")
         elif dotted in swept_dotted:
             name, options = swept_dotted[dotted]
             if not any(_close(v, o) for o in options):
