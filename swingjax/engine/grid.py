@@ -278,16 +278,20 @@ def scenario_settings(name: str, control_on_s: float | None = None, where: str =
     return out
 
 
-def parse_setting(text: str, where: str = "--set") -> tuple[str, float]:
-    """`NAME=VALUE` with NAME a sweepable short name or a dotted leaf ("damper.fade_th_n")."""
+def split_setting(text: str, where: str = "--set") -> tuple[str, float]:
+    """`NAME=VALUE` -> (NAME, VALUE as a number), NAME not yet looked up."""
     name, eq, value = text.partition("=")
-    name = name.strip()
     if not eq:
         raise GridError(f"{where} {text}: expected NAME=VALUE")
     try:
-        v = float(value)
+        return name.strip(), float(value)
     except ValueError:
         raise GridError(f"{where} {text}: {value!r} is not a number") from None
+
+
+def parse_setting(text: str, where: str = "--set") -> tuple[str, float]:
+    """`NAME=VALUE` with NAME a sweepable short name or a dotted leaf ("damper.fade_th_n")."""
+    name, v = split_setting(text, where)
     return _leaf(name, v, f"{where} {text}")
 
 

@@ -48,14 +48,10 @@ def observer_settings(texts, where: str = "--set") -> dict:
     fields = {f.name for f in dataclasses.fields(Observer)}
     out = {}
     for text in texts:
-        name, eq, value = text.partition("=")
-        name = name.strip()
-        if not eq:
-            raise ParamError(f"{where} {text}: expected NAME=VALUE")
         try:
-            v = float(value)
-        except ValueError:
-            raise ParamError(f"{where} {text}: {value!r} is not a number") from None
+            name, v = grid.split_setting(text, where)
+        except grid.GridError as e:
+            raise ParamError(str(e)) from None
         sw = grid.SWEEPABLE.get(name)
         if sw is not None and not sw.dotted.startswith("observer."):
             raise ParamError(f"{where} {text}: {name} ({sw.dotted}) is not an observer setting; "
