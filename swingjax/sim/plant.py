@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from swingjax.sim._mjx import mjx
+from swingjax.sim._mjx import IMPL, mjx
 
 from swingjax.sim.params import Airframe, DT, FlightStack, GRAVITY_M_S2, Payload
 
@@ -105,7 +105,7 @@ def base_model() -> mjx.Model:
     # Cached across traces: build it eagerly even when first asked for inside a jit trace,
     # or the cache would keep that trace's tracers.
     with jax.ensure_compile_time_eval():
-        return mjx.put_model(mj_model())
+        return mjx.put_model(mj_model(), impl=IMPL)
 
 
 SENSOR_ACCEL = slice(0, 3)
