@@ -284,6 +284,26 @@ class Observer:
     shared_w: float = field(0.0, "flag", "[fork] README 5 'XY frequency fusion' (older code); design: observer.py",
                             lo=0.0, hi=1.0,
                             doc="one omega for X and Y; an axis with |innovation| > INN_MAX is left out")
+    # Which observer feeds the damper: 0 the EKF above (the paper), 1 the authors' earlier
+    # fixed-frequency recursive least squares (swingjax/sim/rls_observer.py; the firmware flown in
+    # the January 2026 MoCap gain sweeps; docs/research-notes.md "RLS-era AP_Observer"). Both run
+    # in the rollout and a jnp.where picks one, so kind is a traced leaf like any other.
+    kind: float = field(0.0, "enum", "0 EKF ([paper]), 1 RLS ([fork] RLS era, .bak be023768)", lo=0.0, hi=1.0,
+                        doc="0 = the EKF, 1 = the fixed-frequency RLS fit A sin(wt) + B cos(wt) + C")
+    # RLS fit per body axis X, Y of F = A sin(w t) + B cos(w t) + C. The PRED_TIME look-ahead is
+    # damper.pred_time_s (one OBS_PRED_TIME on the vehicle in both eras); the fork's code default
+    # there was 0.01 s in the RLS era.
+    rls_lambda: float = field(0.98, "-", "[fork] OBS_RLS_LAMBDA (clamped to 0.9..0.9999 there)",
+                              lo=0.9, hi=0.9999,
+                              doc="forgetting factor per 100 Hz sample; memory ~ dt/(1 - lambda)")
+    rls_cov_init: float = field(100.0, "N^2", "[fork] OBS_RLS_COV_INIT (clamped to 0.001..1000 there)",
+                                lo=0.001, hi=1000.0,
+                                doc="initial diagonal of the RLS covariance P")
+    rls_freq_hz: float = field(0.6, "Hz", "[fork] OBS_DIST_FREQ (documented 0.35-0.91 Hz)", lo=0.1, hi=3.0,
+                               doc="the fixed swing frequency w/(2 pi) of the fit")
+    rls_filt_cutoff_hz: float = field(0.0, "Hz", "[fork] OBS_FILT_CUTOFF (20 Hz, its filter bypassed in code)",
+                                      lo=0.0, hi=50.0,
+                                      doc="low-pass of the measured force before the fit; 0 = none, as flown")
 
 
 @pytree_dataclass
