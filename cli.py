@@ -27,6 +27,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions
 EXIT_BAD_INPUT = 2   # bad input: a flag, a file's content, an output that would be overwritten
 EXIT_IO = 1          # the system refused: a file that cannot be read or written, a full disk
 EXIT_INTERRUPTED = 130
+# Commands that load the simulator: their install is checked before they start (sim/versions.py).
+SIMULATES = {"simulate", "sweep", "run", "validate", "identify", "bench"}
 
 
 DEFAULT = SimParams()
@@ -967,10 +969,15 @@ def main(argv: Optional[list] = None) -> None:
         from click import exceptions as click_exc
     from swingjax.engine import compile_cache
     from swingjax.engine.files import OutputError
+    from swingjax.sim import versions
+    from swingjax.sim.versions import VersionMismatch
 
     compile_cache.configure()
     hard = argv is None   # the real command (not a test calling main in-process)
+    args = sys.argv[1:] if argv is None else list(argv)
     try:
+        if SIMULATES.intersection(args[:1]) and not {"--help", "-h"}.intersection(args):
+            versions.check()   # before a progress line says a compile is coming
         code = app(args=argv, standalone_mode=False)
     except click_exc.UsageError as e:
         hint = f" (see 'swingjax {e.ctx.info_name} --help')" if e.ctx is not None and e.ctx.parent else ""
@@ -981,6 +988,9 @@ def main(argv: Optional[list] = None) -> None:
     except OutputError as e:
         typer.echo(f"swingjax: error: {e}", err=True)
         _exit(EXIT_BAD_INPUT, hard)
+    except VersionMismatch as e:   # an install to mend, not bad input
+        typer.echo(f"swingjax: error: {e}", err=True)
+        _exit(EXIT_IO, hard)
     except OSError as e:
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         typer.echo(f"swingjax: error: {where}{e.strerror or e}", err=True)
