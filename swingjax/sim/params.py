@@ -285,25 +285,35 @@ class Observer:
                             lo=0.0, hi=1.0,
                             doc="one omega for X and Y; an axis with |innovation| > INN_MAX is left out")
     # Which observer feeds the damper: 0 the EKF above (the paper), 1 the authors' earlier
-    # fixed-frequency recursive least squares (swingjax/sim/rls_observer.py; the firmware flown in
-    # the January 2026 MoCap gain sweeps; docs/research-notes.md "RLS-era AP_Observer"). Both run
-    # in the rollout and a jnp.where picks one, so kind is a traced leaf like any other.
-    kind: float = field(0.0, "enum", "0 EKF ([paper]), 1 RLS ([fork] RLS era, .bak be023768)", lo=0.0, hi=1.0,
+    # fixed-frequency recursive least squares (swingjax/sim/rls_observer.py), the firmware of the
+    # January 2026 MoCap gain sweeps (docs/research-notes.md, "RLS-era AP_Observer"). Both run in
+    # the rollout and a jnp.where picks one, so kind is a traced leaf like any other. The RLS era
+    # had no output fade (set damper.fade_th_n = 0 to fly it so) and applied the correction once
+    # after the input shaping (flight.corr_mode = 1).
+    kind: float = field(0.0, "enum", "0 EKF ([paper]), 1 RLS ([fork] AP_Observer, January 2026)", lo=0.0, hi=1.0,
                         doc="0 = the EKF, 1 = the fixed-frequency RLS fit A sin(wt) + B cos(wt) + C")
-    # RLS fit per body axis X, Y of F = A sin(w t) + B cos(w t) + C. The PRED_TIME look-ahead is
-    # damper.pred_time_s (one OBS_PRED_TIME on the vehicle in both eras); the fork's code default
-    # there was 0.01 s in the RLS era.
-    rls_lambda: float = field(0.98, "-", "[fork] OBS_RLS_LAMBDA (clamped to 0.9..0.9999 there)",
+    # RLS fit per body axis of F = A sin(w t) + B cos(w t) + C. Its PRED_TIME look-ahead is
+    # damper.pred_time_s (one OBS_PRED_TIME on the vehicle in both eras; RLS-era code default
+    # 0.01 s, the 2026-01-15 script 0.00 s).
+    rls_lambda: float = field(0.98, "-", "[fork] OBS_RLS_LAMBDA code default (scripts: 0.988 2025-10, 0.99 2026-01-15)",
                               lo=0.9, hi=0.9999,
                               doc="forgetting factor per 100 Hz sample; memory ~ dt/(1 - lambda)")
-    rls_cov_init: float = field(100.0, "N^2", "[fork] OBS_RLS_COV_INIT (clamped to 0.001..1000 there)",
-                                lo=0.001, hi=1000.0,
+    rls_cov_init: float = field(100.0, "N^2", "[fork] OBS_RLS_COV_INIT (code and scripts)", lo=0.001, hi=1000.0,
                                 doc="initial diagonal of the RLS covariance P")
+    # The flights' value is not recorded: the code default 0.6 Hz is what the 2026-01-15 telemetry
+    # shows in use; the scripts set sqrt(g/L)/(2 pi) of their cable (0.74 m then, 1.04 m from 01-19).
     rls_freq_hz: float = field(0.6, "Hz", "[fork] OBS_DIST_FREQ (documented 0.35-0.91 Hz)", lo=0.1, hi=3.0,
                                doc="the fixed swing frequency w/(2 pi) of the fit")
-    rls_filt_cutoff_hz: float = field(0.0, "Hz", "[fork] OBS_FILT_CUTOFF (20 Hz, its filter bypassed in code)",
-                                      lo=0.0, hi=50.0,
+    # LowPassFilter2p at 100 Hz on the measured force: applied in the 2025-10 code at 20 Hz,
+    # bypassed ("フィルタ適用（無効化）") in every stored version from January 2026.
+    rls_filt_cutoff_hz: float = field(0.0, "Hz", "[fork] OBS_FILT_CUTOFF 20 Hz (bypassed in code from 2026-01)",
+                                      lo=0.0, hi=45.0,
                                       doc="low-pass of the measured force before the fit; 0 = none, as flown")
+    # The correction is zero while |predicted force| of all three axes (Z: about the payload's
+    # weight in flight, so it never gates then) is below this: 0.2 N in the mid-January header,
+    # 0.0 in the headers of 2026-01-27 on.
+    rls_force_th_n: float = field(0.2, "N", "[fork] FORCE_THRESHOLD (AP_Observer.h, RLS era)", lo=0.0, hi=10.0,
+                                  doc="deadband on the norm of the predicted 3-axis force")
 
 
 @pytree_dataclass
