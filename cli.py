@@ -12,7 +12,7 @@ from typing import Optional
 import typer
 
 from swingjax.engine import grid          # the sweep names, modes and scenarios (no JAX)
-from swingjax.engine.spec import SweepSpec, scenario_name
+from swingjax.engine.spec import SweepSpec
 from swingjax.sim.params import SimParams, field_meta   # every default (no JAX)
 
 # rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
@@ -95,23 +95,27 @@ CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multip
                   "desired = before input shaping")
 
 
-def _path_settings(inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
-    """The settings of the injection path the flags name ({} when neither is given)."""
-    from swingjax.engine.spec import PATH_SETTINGS
-    if corr_mode is not None and inject == Inject.accel:
-        fail(f"--corr-mode {corr_mode.value} is where an attitude correction enters; it contradicts --inject accel")
-    if corr_mode is not None:
-        return dict(PATH_SETTINGS[corr_mode.value])
-    if inject is None:
-        return {}
-    return dict(PATH_SETTINGS["applet" if inject == Inject.accel else "fork"])
+def _modes(**flags) -> list:
+    """(mode, choice, flag text) of the mode flags given (grid.MODES' words)."""
+    return [(mode, v.value, f"--{mode.replace('_', '-')} {v.value}") for mode, v in flags.items() if v is not None]
 
 
-def _check_duration(duration: float, flag: str = "--duration") -> None:
-    from swingjax.engine.spec import DURATION_RANGE_S
-    lo, hi = DURATION_RANGE_S
-    if not (math.isfinite(duration) and lo <= duration <= hi):
-        fail(f"{flag} {duration:g} s must be between {lo:g} and {hi:g}")
+def _compose(airframe: Optional[str] = None, **kwargs):
+    """settings.compose with the --airframe profile beneath; notes go to stderr."""
+    from swingjax.settings import compose
+    profile = None if airframe is None else (_airframe_settings(airframe), f"--airframe {airframe}")
+    composed = compose(profile=profile, **kwargs)
+    for note in composed.notes:
+        typer.echo(f"note: {note}", err=True)
+    return composed
+
+
+SEED_MAX = 2 ** 32 - 1   # the seed of a rollout is a uint32 (sweep.py, jax.random.PRNGKey)
+
+
+def _check_seed(seed: int) -> None:
+    if not 0 <= seed <= SEED_MAX:
+        fail(f"--seed {seed}: must be an integer from 0 to {SEED_MAX}")
 
 
 def _confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:
@@ -188,43 +192,26 @@ def simulate(
 
     The correction enters as the Lua applet's acceleration offset unless --inject attitude or
     --corr-mode choose the fork's (or another) attitude injection."""
-    from swingjax.sim.params import ParamError, with_values
-    from swingjax.engine.spec import DEFAULT_PATH_SETTINGS, injection_path, path_text
+    from swingjax.engine.spec import injection_path, path_text
+    from swingjax.settings import Given, SettingsError, check
 
     _check_out(out, force, "--out", suffix=".parquet")
     _check_out(plot, force, "--plot", suffix=".png")
-    _check_duration(duration)
-    if not (0.0 <= control_on < duration):
-        fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
+    _check_seed(seed)
     boundary = _lean_boundary(lean_feedback)
-    base = _airframe_params(airframe)
-    path_settings = _path_settings(inject, corr_mode) or dict(DEFAULT_PATH_SETTINGS)
-    flags = {"payload.cable_length_m": "--length", "payload.mass_kg": "--mass",
-             "airframe.mass_kg": "--vehicle-mass", "observer.mass_kg": "--vehicle-mass",
-             "scenario.duration_s": "--duration",
-             "scenario.control_on_s": "--control-on", "scenario.kick_force_n": "--kick",
-             "damper.kc": "--kc", "observer.q_w": "--qw", "observer.w_init_rad_s": "--w-init-hz",
-             "sensors.vibration_rms_m_s2": "--vibration"}
+    flags = [("length", length, "--length"), ("mass", mass, "--mass"), ("vehicle_mass", vehicle_mass, "--vehicle-mass"),
+             ("scenario.control_on_s", control_on, "--control-on"), ("scenario.kick_force_n", kick, "--kick"),
+             ("kc", kc, "--kc"), ("qw", qw, "--qw"), ("w_init", w_init_hz, "--w-init-hz"),
+             ("vibration", vibration, "--vibration")]
     try:
-        params = with_values(base, {
-            "payload.cable_length_m": length,
-            **({} if mass is None else {"payload.mass_kg": mass}),
-            # The observer believes the vehicle's mass, as the vehicle_mass sweep ties them.
-            **({} if vehicle_mass is None else {"airframe.mass_kg": vehicle_mass, "observer.mass_kg": vehicle_mass}),
-            "scenario.duration_s": duration,
-            "scenario.control_on_s": control_on,
-            "scenario.kick_force_n": kick,
-            "damper.kc": kc,
-            **_mode_settings(freq_mode, None, None),
-            **path_settings,
-            "observer.q_w": qw,
-            **({} if w_init_hz is None else {"observer.w_init_rad_s": w_init_hz * grid.SWEEPABLE["w_init"].scale}),
-            **({} if vibration is None else {"sensors.vibration_rms_m_s2": vibration}),
-        }, where=flags)
-    except ParamError as e:
+        composed = _compose(given=[Given(*f) for f in flags if f[1] is not None], duration=(duration, "--duration"),
+                            modes=_modes(freq_mode=freq_mode, inject=inject, corr_mode=corr_mode), airframe=airframe)
+        if not (0.0 <= control_on < composed.duration_s):
+            fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
+        params = check(composed.fixed, composed.sources)
+    except SettingsError as e:
         fail(str(e))
-
-    path = injection_path(path_settings)
+    path = injection_path(composed.fixed)
     if not as_json:
         typer.echo(f"simulating {duration:g} s: L = {length:g} m, m_L = {float(params.payload.mass_kg):g} kg, k_c = {kc:g} "
                    f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
@@ -311,11 +298,6 @@ def track(
         typer.echo(f"  {r['tau_s']:7.2f}  {r['gain']:5.2f}   {r['phase_deg']:+7.1f}{verdict}")
 
 
-def _mode_settings(freq_mode: Optional[FreqMode], inject: Optional[Inject], corr_mode: Optional[CorrMode]) -> dict:
-    given = {"freq_mode": freq_mode, "inject": inject, "corr_mode": corr_mode}
-    return dict(grid.mode_setting(k, v.value) for k, v in given.items() if v is not None)
-
-
 SAMPLE_N = 64   # points --sample random|sobol draws without --n
 
 WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
@@ -327,16 +309,16 @@ def sweep(
     param: list[str] = typer.Option([], "--param", help="NAME, NAME=START:STOP:COUNT, NAME=log:START:STOP:COUNT "
                                     "or NAME=V1,V2,...; several form a full grid"),
     seeds: int = typer.Option(SweepSpec.seeds, help="random seeds per condition (noise, tone phases)"),
-    scenario: Scenario = typer.Option(Scenario(scenario_name({})), help="hover-kick, the paper's zigzag path, or "
-                                      "pump-release (the motion-capture flights' pumped swing)"),
+    scenario: Optional[Scenario] = typer.Option(None, help="hover-kick (the default), the paper's zigzag path, or "
+                                                "pump-release (the motion-capture flights' pumped swing)"),
     out: Path = typer.Option(Path("runs/sweep"), help="output folder (runs.parquet dataset, sweep.json); "
                                                       "runs/ is git-ignored, results/ is the studies'"),
     resume: bool = typer.Option(False, help="finish an interrupted sweep in --out without recomputing"),
     force: bool = typer.Option(False, help="start over, discarding a sweep already in --out"),
     sample: Sample = typer.Option(Sample(grid.SAMPLES[0]), help="full grid, or draw --n points at random / by Sobol'"),
     n: Optional[int] = typer.Option(None, help=f"points to draw with --sample random|sobol (default {SAMPLE_N})"),
-    duration: float = typer.Option(_default("scenario.duration_s"),
-                                   help=f"simulated time per rollout [{_unit('scenario.duration_s')}]"),
+    duration: Optional[float] = typer.Option(None, help=f"simulated time per rollout [{_unit('scenario.duration_s')}] "
+                                             f"(default {_default('scenario.duration_s'):g})"),
     window: Optional[float] = typer.Option(None, help=WINDOW_HELP),
     freq_mode: Optional[FreqMode] = typer.Option(None, help="EKF frequency estimated or frozen"),
     inject: Optional[Inject] = typer.Option(None, help=INJECT_HELP),
@@ -359,11 +341,11 @@ def sweep(
 
     The correction enters as the Lua applet's acceleration offset unless --inject, --corr-mode,
     --set or a swept inject_accel / corr_mode choose another path."""
-    from swingjax.engine.spec import make_spec, path_text, spec_paths, with_default_path
+    from swingjax.engine.spec import make_spec, path_text, spec_paths
+    from swingjax.settings import Given
 
     if not param:
         fail(f"--param: give at least one parameter to sweep; valid names: {grid.valid_names()}")
-    _check_duration(duration)
     if chunk is not None and chunk < 1:
         fail(f"--chunk {chunk}: must be a positive integer")
     if force and resume:
@@ -375,17 +357,16 @@ def sweep(
     _check_out(out, True, "--out", folder=True)
     try:
         axes = [grid.parse_axis(t) for t in param]
-        fixed = grid.fixed_settings(set_)
-        fixed.update(grid.scenario_settings(scenario.value, fixed.get("scenario.control_on_s")))
-        fixed.update(_mode_settings(freq_mode, None, None))
-        fixed.update(_path_settings(inject, corr_mode))
-        fixed = with_default_path(fixed, tuple(a.name for a in axes))
-        if airframe is not None:
-            from swingjax.vehicle.airframe import beneath
-            fixed = beneath(_airframe_settings(airframe), fixed, [a.name for a in axes])
-        if window is None and scenario.value in grid.SCENARIO_WINDOW_S:
-            window = grid.SCENARIO_WINDOW_S[scenario.value]
-        spec = make_spec(axes, seeds=seeds, fixed=fixed, duration_s=duration, window_s=window,
+        composed = _compose(
+            given=[Given(*grid.split_setting(t), f"--set {t}") for t in set_],
+            modes=_modes(freq_mode=freq_mode, inject=inject, corr_mode=corr_mode),
+            scenario=None if scenario is None else (scenario.value, f"--scenario {scenario.value}"),
+            duration=None if duration is None else (duration, "--duration"),
+            swept=[(a.name, a.values) for a in axes], swept_where={a.name: f"--param {a.spec}" for a in axes},
+            airframe=airframe)
+        if window is None:
+            window = grid.SCENARIO_WINDOW_S.get(composed.scenario)
+        spec = make_spec(axes, seeds=seeds, fixed=composed.fixed, duration_s=composed.duration_s, window_s=window,
                          sample=sample.value, n=SAMPLE_N if n is None else n, where="sweep")
     except ValueError as e:
         fail(str(e))
@@ -860,12 +841,6 @@ def _airframe_settings(airframe: str) -> dict:
         return settings(airframe)
     except AirframeError as e:
         fail(f"--airframe {e}")
-
-
-def _airframe_params(airframe: Optional[str]):
-    from swingjax.sim.params import with_values
-    return SimParams() if airframe is None else with_values(SimParams(), _airframe_settings(airframe),
-                                                            where=f"--airframe {airframe}")
 
 
 @app.command()

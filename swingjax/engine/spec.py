@@ -14,11 +14,14 @@ import json
 import numpy as np
 
 from swingjax.engine import grid
+from swingjax.settings.compose import check_points
+from swingjax.settings.names import DURATION_RANGE_S  # noqa: F401  (re-exported)
+from swingjax.settings.paths import (  # noqa: F401  (re-exported: the paths' one home is settings)
+    DEFAULT_PATH_SETTINGS, PATH_SETTINGS, PATHS, TARGET_PATH, injection_path, path_text, scenario_name,
+    with_default_path)
 from swingjax.sim.params import PHYSICS_HZ, SimParams, with_values
 
 SCHEMA = 1
-# Simulated time of one rollout: long enough for control ON at 5 s; an hour at most.
-DURATION_RANGE_S = (5.0, 3600.0)
 
 
 class SweepError(ValueError):
@@ -76,7 +79,12 @@ def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s:
         for dotted in grid.leaf_values(a.name, a.values):
             if dotted in fixed:
                 raise SweepError(f"{where}: {dotted} is both swept ({a.name}) and fixed")
+    if fixed.get("scenario.duration_s", duration_s) != duration_s:
+        raise SweepError(f"{where}: scenario.duration_s = {fixed['scenario.duration_s']:g} is fixed, but the "
+                         f"duration is {duration_s:g} s; give one")
     fixed["scenario.duration_s"] = float(duration_s)
+    if sample == "grid" and points is None:
+        grid.check_size(axes, where)   # before anything is built
     base = base_params(tuple(fixed.items()), where)
     sc = base.scenario
     if window_s is None:
@@ -86,6 +94,7 @@ def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s:
                          f"({float(sc.control_on_s):g} s) and the end of the run ({float(sc.duration_s):g} s)")
     if points is not None:
         pts, sample = np.asarray(points, dtype=np.float64).reshape(-1, len(axes)), "points"
+        check_points(names, pts, fixed, where)
     else:
         pts = grid.full_grid(axes) if sample == "grid" else grid.sampled(axes, sample, n, sample_seed)
     return SweepSpec(tuple(axes), tuple(tuple(float(v) for v in p) for p in pts), int(seeds),
@@ -98,42 +107,6 @@ def base_params(fixed: tuple, where: str = "sweep") -> SimParams:
 
 
 # ---------------------------------------------------------------- injection paths
-
-PATHS = {
-    "applet": "acceleration offset through the position controller (the Lua applet)",
-    "fork": "attitude target, multiplied in every 400 Hz loop before input shaping (the authors' fork)",
-    "shaped": "attitude target, added once after input shaping",
-    "desired": "attitude target, added to the euler target before input shaping",
-}
-# The settings that select each path (params.py's leaves).
-PATH_SETTINGS = {
-    "applet": {"damper.inject_accel": 1.0},
-    "fork": {"damper.inject_accel": 0.0, "flight.corr_mode": 0.0},
-    "shaped": {"damper.inject_accel": 0.0, "flight.corr_mode": 1.0},
-    "desired": {"damper.inject_accel": 0.0, "flight.corr_mode": 2.0},
-}
-# The path each export target flies.
-TARGET_PATH = {"applet": "applet", "obs-fork": "fork"}
-# The command line's default: the path the default export target (the applet) flies.
-DEFAULT_PATH_SETTINGS = PATH_SETTINGS["applet"]
-_CORR_NAMES = {0.0: "fork", 1.0: "shaped", 2.0: "desired"}
-
-
-def injection_path(settings: dict) -> str:
-    """The path name of a configuration given by dotted settings (params.py's defaults for the
-    rest: the fork's attitude injection)."""
-    base = SimParams()
-    accel = float(settings.get("damper.inject_accel", base.damper.inject_accel))
-    if accel >= 0.5:
-        return "applet"
-    corr = float(settings.get("flight.corr_mode", base.flight.corr_mode))
-    return _CORR_NAMES.get(corr, f"corr_mode {corr:g}")
-
-
-def path_text(name: str) -> str:
-    """'applet (acceleration offset ...)' for reports and headers."""
-    return f"{name} ({PATHS[name]})" if name in PATHS else name
-
 
 def spec_paths(spec: SweepSpec) -> list[str]:
     """The injection paths a sweep simulates, in order (several when it sweeps inject_accel,
@@ -154,23 +127,7 @@ def spec_paths(spec: SweepSpec) -> list[str]:
     return out
 
 
-def with_default_path(fixed: dict, swept: tuple = ()) -> dict:
-    """The command line's fixed settings with the default path (the applet's) where neither the
-    flags, --set nor the swept names chose one."""
-    chosen = {"damper.inject_accel", "flight.corr_mode"} & set(fixed)
-    if chosen or {"inject_accel", "corr_mode"} & set(swept):
-        return dict(fixed)
-    return {**fixed, **DEFAULT_PATH_SETTINGS}
-
-
 # ---------------------------------------------------------------- identity and size
-
-def scenario_name(settings: dict) -> str:
-    """The scenario (grid.SCENARIOS) that dotted settings select."""
-    path = float(settings.get("scenario.path", SimParams().scenario.path))
-    names = {float(v["scenario.path"]): k for k, v in grid.SCENARIOS.items()}
-    return names.get(path, f"scenario.path {path:g}")
-
 
 def spec_from_manifest(manifest: dict, where: str = "sweep.json") -> SweepSpec:
     """The SweepSpec a manifest (DIR/sweep.json) describes."""

@@ -16,13 +16,8 @@ import numpy as np
 import pandas as pd
 
 from swingjax.engine import spec
-from swingjax.study.study import Study, StudyError, matches
+from swingjax.study.study import RATE_METRICS, STAT_METRICS, Study, StudyError, matches  # noqa: F401
 
-STAT_METRICS = ["tau_s", "tau_r2", "swing_freq_hz", "ekf_freq_hz", "ekf_fft_diff_hz", "ekf_fft_diff_pct",
-                "ekf_fft_abs_diff_pct", "convergence_time_s", "drel_rms_m", "drel_max_m", "max_tilt_deg",
-                "max_corr_deg", "pivot_damping_1_s", "lean_feedback_gain",
-                "mest_settle_s", "mest_final_kg", "kc_peak", "max_corr_after_change_deg"]
-RATE_METRICS = ["converged", "diverged"]
 # Statistics of the decay fit: only over rollouts whose swing decayed.
 DECAY_METRICS = {"tau_s", "tau_r2"}
 # Figures fixed by a condition's parameters: over every rollout, diverged or not.

@@ -7,12 +7,12 @@ the reason, in one line.
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 
 from swingjax.engine import files, grid
-from swingjax.engine.spec import DURATION_RANGE_S, SweepError, SweepSpec, base_params, make_spec
-from swingjax.sim.params import ParamError, SimParams, field_meta, with_values
+from swingjax.engine.spec import SweepError, SweepSpec, base_params, make_spec
+from swingjax.settings import Given, SettingsError, compose
+from swingjax.sim.params import ParamError, field_meta
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
 STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings",
@@ -22,6 +22,13 @@ REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
 # Figures that are fixed by a condition's parameters, so a plot can use them as its axis
 # (report.x_plot) while the lines still follow report.x.
 PLOT_AXIS_FIGURES = {"lean_feedback_gain"}
+# The figures a summary has statistics of (report.summarize): the names report.metrics and a
+# check's metric may use.
+STAT_METRICS = ["tau_s", "tau_r2", "swing_freq_hz", "ekf_freq_hz", "ekf_fft_diff_hz", "ekf_fft_diff_pct",
+                "ekf_fft_abs_diff_pct", "convergence_time_s", "drel_rms_m", "drel_max_m", "max_tilt_deg",
+                "max_corr_deg", "pivot_damping_1_s", "lean_feedback_gain",
+                "mest_settle_s", "mest_final_kg", "kc_peak", "max_corr_after_change_deg"]
+RATE_METRICS = ["converged", "diverged"]
 CHECK_KINDS = {"argmin_in", "ratio_below", "ratio_above", "not_below", "rate_at_least",
                "rate_below", "increases", "decreases"}
 
@@ -107,48 +114,57 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     name = _expect(path, "study.name", st.get("name", path.stem), str, "a string")
     if not name or not all(c.isalnum() or c in "_-" for c in name):
         raise _err(path, "study.name", f"{name!r} must be letters, digits, '_' or '-'")
-    scenario = _expect(path, "study.scenario", st.get("scenario", "hover-kick"), str, "a string")
-    if scenario not in grid.SCENARIOS:
-        raise _err(path, "study.scenario", f"{scenario!r}: expected one of {', '.join(grid.SCENARIOS)}")
+    scenario = None
+    if "scenario" in st:
+        scenario = (_expect(path, "study.scenario", st["scenario"], str, "a string"), f"{path}: study.scenario")
     n_seeds = seeds if seeds is not None else _expect(path, "study.seeds", st.get("seeds", 32), int, "an integer")
     if n_seeds < 1:
         raise _err(path, "study.seeds", f"{n_seeds} must be a positive integer")
-    duration = float(_expect(path, "study.duration_s", st.get("duration_s", 30.0), (int, float), "a number"))
-    lo, hi = DURATION_RANGE_S
-    if not (math.isfinite(duration) and lo <= duration <= hi):
-        raise _err(path, "study.duration_s", f"{duration:g} must be between {lo:g} and {hi:g} s")
-    window = st.get("window_s", grid.SCENARIO_WINDOW_S.get(scenario))
+    duration = None
+    if "duration_s" in st:
+        duration = (float(_expect(path, "study.duration_s", st["duration_s"], (int, float), "a number")),
+                    f"{path}: study.duration_s")
+    window = st.get("window_s")
     if window is not None:
         window = float(_expect(path, "study.window_s", window, (int, float), "a number"))
 
     axes = _axes(path, _expect(path, "grid", raw.get("grid", {}), dict, "a table"))
-    fixed = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
-    fixed.update(grid.scenario_settings(scenario, fixed.get("scenario.control_on_s"), where=f"{path}: study.scenario"))
-    variants = _variants(path, raw.get("variant", []), axes, fixed)
+    given, modes = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
+    variants = _variants(path, raw.get("variant", []), axes)
     af = airframe if airframe is not None else st.get("airframe")
-    if af is not None:
-        fixed = _with_airframe(path, af, fixed, [a.name for a in axes] + [k for _, v in variants for k in v],
-                               given=airframe is not None)
+    profile = None if af is None else _airframe(path, af, given=airframe is not None)
+    vnames = sorted({k for _, v in variants for k in v})
+    varied = [(k, [v[k] for _, v in variants if k in v]) for k in vnames]
+    where = {a.name: f"{path}: grid.{a.name}" for a in axes} | {k: f"{path}: variant.{k}" for k in vnames}
+    try:
+        composed = compose(given=given, modes=modes, scenario=scenario, duration=duration,
+                           swept=[(a.name, a.values) for a in axes], varied=varied, profile=profile,
+                           path_rules=False, swept_where=where)
+    except SettingsError as e:
+        raise StudyError(str(e) if str(path) in str(e) else f"{path}: {e}") from None
+    if window is None:
+        window = grid.SCENARIO_WINDOW_S.get(composed.scenario)
+    fixed = composed.fixed
     points = None
     if variants:
-        axes, points = _variant_points(axes, variants, fixed, duration)
+        axes, points = _variant_points(axes, variants, fixed, composed.duration_s)
     try:
-        spec = make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=duration, window_s=window,
-                               where=str(path), points=points)
+        spec = make_spec(axes, seeds=n_seeds, fixed=fixed, duration_s=composed.duration_s, window_s=window,
+                         where=str(path), points=points)
     except (SweepError, ParamError, grid.GridError) as e:
-        raise StudyError(f"{path}: {e}") from None
+        raise StudyError(str(e) if str(path) in str(e) else f"{path}: {e}") from None
 
     names = list(spec.names) + (["variant"] if variants else [])
     reference = _reference(path, raw.get("reference", {}), names)
     report = _report(path, raw.get("report", {}), names)
     checks = _checks(path, raw.get("check", []), names)
-    return Study(path, name, st.get("title", name), st.get("paper", ""), scenario, spec,
+    return Study(path, name, st.get("title", name), st.get("paper", ""), composed.scenario, spec,
                  reference, report, checks, st.get("notes", ""), variants, st.get("findings", ""),
                  "" if af is None else str(af), str(st.get("airframe", "")))
 
 
-def _with_airframe(path, name, fixed, swept, given) -> dict:
-    """The profile's settings beneath the study's own (airframe.beneath)."""
+def _airframe(path, name, given) -> tuple[dict, str]:
+    """(the profile's settings, where) for the composer, which lays them beneath the study's own."""
     from swingjax.vehicle import airframe
     key = "--airframe" if given else "study.airframe"
     if not isinstance(name, str) or not name:
@@ -160,10 +176,10 @@ def _with_airframe(path, name, fixed, swept, given) -> dict:
         profile = airframe.load(ref)
     except airframe.AirframeError as e:
         raise _err(path, key, str(e)) from None
-    return airframe.beneath(profile.settings, fixed, swept)
+    return profile.settings, f"{path}: {key} {name}"
 
 
-def _variants(path, items, axes, fixed) -> tuple:
+def _variants(path, items, axes) -> tuple:
     _expect(path, "variant", items, list, "an array of tables ([[variant]])")
     out, seen = [], set()
     gridded = {a.name for a in axes}
@@ -231,15 +247,16 @@ def _axes(path, table) -> list:
     return axes
 
 
-def _fixed(path, table) -> dict:
-    out = {}
+def _fixed(path, table) -> tuple[list, list]:
+    """[fixed] -> (Given settings, (mode, choice, where) modes) for the composer, which checks the values."""
+    given, modes = [], []
     for name, value in table.items():
         key = f"fixed.{name}"
         if name in grid.MODES:
-            dotted, choices = grid.MODES[name]
+            choices = grid.MODES[name][1]
             if value not in choices:
                 raise _err(path, key, f"{value!r}: expected one of {', '.join(choices)}")
-            out[dotted] = choices[value]
+            modes.append((name, value, f"{path}: {key}"))
             continue
         _expect(path, key, value, (int, float), "a number")
         if name not in grid.SWEEPABLE:
@@ -249,14 +266,8 @@ def _fixed(path, table) -> dict:
             except (KeyError, AttributeError):
                 raise _err(path, key, f"unknown name; use a swept name ({grid.valid_names()}), a mode "
                            f"({', '.join(grid.MODES)}) or group.field") from None
-        try:
-            settings = grid.setting(name, float(value), where=key)
-            for dotted, v in settings.items():
-                with_values(SimParams(), {dotted: v}, where=key)
-        except (grid.GridError, ParamError) as e:
-            raise StudyError(f"{path}: {e}") from None
-        out.update(settings)
-    return out
+        given.append(Given(name, float(value), f"{path}: {key}"))
+    return given, modes
 
 
 def _reference(path, table, names) -> dict:
@@ -294,6 +305,10 @@ def _report(path, table, names) -> dict:
         raise _err(path, "report.x_plot", f"{x_plot!r}: expected {x!r} or one of {', '.join(sorted(PLOT_AXIS_FIGURES))}")
     metrics = table.get("metrics", ["tau_s"])
     _expect(path, "report.metrics", metrics, list, "a list of metric names")
+    for m in metrics:
+        if m not in STAT_METRICS + RATE_METRICS:
+            raise _err(path, "report.metrics", f"{m!r}: not a figure of the runs (figures: "
+                                               f"{', '.join(STAT_METRICS + RATE_METRICS)})")
     reps = table.get("representative", [])
     _expect(path, "report.representative", reps, list, "a list of inline tables")
     for i, r in enumerate(reps):
