@@ -475,7 +475,8 @@ def run_study(
 @app.command()
 def regions(
     sweep_dir: Path = typer.Argument(..., help="a sweep folder (holds runs.parquet)"),
-    force: bool = typer.Option(False, help="overwrite the maps already in DIR/regions"),
+    force: bool = typer.Option(False, help="overwrite the maps already in DIR/regions, and draw runs that fail "
+                               "their provenance check (incomplete, mixed or edited; the warning goes into every file)"),
 ):
     """Turn a sweep into region maps: helps / hurts / diverged over k_c, convergence over Q_W x L."""
     from swingjax.study.regions import RegionError, existing_outputs, write as write_maps
@@ -485,12 +486,30 @@ def regions(
     existing = existing_outputs(sweep_dir)
     if existing and not force:
         fail(f"{existing[0]} exists; pass --force to overwrite the maps in {sweep_dir / 'regions'}")
+    df, problems = _verified_runs(sweep_dir, force)
     try:
-        written = write_maps(sweep_dir, force=force)
-    except (RegionError, FileNotFoundError) as e:
+        written = write_maps(sweep_dir, df, force=force, warnings=problems)
+    except RegionError as e:
         fail(str(e))
     for p in written:
         typer.echo(f"wrote {p}")
+
+
+def _verified_runs(sweep_dir: Path, force: bool):
+    """(the runs table, provenance problems) of a sweep folder; a problem is refused unless --force,
+    which says each one and writes it into every output."""
+    from swingjax.engine import store
+    from swingjax.engine.spec import SweepError
+    try:
+        df, problems = store.load_verified(sweep_dir)
+    except SweepError as e:
+        fail(str(e))
+    if problems and not force:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        fail(f"{problems[0]}{more}; pass --force to use these runs anyway (the warning goes into every output)")
+    for p in problems:
+        typer.echo(f"swingjax: warning: {p}", err=True)
+    return df, problems
 
 
 @app.command()
@@ -501,11 +520,12 @@ def tune(
     margin: float = typer.Option(0.7, help="k_c at most this fraction of the largest k_c safe everywhere "
                                  "in the band [-]"),
     out: Optional[Path] = typer.Option(None, help="the file to write (default DIR/tuned.toml)"),
-    force: bool = typer.Option(False, help="overwrite an existing --out"),
+    force: bool = typer.Option(False, help="overwrite an existing --out, and tune from runs that fail their "
+                               "provenance check (incomplete, mixed or edited; the warning goes into the file)"),
 ):
     """Pick k_c and Q_W for a payload-mass and cable-length band; write DIR/tuned.toml with the
     sweep's whole configuration (what swingjax export writes)."""
-    from swingjax.study.regions import RegionError, read_table
+    from swingjax.study.regions import RegionError
     from swingjax.study.tune import TuneError, configuration as sweep_configuration, parse_band, tune as pick, write_tuned
 
     if not (0.0 < margin <= 1.0):
@@ -518,11 +538,14 @@ def tune(
     try:
         mb = parse_band(mass, "--mass") if mass else None
         lb = parse_band(length, "--length") if length else None
+    except TuneError as e:
+        fail(str(e))
+    df, problems = _verified_runs(sweep_dir, force)
+    try:
         configuration = sweep_configuration(sweep_dir)
-        result = pick(read_table(sweep_dir), mb, lb, margin,
-                      kc_min=float(configuration["fixed"].get("damper.kc_min", 0.0)))
+        result = pick(df, mb, lb, margin, kc_min=float(configuration["fixed"].get("damper.kc_min", 0.0)))
         result["configuration"] = configuration
-        path = write_tuned(sweep_dir, result, dest, force=force)
+        path = write_tuned(sweep_dir, result, dest, force=force, warnings=problems)
     except (TuneError, RegionError, SweepError) as e:
         fail(str(e))
     for k, v in result["values"].items():
@@ -700,7 +723,8 @@ def episodes(
     if not (math.isfinite(window) and 5.0 <= window <= 120.0):
         fail(f"--window {window:g} s must be between 5 and 120")
     _check_out(plot, True, "--plot", folder=True)
-    from swingjax.flightdata.episodes import analyse, format_file, format_summary, summary_by_length, to_jsonable
+    from swingjax.flightdata.episodes import (analyse, format_file, format_kc_summary, format_summary,
+                                              summary_by_kc, summary_by_length, to_jsonable)
     from swingjax.flightdata.mocap import read_mocap
 
     results, recs = [], []
@@ -713,6 +737,7 @@ def episodes(
         fail(str(e))
     rows = [r for res in results for r in res["episodes"] if "tau_s" in r]
     summary = summary_by_length(rows, window_s=window)
+    by_kc = summary_by_kc(rows)
     written = []
     if plot is not None:
         jobs = [(rec, res, r, plot / f"{Path(r['file']).stem}_release_{r['release_s']:.0f}s.png")
@@ -729,12 +754,14 @@ def episodes(
                                 valid=rec.valid[s:e], pump_start_s=r["pump_start_s"], title=r["file"])
             written.append(p)
     if as_json:
-        typer.echo(_json(to_jsonable({"files": results, "summary": summary})))
+        typer.echo(_json(to_jsonable({"files": results, "summary": summary, "by_kc": by_kc})))
     else:
         for res in results:
             typer.echo(format_file(res))
             typer.echo("")
         typer.echo(format_summary(summary))
+        if by_kc:
+            typer.echo(format_kc_summary(by_kc))
         for p in written:
             typer.echo(f"wrote {p}")
 

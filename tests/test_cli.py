@@ -109,9 +109,9 @@ def synthetic_sweep(folder: Path, fixed: dict) -> Path:
             grid.parse_axis("mass=" + ",".join(map(repr, MASSES))),
             grid.parse_axis("length=" + ",".join(map(repr, LENGTHS)))]
     spec = make_spec(axes, seeds=3, fixed=fixed, duration_s=30.0)
-    (folder / store.TABLE).mkdir(parents=True)
-    damping_table().to_parquet(folder / store.TABLE / "part-00000.parquet", index=False)
-    (folder / store.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(damping_table()))))
+    folder.mkdir(parents=True)
+    store.write_manifest(folder, dict(spec.to_json(), chunk_size=len(damping_table())))
+    store.write_chunk(folder, 0, damping_table())   # carries the manifest's spec hash, as a sweep's part does
     return folder
 
 
@@ -273,9 +273,9 @@ def test_tune_and_export_a_scheduled_sweep(capsys, tmp_path):
     df = table({"g_target": tuple(KC), "mass": MASSES, "length": LENGTHS, "kc_mode": (1.0,)},
                lambda row, seed: damping_metrics({**row, "kc": row["g_target"]}, seed), seeds=3)
     sw = tmp_path / "sw"
-    (sw / store.TABLE).mkdir(parents=True)
-    df.to_parquet(sw / store.TABLE / "part-00000.parquet", index=False)
-    (sw / store.MANIFEST).write_text(json.dumps(dict(spec.to_json(), chunk_size=len(df))))
+    sw.mkdir()
+    store.write_manifest(sw, dict(spec.to_json(), chunk_size=len(df)))
+    store.write_chunk(sw, 0, df)
     code, out, err = main(capsys, "tune", sw, "--mass", "0.134:0.378")
     assert code == 0, err
     tuned = tomllib_load(sw / "tuned.toml")

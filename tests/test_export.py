@@ -10,6 +10,7 @@ from pymavlink import mavparm
 
 from swingjax.sim import params
 from swingjax.vehicle import applet_docs, export, lean_feedback, param_file, parameters
+from swingjax.study.tuned_file import seal
 
 # A boundary given by hand, so that these tests do not follow the committed study's numbers.
 BOUNDARY = lean_feedback.LeanBoundary(damps_up_to=0.4, pumps_from=0.5, source="test boundary")
@@ -255,8 +256,9 @@ def test_keeps_an_existing_file_unless_forced(tmp_path):
 
 def test_export_from_tuned_toml(tmp_path):
     toml = tmp_path / "tuned.toml"
-    toml.write_text('[values]\nkc = 0.25\nqw = 0.002\nw_init = 0.5\n\n[band]\ndescription = "L 0.7-1.5 m"\n'
-                    '\n[source]\nrun_dir = "/runs/a"\ntable_digest = "00ff"\n')
+    # seal: the file as tune writes it (with the hash of its content), less [configuration]
+    toml.write_text(seal('[values]\nkc = 0.25\nqw = 0.002\nw_init = 0.5\n\n[band]\ndescription = "L 0.7-1.5 m"\n'
+                         '\n[source]\nrun_dir = "/runs/a"\ntable_digest = "00ff"\n'))
     out = tmp_path / "out.param"
     # Without the [configuration] of a current `swingjax tune` the sweep's settings are unknown.
     with pytest.raises(parameters.ExportError, match=r"no \[configuration\] table .*pass --force"):
@@ -408,7 +410,7 @@ def test_export_of_a_tuned_g_target(tmp_path):
     """A tuned.toml from a scheduled sweep: the applet file carries KC_MODE 1, the tuned G_TGT and
     says what the schedule holds; the fork cannot run a schedule and refuses it in one line."""
     toml = tmp_path / "tuned.toml"
-    toml.write_text(SCHEDULE_TUNED)
+    toml.write_text(seal(SCHEDULE_TUNED))
     out = tmp_path / "applet.param"
     written = export.export(toml, out)
     assert written["SWNG_KC_MODE"] == 1.0 and written["SWNG_G_TGT"] == np.float32(0.3)
@@ -501,8 +503,8 @@ def test_a_sweep_on_the_fitted_thrust_line_exports_the_default_thrust_model(tmp_
     """An airframe profile's NaN thrust model means "the simulated airframe's own fit": the file
     keeps THR_SCALE / THR_OFS at their defaults and says so, instead of refusing NaN."""
     toml = tmp_path / "tuned.toml"
-    toml.write_text(SCHEDULE_TUNED.replace('"damper.kc" = 0.0\n', '"damper.kc" = 0.0\n'
-                                           '"observer.k_scale_kg" = nan\n"observer.k_offset_kg" = nan\n'))
+    toml.write_text(seal(SCHEDULE_TUNED.replace('"damper.kc" = 0.0\n', '"damper.kc" = 0.0\n'
+                                                '"observer.k_scale_kg" = nan\n"observer.k_offset_kg" = nan\n')))
     written = export.export(toml, tmp_path / "applet.param")
     assert written["SWNG_THR_SCALE"] == np.float32(parameters.FORK_THRUST_SCALE_KG)
     assert written["SWNG_THR_OFS"] == np.float32(parameters.FORK_THRUST_OFFSET_KG)

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from swingjax.engine import store
-from swingjax.engine.spec import SweepError
+from swingjax.engine.spec import SweepError, spec_hash
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -67,7 +67,8 @@ def test_manifest_round_trip_and_one_line_errors(tmp_path):
     with pytest.raises(SweepError, match="no sweep.json; not a sweep folder"):
         store.read_manifest(tmp_path)
     store.write_manifest(tmp_path, {"seeds": 2, "chunk_size": 4})
-    assert store.read_manifest(tmp_path) == {"seeds": 2, "chunk_size": 4}
+    # The manifest records the hash of its spec (provenance: an edit of sweep.json shows).
+    assert store.read_manifest(tmp_path) == {"seeds": 2, "chunk_size": 4, "spec_sha256": spec_hash({"seeds": 2})}
     for text, needle in (("{", "not valid JSON"), ("[1]", "not a sweep manifest")):
         (tmp_path / store.MANIFEST).write_text(text)
         with pytest.raises(SweepError, match=needle) as e:

@@ -162,6 +162,7 @@ def test_write_tuned_round_trips_through_tomllib(tmp_path, damping):
     assert path == tmp_path / "tuned.toml"
     back = tomllib.loads(path.read_text())
     assert back["source"].pop("run_dir") == str(tmp_path.resolve())
+    assert set(back.pop("provenance")) == {"content_sha256", "note"}   # the seal (tuned_file.seal)
     assert back == result
     assert back["values"]["kc"] == result["kc"]["value"]
     assert not list(tmp_path.glob("*.tmp"))

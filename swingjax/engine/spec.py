@@ -158,7 +158,7 @@ def spec_hash(manifest: dict) -> str:
     """A short SHA-256 of a sweep's spec as its manifest (DIR/sweep.json) holds it, so a tuned.toml
     and a .param file name the exact sweep they came from. Chunking and a grid's written-out
     points (older manifests) do not change it."""
-    spec = {k: v for k, v in manifest.items() if k != "chunk_size"}
+    spec = {k: v for k, v in manifest.items() if k not in ("chunk_size", "spec_sha256")}
     if spec.get("sample") == "grid":
         spec.pop("points", None)
     text = json.dumps(spec, sort_keys=True, separators=(",", ":"))

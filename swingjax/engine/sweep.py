@@ -23,7 +23,7 @@ import pandas as pd
 
 from swingjax.analysis import evaluate
 from swingjax.engine import grid, store
-from swingjax.engine.spec import SweepError, SweepSpec, base_params
+from swingjax.engine.spec import SweepError, SweepSpec, base_params, spec_hash
 from swingjax.sim import rollout
 from swingjax.sim.params import SimParams, replace
 
@@ -241,7 +241,12 @@ def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_siz
         mine = spec.to_json()
         differs = next((key for key in mine if old.get(key) != mine[key]), None)
         if differs is None and has_runs:
-            return int(old["chunk_size"])
+            pinned = int(old["chunk_size"])
+            if chunk_size is not None and chunk_size != pinned:
+                raise SweepError(f"--chunk {chunk_size}: the sweep in --out {out_dir} runs in chunks of {pinned} "
+                                 f"(sweep.json pins them, so the finished table is the one an uninterrupted run "
+                                 f"writes); drop --chunk, or pass --force to start over")
+            return pinned
         if differs is not None and not force:
             what = "a different sweep" if has_runs else "the manifest (no runs) of a different sweep"
             raise SweepError(f"{'--resume: ' if resume else ''}--out {out_dir} holds {what} ({differs} "
@@ -294,8 +299,11 @@ def pending_chunks(out_dir: Path, spec: SweepSpec, size: int, progress: Progress
     n_chunks = -(-n // size)
     store.clear_stale(out_dir)
     have = store.done_chunks(out_dir)
+    sha = spec_hash(store.read_manifest(out_dir))
     for c in sorted(have):
         why = store.part_problem(store.part_path(out_dir, c), min(size, n - c * size) if c < n_chunks else 0)
+        if not why and store.part_provenance(store.part_path(out_dir, c)).get(store.HASH_KEY) != sha:
+            why = "was not computed for this sweep (its spec hash differs or is missing)"
         if why:  # parts are written atomically, so this is damage from outside: recompute the chunk
             progress.say(f"{store.part_path(out_dir, c)} {why}; computing that chunk again")
             store.part_path(out_dir, c).unlink()
@@ -320,12 +328,13 @@ def run(spec: SweepSpec, out_dir: Path, resume: bool = False, force: bool = Fals
         progress.say(f"{spec.n_rollouts} rollouts ({spec.n_points} conditions x {spec.seeds} seeds) in "
                      f"{-(-spec.n_rollouts // size)} chunks of {size} on {len(devices)} "
                      f"{devices[0].platform} device(s); compiling (CPU: ~20-60 s) ...")
+    sha = spec_hash(store.read_manifest(out_dir))
     pending = launch_chunk(spec, todo[0], size, devices) if todo else None
     for i, c in enumerate(todo):
         keep, figs = pending
         # Dispatch the next chunk before waiting on this one: the device never idles on the host.
         pending = launch_chunk(spec, todo[i + 1], size, devices) if i + 1 < len(todo) else None
-        store.write_chunk(out_dir, c, finish_chunk(spec, keep, figs))
+        store.write_chunk(out_dir, c, finish_chunk(spec, keep, figs), sha)
         progress.update(len(keep))
         if on_chunk is not None:
             on_chunk(c)

@@ -468,13 +468,19 @@ def _contour(ax, field: np.ndarray, level: float, **style) -> bool:
     return True
 
 
-def _save_figure(fig: Figure, path: Path) -> Path:
+def _save_figure(fig: Figure, path: Path, warning: str = "") -> Path:
+    """A region map; `warning` (a map drawn with --force from runs that failed a provenance check)
+    is printed in red across its foot, so the picture never travels without it."""
     fig.tight_layout()
+    if warning:
+        fig.subplots_adjust(bottom=0.16)
+        fig.text(0.01, 0.01, f"WARNING (drawn with --force): {warning}", color="red", fontsize=7,
+                 ha="left", va="bottom", wrap=True)
     write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
     return path
 
 
-def ratio_heatmap(ratios: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path) -> Path:
+def ratio_heatmap(ratios: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path, warning: str = "") -> Path:
     cells = regions.worst_case(ratios, ["kc", axis])
     xs, ys, ratio = _grid(cells, "kc", axis, "ratio")
     _, _, region = _grid(cells, "kc", axis, "region")
@@ -512,7 +518,7 @@ def ratio_heatmap(ratios: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Pa
     aggregated = cells["aggregated"].iloc[0]
     ax.set_title(f"tau ratio over k_c and {regions.label(axis)}" + (f"\nworst case over {aggregated}" if aggregated else ""),
                  fontsize=9)
-    return _save_figure(fig, path)
+    return _save_figure(fig, path, warning)
 
 
 def _text_color(image, value) -> str:
@@ -528,7 +534,7 @@ def _single_color(color: str):
     return ListedColormap([color])
 
 
-def ratio_line(ratios: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
+def ratio_line(ratios: pd.DataFrame, bound: pd.DataFrame, path: Path, warning: str = "") -> Path:
     curve = regions.worst_case(ratios, ["kc"])
     kc = curve["kc"].to_numpy(float)
     shown = np.clip(np.where(np.isnan(curve["ratio"]), np.inf, curve["ratio"]), 0.0, 4.0)
@@ -549,10 +555,10 @@ def ratio_line(ratios: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
     aggregated = curve["aggregated"].iloc[0]
     ax.set_title("tau ratio over k_c" + (f" (worst case over {aggregated})" if aggregated else ""), fontsize=9)
     ax.legend(fontsize=7)
-    return _save_figure(fig, path)
+    return _save_figure(fig, path, warning)
 
 
-def convergence_map(conv: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path:
+def convergence_map(conv: pd.DataFrame, bound: pd.DataFrame, path: Path, warning: str = "") -> Path:
     cells = regions.convergence_worst(conv, ["qw", "length"])
     xs, ys, rate = _grid(cells, "qw", "length", "convergence_rate")
     _, _, time = _grid(cells, "qw", "length", "median_convergence_time_s")
@@ -585,10 +591,10 @@ def convergence_map(conv: pd.DataFrame, bound: pd.DataFrame, path: Path) -> Path
     aggregated = bound["aggregated"].iloc[0] if len(bound) else ""
     fig.suptitle("EKF convergence over Q_W and L; orange: shortest L converging in >= 50 % of seeds"
                  + (f"; worst case over {aggregated}" if aggregated else ""), fontsize=9)
-    return _save_figure(fig, path)
+    return _save_figure(fig, path, warning)
 
 
-def convergence_line(conv: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path) -> Path:
+def convergence_line(conv: pd.DataFrame, axis: str, bound: pd.DataFrame, path: Path, warning: str = "") -> Path:
     cells = regions.convergence_worst(conv, [axis])
     x = cells[axis].to_numpy(float)
     fig = Figure(figsize=(11, 3.4))
@@ -619,4 +625,4 @@ def convergence_line(conv: pd.DataFrame, axis: str, bound: pd.DataFrame, path: P
     aggregated = [c for c in conv.columns if c in regions.sweep_names() and c != axis and conv[c].nunique() > 1]
     fig.suptitle(f"EKF convergence over {regions.label(axis)}"
                  + (f" (worst case over {','.join(aggregated)})" if aggregated else ""), fontsize=9)
-    return _save_figure(fig, path)
+    return _save_figure(fig, path, warning)

@@ -347,10 +347,12 @@ def existing_outputs(run_dir) -> list[Path]:
     return sorted(p for p in out.iterdir() if p.name in names) if out.is_dir() else []
 
 
-def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[Path]:
+def write(run_dir, df: pd.DataFrame | None = None, force: bool = False, warnings=()) -> list[Path]:
     """Draw the region maps of a sweep and write DIR/regions/{*.png, boundaries.csv, summary.md,
     tau_ratio.csv, convergence.csv}. Returns the paths written (files are replaced atomically).
-    Maps already there are kept unless force."""
+    Maps already there are kept unless force. `warnings` (why the runs failed a provenance check,
+    drawn anyway with --force) go into every file: summary.md's head, a `warning` column of every
+    CSV, the foot of every map."""
     from swingjax.study import plots   # matplotlib loads only when maps are drawn
     run_dir = Path(run_dir)
     existing = existing_outputs(run_dir)
@@ -367,7 +369,10 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
                           f"need kc (damping) or qw/length (convergence)")
     paths: list[Path] = []
     boundaries: list[pd.DataFrame] = []
+    warning = "; ".join(warnings)
+    _write_csv = _csv_writer(warning)
     summary = [f"# Region maps of `{run_dir.name}`", "",
+               *([f"**WARNING (written with --force): {w}**" for w in warnings] + [""] if warnings else []),
                f"{len(df)} rollouts. Swept: " + "; ".join(
                    f"{label(c)} ({df[c].nunique()} values: {_values_text(df[c])})" for c in swept) + ".",
                "Held fixed: " + (", ".join(label(c, float(df[c].iloc[0])) for c in sweep_names()
@@ -387,9 +392,9 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
             bound = kc_boundary(ratios, along=axis)
             name = f"kc_{axis}" if axis else "kc"
             if axis:
-                paths.append(plots.ratio_heatmap(ratios, axis, bound, out / f"tau_ratio_{name}.png"))
+                paths.append(plots.ratio_heatmap(ratios, axis, bound, out / f"tau_ratio_{name}.png", warning))
             else:
-                paths.append(plots.ratio_line(ratios, bound, out / "tau_ratio_kc.png"))
+                paths.append(plots.ratio_line(ratios, bound, out / "tau_ratio_kc.png", warning))
             over = bound["aggregated"].iloc[0]
             summary += [("k_c x " + label(axis) if axis else "k_c")
                         + (f" (worst case over {over.replace(',', ', ')}):" if over else ":"), ""]
@@ -414,9 +419,9 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False) -> list[
         bound = length_boundary(conv, along="qw")
         summary += ["## EKF convergence" + (" (k_c = 0 rows)" if damping else ""), ""]
         if len(conv_axes) == 2:
-            paths.append(plots.convergence_map(conv, bound, out / "convergence_qw_length.png"))
+            paths.append(plots.convergence_map(conv, bound, out / "convergence_qw_length.png", warning))
         else:
-            paths.append(plots.convergence_line(conv, conv_axes[0], bound, out / f"convergence_{conv_axes[0]}.png"))
+            paths.append(plots.convergence_line(conv, conv_axes[0], bound, out / f"convergence_{conv_axes[0]}.png", warning))
         over = bound["aggregated"].iloc[0]
         if over:
             summary += [f"(worst case over {over.replace(',', ', ')})", ""]
@@ -478,6 +483,10 @@ def _boundary_rows(bound: pd.DataFrame, name: str, axis: str | None, column: str
     return rows[list(BOUNDARY_COLUMNS)]
 
 
-def _write_csv(path: Path, frame: pd.DataFrame) -> Path:
-    write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False))
-    return path
+def _csv_writer(warning: str):
+    """A CSV writer that adds a `warning` column (every row) when the maps are drawn with --force."""
+    def write_csv(path: Path, frame: pd.DataFrame) -> Path:
+        frame = frame.assign(warning=warning) if warning else frame
+        write_atomic(path, lambda tmp: frame.to_csv(tmp, index=False))
+        return path
+    return write_csv

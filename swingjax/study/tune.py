@@ -12,17 +12,12 @@ criteria and the fallbacks: docs/engine.md.
 from __future__ import annotations
 
 import math
-import re
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-import swingjax
 from swingjax.study import regions
-from swingjax.engine.files import OutputError
-from swingjax.engine.spec import scenario_name, spec_from_manifest, spec_hash, spec_paths
-from swingjax.engine.store import MANIFEST, read_manifest, write_atomic
+from swingjax.study.tuned_file import _clean, _py, configuration, to_toml, write_tuned  # noqa: F401  (re-exported)
 
 
 class TuneError(ValueError):
@@ -82,13 +77,6 @@ def _band_values(df: pd.DataFrame, column: str, band) -> np.ndarray:
 
 def _select(df: pd.DataFrame, column: str, values: np.ndarray) -> pd.DataFrame:
     return df[np.isin(df[column].to_numpy(float), values)]
-
-
-def _py(value):
-    """numpy scalars -> Python scalars, for the dict and the TOML."""
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def _condition(row, columns) -> dict:
@@ -172,15 +160,6 @@ def tune(df: pd.DataFrame, mass_band=None, length_band=None, margin: float = 0.7
             "reason": "kc_mode 1: the schedule sets k_c = G* m_Q / (m_L g); G* is tuned instead ([g_target]), "
                       "k_c is the gain until a payload is detected"}
     return _clean({"values": values, "kc": held, "g_target": kc, "qw": qw, "band": band, "source": source})
-
-
-def _clean(obj):
-    """Drop None (TOML has no null), turn tuples into lists and numpy scalars into Python ones."""
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items() if v is not None}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return _py(obj)
 
 
 def _not_swept(df: pd.DataFrame, column: str, symbol: str | None = None) -> dict:
@@ -321,105 +300,3 @@ def _tune_qw(rows: pd.DataFrame, swept, band_text: str, rate_min: float, error_m
         "candidates_worst_time_s": [float(v) for v in per_qw["median_convergence_time_s"]],
         "candidates_worst_error_pct": [float(v) for v in per_qw["median_abs_error_pct"]],
     }
-
-
-# ------------------------------------------------------------------------------------------
-# DIR/tuned.toml (written by hand: no TOML writer in the standard library; read with tomllib)
-# ------------------------------------------------------------------------------------------
-
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else _toml_string(key)
-
-
-def _toml_string(text: str) -> str:
-    out = []
-    for ch in text:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04x}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_value(value) -> str:
-    value = _py(value)
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        if math.isinf(value):
-            return "inf" if value > 0 else "-inf"
-        return repr(value)
-    if isinstance(value, str):
-        return _toml_string(value)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} {value!r} to TOML")
-
-
-def _toml_table(prefix: str, table: dict, lines: list[str]) -> None:
-    scalars = {k: v for k, v in table.items() if not isinstance(v, dict) and v is not None}
-    if prefix and (scalars or not any(isinstance(v, dict) for v in table.values())):
-        lines += ["", f"[{prefix}]"]
-    lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in scalars.items()]
-    for key, sub in table.items():
-        if isinstance(sub, dict):
-            _toml_table(f"{prefix}.{_toml_key(key)}" if prefix else _toml_key(key), sub, lines)
-
-
-def to_toml(result: dict) -> str:
-    lines = ["# swingjax tune: constants picked from a sweep for a payload-mass / cable-length band.",
-             "# [values] holds the tuned constants; the other tables say how and from what."]
-    _toml_table("", _clean(result), lines)
-    return "\n".join(lines) + "\n"
-
-
-def write_tuned(run_dir, result: dict, path=None, force: bool = False) -> Path:
-    """Write the tuned constants (default DIR/tuned.toml) atomically; the sweep's folder is recorded
-    as source.run_dir. An existing file is kept unless force."""
-    run_dir = Path(run_dir)
-    result = {**result, "source": {**result.get("source", {}), "run_dir": str(run_dir.resolve())}}
-    path = Path(path) if path is not None else run_dir / "tuned.toml"
-    if path.exists() and not force:
-        raise OutputError(f"{path} exists; pass --force to overwrite it")
-    text = to_toml(result)
-    write_atomic(path, lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-    return path
-
-
-_SPEC_KEYS = {"schema", "names", "axes", "points", "seeds", "fixed", "duration_s", "window_s", "sample",
-              "chunk_size"}
-
-
-def configuration(run_dir) -> dict:
-    """Everything the sweep in DIR ran with, from DIR/sweep.json, for tuned.toml's [configuration]
-    table: what `export` writes (every fixed setting it has a parameter for) and checks (the
-    injection path), and what it names in the file's header (the rest, the spec's hash)."""
-    run_dir = Path(run_dir)
-    manifest = read_manifest(run_dir)
-    spec = spec_from_manifest(manifest, str(run_dir / MANIFEST))
-    fixed = dict(spec.fixed)
-    paths = spec_paths(spec)
-    out = {"swingjax_version": swingjax.__version__,
-           "spec_sha256": spec_hash(manifest),
-           "injection_path": paths[0] if len(paths) == 1 else ", ".join(paths),
-           "paths": paths,
-           "scenario": scenario_name(fixed),
-           "duration_s": spec.duration_s, "window_s": spec.window_s, "seeds": spec.seeds,
-           "sample": spec.sample, "n_rollouts": spec.n_rollouts,
-           "defaults": "every setting not in [configuration.fixed] or swept: params.py's default",
-           "fixed": {k: v for k, v in sorted(fixed.items())},
-           "swept": {a.name: list(a.values) for a in spec.axes}}
-    # Anything else the manifest records (an airframe profile, say) travels as it is.
-    for key, value in manifest.items():
-        if key not in _SPEC_KEYS and key not in out and isinstance(value, (str, int, float, list, dict)):
-            out[key] = value
-    return out

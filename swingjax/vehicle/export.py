@@ -15,6 +15,7 @@ import numpy as np
 
 from swingjax.engine import grid
 from swingjax.engine.spec import TARGET_PATH, path_text
+from swingjax.settings import check_members
 from swingjax.sim.params import SimParams
 from swingjax.vehicle.lean_feedback import LeanBoundary, lean_feedback_per_kg
 from swingjax.vehicle.param_file import write_param_file
@@ -75,17 +76,18 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
     return write_param_file(values, out, fmt, target, prov, force, where, boundary)
 
 
-def _read_tuned(path: Path) -> tuple[dict, bytes]:
+def _read_tuned(path: Path) -> tuple[dict, bytes, list]:
+    """(document, bytes, provenance problems) of a tuned.toml (study.tuned_file.read_tuned)."""
+    from swingjax.study.tuned_file import read_tuned
     try:
-        raw = path.read_bytes()
-        doc = tomllib.loads(raw.decode("utf-8"))
+        doc, raw, problems = read_tuned(path)
     except IsADirectoryError:
         raise ExportError(f"--from {path}: is a folder; give DIR/tuned.toml") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
         raise ExportError(f"cannot read tuned values from {path}: {e}") from None
     if not isinstance(doc.get("values"), dict) or not doc["values"]:
         raise ExportError(f"{path} has no [values] table of tuned constants")
-    return doc, raw
+    return doc, raw, problems
 
 
 def _close(a: float, b: float) -> bool:
@@ -127,10 +129,10 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
     safe region go into the header."""
     path = Path(path)
     where = str(path)
-    doc, raw = _read_tuned(path)
+    doc, raw, problems = _read_tuned(path)
     tuned = tuned_values(doc["values"], where)
     conf = doc.get("configuration")
-    warnings: list[str] = []
+    warnings: list[str] = list(problems)
     prov = [f"tuned constants from {path} (sha256 {hashlib.sha256(raw).hexdigest()[:16]})"]
     if isinstance(conf, dict):
         fixed = {str(k): float(v) for k, v in _numbers(conf.get("fixed", {}), "configuration.fixed", where).items()}
@@ -267,6 +269,7 @@ def tuned_values(raw: dict, where: str) -> dict[str, float]:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ExportError(f"{key} = {value!r} is not a number ({where})")
         if key in BY_KEY:
+            check_members(key, float(value), f"{where}: values.{key}")
             out[key] = float(value)
             continue
         sweep = grid.SWEEPABLE.get(key)
@@ -275,5 +278,6 @@ def tuned_values(raw: dict, where: str) -> dict[str, float]:
             raise ExportError(f"{key!r} is not an exported parameter ({where}); exported: "
                               f"{', '.join(BY_KEY)}")
         for dotted in targets:
+            check_members(dotted, float(value) * sweep.scale, f"{where}: values.{key}")
             out[dotted] = float(value) * sweep.scale
     return out
