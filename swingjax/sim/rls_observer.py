@@ -3,7 +3,8 @@ per body axis at a fixed w, as pure float32 functions (gymnax style).
 
 `init(p)`, then `step(state, f_meas, p)` every p.dt_s with the measured disturbance force
 f_meas (3,) [N] (body FRD, sensors.disturbance_force); read `force_estimate(state, p,
-pred_time_s)` (the fit evaluated PRED_TIME ahead, zeroed below the force threshold),
+pred_time_s)` (the fit evaluated PRED_TIME ahead, zeroed below the force threshold; the
+plain fit is `fitted_force`),
 `amplitude(state)` (sqrt(A^2 + B^2)) and `freq_hz(p)` (the fixed w). p is params.Observer
 (kind, rls_*). The firmware this follows (KeitaTK/Ardupilot-UmemotoLab, AP_Observer of
 January 2026), what is left out and why: docs/models.md, "sim/rls_observer.py".
@@ -97,13 +98,16 @@ def _last_sample_time(state: RLSState, p: params.Observer):
     return (jnp.maximum(state.n, 1) - 1).astype(jnp.float32) * _f32(p.dt_s)
 
 
-def force_estimate(state: RLSState, p: params.Observer, pred_time_s):
-    """(3,) the fit at the last sample's time + PRED_TIME [N]: A sin(w(t+Tp)) + B cos(w(t+Tp)) + C.
+def fitted_force(state: RLSState, p: params.Observer, ahead_s):
+    """(3,) the fit at the last sample's time + ahead_s [N]: A sin(w(t+a)) + B cos(w(t+a)) + C."""
+    return state.theta @ regressor(_last_sample_time(state, p) + _f32(ahead_s), p)
 
-    All three axes are zero while the predicted force's norm (Z included) is below
-    rls_force_th_n, the firmware's FORCE_THRESHOLD deadband of the correction.
-    """
-    f = state.theta @ regressor(_last_sample_time(state, p) + _f32(pred_time_s), p)
+
+def force_estimate(state: RLSState, p: params.Observer, pred_time_s):
+    """(3,) the force the correction is computed from: the fit PRED_TIME ahead [N], all three
+    axes zero while its norm (Z included) is below rls_force_th_n (the firmware's FORCE_THRESHOLD
+    deadband in calculate_correction_from_force)."""
+    f = fitted_force(state, p, pred_time_s)
     return jnp.where(jnp.linalg.norm(f) < _f32(p.rls_force_th_n), 0.0, f)
 
 

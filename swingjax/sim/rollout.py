@@ -1,6 +1,7 @@
 """The closed loop: one `lax.scan` over 100 Hz ticks, each running four 400 Hz steps.
 
-  100 Hz: IMU sample -> F_dist -> observer (EKF) -> damper -> correction held for 4 steps
+  100 Hz: IMU sample -> F_dist -> observer (EKF, or the RLS fit: observer.kind) -> damper
+          -> correction held for 4 steps
   400 Hz: IMU filters -> flight stack -> rotor thrust -> drag and excitation -> mjx.step
 
 Time is an integer step count (float32 seconds lose precision over long runs). `simulate` is a
@@ -15,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from swingjax.sim._mjx import mjx
 
-from swingjax.sim import damper, flight, frames, mass_estimate, observer, plant, scenario, sensors
+from swingjax.sim import damper, flight, frames, mass_estimate, observer, plant, rls_observer, scenario, sensors
 from swingjax.sim.params import (CONTROL_HZ, DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS, SimParams,
                                  replace)
 
@@ -121,6 +122,7 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
     imu0 = sensors.imu_init(k_imu, acc0, jnp.zeros(3), params.sensors, PHYSICS_HZ)
     fs0 = flight.init(frames.nwu_to_ned(d0.qpos[0:3]))
     obs0 = observer.init(params.observer)
+    rls0 = rls_observer.init(params.observer)
     dmp0 = damper.init()
     mest0 = mass_estimate.init()
     k_scale, k_offset = sensors.thrust_model(params)
@@ -128,8 +130,11 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
     inject_accel = params.damper.inject_accel
     swing_omega = jnp.sqrt(GRAVITY_M_S2 / (params.payload.cable_length_m + params.airframe.hook_below_cg_m))
 
+    # Both observers run; observer.kind (traced) picks which one the damper and the traces read.
+    use_rls = params.observer.kind > 0.5
+
     def tick(carry, _):
-        d, fs, imu, obs, dmp, mest, path, step, key, acc, thr = carry
+        d, fs, imu, obs, rls, dmp, mest, path, step, key, acc, thr = carry
         rel = frames.nwu_to_ned(d.xpos[plant.PAYLOAD] - d.xpos[plant.VEHICLE])
         rel_vel = frames.nwu_to_ned(_point_velocity(d, plant.PAYLOAD) - _point_velocity(d, plant.VEHICLE))
         path, target, pump_ned = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario,
@@ -137,19 +142,23 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
         # 100 Hz: observer and damper on the latest filtered IMU sample and throttle output.
         f_dist = sensors.disturbance_force(acc, thr, k_scale, k_offset, params.observer)
         obs = observer.step(obs, f_dist[:2], params.observer)
-        f_est = observer.force_estimate(obs, params.damper.pred_time_s)
+        rls, _ = rls_observer.step(rls, f_dist, params.observer)
+        f_est = jnp.where(use_rls, rls_observer.force_estimate(rls, params.observer, params.damper.pred_time_s)[:2],
+                          observer.force_estimate(obs, params.damper.pred_time_s))
+        amp = jnp.where(use_rls, rls_observer.amplitude(rls)[:2], observer.amplitude(obs))
         f_est = jnp.where(params.damper.measured_force > 0.5, f_dist[:2], f_est)
         enabled = step >= on_step
         # The payload mass from the same throttle and IMU sample, over the observer's swing period.
         q_ap = frames.quat_mujoco_to_ardupilot(d.qpos[3:7])
         omega = jnp.clip(jnp.mean(obs.x[..., observer.W]), params.observer.w_min_rad_s, params.observer.w_max_rad_s)
+        omega = jnp.where(use_rls, 2.0 * jnp.pi * rls_observer.freq_hz(params.observer), omega)
         mest = mass_estimate.step(mest, thr, 0.0, acc, q_ap, omega, k_scale, k_offset, params.observer.mass_kg,
                                   params.observer.g_m_s2, params.damper, DT_CTRL)
         dmp = damper.schedule_step(dmp, mest.m_est_kg, mass_estimate.present(mest, params.damper),
                                    *mass_estimate.heavier(mest, params.damper),
                                    mass_estimate.settled(mest, params.damper), params.damper,
                                    params.observer.mass_kg, params.observer.g_m_s2, DT_CTRL)
-        dmp, (dphi, dtheta) = damper.step(dmp, f_est, observer.amplitude(obs), enabled,
+        dmp, (dphi, dtheta) = damper.step(dmp, f_est, amp, enabled,
                                           params.damper, params.observer.mass_kg, DT_CTRL)
         yaw = frames.quat_to_euler(frames.quat_mujoco_to_ardupilot(d.qpos[3:7]))[2]
         accel_off = damper.accel_offset_ne(dphi, dtheta, yaw, GRAVITY_M_S2)
@@ -161,29 +170,31 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
         body = lambda c, x: _physics_step(c, x, model, params, command, hover_thr, frames.ned_to_nwu(pump_ned))
         (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
-        out = _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
+        out = _record(d, fs, obs, rls, use_rls, params.observer, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
         out["kc"] = damper.gain(dmp, params.damper)
         out["mass_est_kg"] = mest.m_est_kg
         if outputs == "trace":
             out["payload_kg"] = payload_kg(params, _payload_change(step - 1, params)[1])
             out["target_ned"] = target
             out["release_s"] = path.release_s
-        return (d, fs, imu, obs, dmp, mest, path, step, key, acc, thr), out
+        return (d, fs, imu, obs, rls, dmp, mest, path, step, key, acc, thr), out
 
-    carry0 = (d0, fs0, imu0, obs0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0, hover_thr)
+    carry0 = (d0, fs0, imu0, obs0, rls0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0,
+              hover_thr)
     _, trace = jax.lax.scan(tick, carry0, None, length=ticks)
     trace["t_s"] = (jnp.arange(ticks) + 1) * DT_CTRL
     return trace
 
 
-def _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs):
+def _record(d, fs, obs, rls, use_rls, obs_params, f_dist, dphi, dtheta, acc, thr, enabled, outputs):
     # Both from xpos, i.e. from the same kinematics pass, so d_rel has no half-step skew.
     veh = frames.nwu_to_ned(d.xpos[plant.VEHICLE])
     pay = frames.nwu_to_ned(d.xpos[plant.PAYLOAD])
     out = {
         "vehicle_ned": veh,
         "payload_ned": pay,
-        "ekf_freq_hz": observer.freq_hz(obs),
+        # The frequency of the observer in use: the EKF's estimate, or the RLS fit's fixed w.
+        "ekf_freq_hz": jnp.where(use_rls, rls_observer.freq_hz(obs_params), observer.freq_hz(obs)),
         "corr_rad": jnp.stack([dphi, dtheta]),
         "tilt_rad": jnp.arccos(jnp.clip(frames.tilt_cos(frames.quat_mujoco_to_ardupilot(d.qpos[3:7])), -1.0, 1.0)),
         "cable_angle_rad": plant.cable_angle(d),
@@ -196,7 +207,10 @@ def _record(d, fs, obs, f_dist, dphi, dtheta, acc, thr, enabled, outputs):
             "accel_frd": acc,
             "f_dist_n": f_dist,
             "ekf_state": obs.x,
-            "ekf_force_n": observer.force_estimate(obs, 0.0),
+            # The force estimate in use without look-ahead: EKF d + c, or the RLS fit now.
+            "ekf_force_n": jnp.where(use_rls, rls_observer.fitted_force(rls, obs_params, 0.0)[:2],
+                                     observer.force_estimate(obs, 0.0)),
+            "rls_theta": rls.theta,
             "control_on": enabled,
             # The attitude and rate loops as ArduPilot logs them (ATT.Des*, RATE, PIDR/PIDP):
             # the shaped attitude target, the filtered rate target, its error to the filtered
