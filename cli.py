@@ -21,8 +21,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions
                   help="Parameter studies of an EKF payload-swing damper for ArduPilot multirotors. "
                        "Compiled simulations are kept in ~/.cache/swingjax/jax (JAX's persistent "
                        "compilation cache): SWINGJAX_COMPILE_CACHE=DIR moves it, SWINGJAX_COMPILE_CACHE=off "
-                       "switches it off. Exit codes: 0 done, 1 a file could not be read or written, 2 bad "
-                       "input, 130 interrupted.")
+                       "switches it off. Exit codes: 0 done, 1 the system refused to read or write a file "
+                       "(permission, a full disk), 2 bad input (a path wrong as given included: no such "
+                       "file, an output that exists without --force), 130 interrupted.")
 
 EXIT_BAD_INPUT = 2   # bad input: a flag, a file's content, an output that would be overwritten
 EXIT_IO = 1          # the system refused: a file that cannot be read or written, a full disk
@@ -348,6 +349,9 @@ def sweep(
         fail(f"--param: give at least one parameter to sweep; valid names: {grid.valid_names()}")
     if chunk is not None and chunk < 1:
         fail(f"--chunk {chunk}: must be a positive integer")
+    from swingjax.engine.spec import BATCH_MAX
+    if chunk is not None and chunk > BATCH_MAX:
+        fail(f"--chunk {chunk}: more than the {BATCH_MAX} rollouts one call may batch")
     if force and resume:
         fail("--force starts over and --resume finishes what is in --out; give one of them")
     if n is not None and sample == Sample.grid:
@@ -388,10 +392,7 @@ def sweep(
     except SweepError as e:
         fail(str(e))
     except KeyboardInterrupt:
-        kept = len(store.done_chunks(out))
-        typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {out / store.TABLE}; "
-                   f"rerun with --resume to finish", err=True)
-        raise typer.Exit(130)
+        _interrupted(out)
     table = screen(df, list(spec.names))
     if as_json:
         for row in table.to_dict(orient="records"):
@@ -462,10 +463,7 @@ def run_study(
     except SweepError as e:
         fail(str(e))
     except KeyboardInterrupt:
-        kept = len(store.done_chunks(dest))
-        typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {dest / store.TABLE}; "
-                   f"rerun with --resume to finish", err=True)
-        raise typer.Exit(130)
+        _interrupted(dest)
     for c, (ok, detail) in res["checks"]:
         mark = "appears" if ok else ("n/a" if ok is None else "DOES NOT APPEAR")
         typer.echo(f"  [{mark}] {c['claim']}: {detail}")
@@ -654,6 +652,9 @@ def bench(
         fail(f"--batch {batch!r}: expected comma-separated positive integers")
     if not batches or min(batches) < 1:
         fail(f"--batch {batch!r}: expected comma-separated positive integers")
+    from swingjax.engine.spec import BATCH_MAX
+    if max(batches) > BATCH_MAX:
+        fail(f"--batch {max(batches)}: more than the {BATCH_MAX} rollouts one call may batch")
     if not (math.isfinite(duration) and 6.0 <= duration <= 600.0):
         fail(f"--duration {duration:g} s must be between 6 and 600 (control ON is at 5 s)")
     if repeats < 1 or serial_rollouts < 1:
@@ -853,6 +854,15 @@ def validate(
             typer.echo(f"  {g}")
     for p in written:
         typer.echo(f"wrote {p}")
+
+
+def _interrupted(folder: Path) -> None:
+    """Ctrl-C in a sweep: say what is kept and how to finish; exit 130."""
+    from swingjax.engine import store
+    kept = len(store.done_chunks(folder))
+    typer.echo(f"swingjax: interrupted; {kept} finished chunks kept in {folder / store.TABLE}; "
+               f"rerun with --resume to finish", err=True)
+    raise typer.Exit(EXIT_INTERRUPTED)
 
 
 def _version(value: bool) -> None:

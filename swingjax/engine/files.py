@@ -1,6 +1,7 @@
 """The command line's file contract: output paths checked before anything is computed
 (`check_writable`), standard JSON (`dumps`: no NaN or Infinity) and TOML read with one-line errors
-(`read_toml`). Writing files atomically is store.write_atomic. Imports no JAX."""
+(`read_toml`). A path wrong as given is an OutputError (or the caller's error class: exit 2); a file
+the system refuses to read or write is a FileAccessError (exit 1). Writing files atomically is store.write_atomic. Imports no JAX."""
 
 from __future__ import annotations
 
@@ -12,7 +13,19 @@ from pathlib import Path
 
 
 class OutputError(ValueError):
-    """An output path that cannot be written (names the path and why); the CLI exits with 2."""
+    """An output path that is wrong as given (exists without --force, a file for a folder); the CLI exits 2."""
+
+
+class FileAccessError(OSError):
+    """The system refused to read or write a file (permission, a read-only or full disk, an I/O
+    error); one line naming the file; the CLI exits 1, as README and --help promise."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -42,7 +55,7 @@ def check_writable(path, flag: str, force: bool = False, folder: bool = False, s
         with tempfile.TemporaryFile(dir=parent):
             pass
     except OSError as e:
-        raise OutputError(f"{flag} {path}: cannot write in {parent} ({e.strerror or e})") from None
+        raise FileAccessError(f"{flag} {path}: cannot write in {parent} ({e.strerror or e})") from None
 
 
 def finite(value):
@@ -77,6 +90,6 @@ def read_toml(path: Path, what: str, error) -> dict:
     except UnicodeDecodeError as e:
         raise error(f"{path}: not UTF-8 text (byte {e.start}); {a} {what} is TOML") from None
     except OSError as e:
-        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+        raise FileAccessError(f"{path}: cannot read the {what} ({e.strerror or e})") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: not valid TOML ({e})") from None

@@ -170,6 +170,10 @@ def spec_hash(manifest: dict) -> str:
 STEPS_PER_S = {"cpu": 1.2e5, "gpu": 1.7e7}
 # Larger runs need --yes: an hour of compute is not started by a typo.
 CONFIRM_ABOVE_S = 3600.0
+# The most rollouts one call may batch (--chunk, bench --batch): 8 GPUs at the 131072 of one H100's
+# throughput plateau (DESIGN.md); beyond it nothing runs faster and the batch's arrays alone are
+# allocated before any device could refuse them (99999999999 asked for 745 GiB).
+BATCH_MAX = 8 * 131072
 
 
 def estimate_s(n_rollouts: int, duration_s: float, platform: str) -> float:

@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from swingjax.engine.files import FileAccessError
 from swingjax.engine.spec import SweepError, spec_from_manifest, spec_hash
 
 if TYPE_CHECKING:
@@ -68,7 +69,7 @@ def read_manifest(out_dir) -> dict:
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise SweepError(f"{path}: not valid JSON ({getattr(e, 'msg', e)})") from None
     except OSError as e:
-        raise SweepError(f"{path}: cannot read ({e.strerror or e})") from None
+        raise FileAccessError(f"{path}: cannot read the sweep manifest ({e.strerror or e})") from None
     if not isinstance(doc, dict):
         raise SweepError(f"{path}: not a sweep manifest (a JSON object)")
     return doc
@@ -221,7 +222,9 @@ def load_verified(out_dir) -> tuple[pd.DataFrame, list]:
     for c in sorted(done_chunks(out_dir)):
         try:
             frames[c] = pd.read_parquet(part_path(out_dir, c))
-        except Exception:  # reported by verify (part_problem)
+        except PermissionError as e:
+            raise FileAccessError(f"{part_path(out_dir, c)}: cannot read ({e.strerror or e})") from None
+        except Exception:  # a damaged part: verify says so (part_problem)
             continue
     _, problems = verify(out_dir, frames)
     if not frames:

@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 
 from swingjax.engine import files
+from swingjax.settings import check
 from swingjax.sim.params import FlightStack, ParamError, SimParams, field_meta, with_values
 
 SOURCES = ("log", "fit", "estimate", "paper", "fork", "ardupilot", "calibrated")
@@ -81,7 +82,7 @@ def load(name_or_path, _children: tuple = ()) -> Profile:
         raise _err(path, f"profile.{bad[0]}", f"unknown key (allowed: {', '.join(sorted(PROFILE_KEYS))})")
     for k in head:
         _string(path, f"profile.{k}", head[k])
-    base = load(head["base"], _children + (path.resolve(),)) if "base" in head else None
+    base = _base(path, head["base"], _children + (path.resolve(),)) if "base" in head else None
     settings, sources = _plant(path, raw)
     ap_settings, ap_values, ap_sources, notes = _ardupilot(path, raw.get("ardupilot"),
                                                            base.ardupilot if base else {})
@@ -95,13 +96,38 @@ def load(name_or_path, _children: tuple = ()) -> Profile:
         sources["observer.mass_kg"] = ("estimate", "the vehicle's mass (airframe.mass_kg)")
     merged = {**ap_settings, **settings}
     try:
-        with_values(SimParams(), merged, where=str(path))
+        check(merged, str(path))   # ranges, and switches and enumerations only at their members
     except ParamError as e:
         raise AirframeError(f"{path}: {e}") from None
     sources.update(ap_sources)
     return Profile(path=path, name=head.get("name", path.stem), title=head.get("title", ""),
                    settings=merged, sources=sources, ardupilot=ap_values, notes=tuple(notes),
                    text=head.get("notes", ""), plant=plant)
+
+
+def _base(path: Path, ref: str, children: tuple) -> Profile:
+    """A profile's `base`, looked up from the profile's own folder (a relative path, or a bare name
+    as <folder>/<name>.toml), then among the shipped profiles; an error names both files."""
+    given = Path(ref)
+    if given.suffix or len(given.parts) > 1:
+        where = given if given.is_absolute() else path.parent / given
+    elif (path.parent / f"{ref}.toml").is_file():
+        where = path.parent / f"{ref}.toml"
+    else:
+        try:
+            where = resolve(ref)
+        except AirframeError:
+            raise _err(path, "profile.base", f"{ref!r}: no such airframe profile (looked for "
+                                             f"{path.parent / (ref + '.toml')} and the shipped ones: "
+                                             f"{', '.join(shipped()) or 'none'})") from None
+    if not where.exists():
+        raise _err(path, "profile.base", f"{ref!r}: no such airframe profile ({where})")
+    try:
+        return load(where, children)
+    except AirframeError as e:
+        if str(e).startswith(f"{path}:"):   # the cycle, found in this file
+            raise
+        raise _err(path, f"profile.base {ref!r}", str(e)) from None
 
 
 def write_profile(path, text: str) -> Profile:
