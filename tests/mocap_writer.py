@@ -116,3 +116,43 @@ def rows(t, veh, pay, order=(1, 2), t0_ns: int = 1_780_000_000_000_000_000, jitt
 def write(path, table: list[list], header: str = HEADER) -> None:
     lines = [header] + [",".join(str(x) for x in r) for r in table]
     path.write_text("\n".join(lines) + "\n")
+
+
+# The two time bases of the damped records (../shared/flightdata/mocap_damped/README.md).
+
+def rows_frame_index(veh, pay, markers_after=(), order=(1, 2)) -> list[list]:
+    """2026-01-14 style: timestamp -1 on every row, and an all-zero rigid-body-0 row after
+    each frame index in `markers_after` (the frames before it)."""
+    out = []
+    q_level = [0.0, 0.0, 0.0, 1.0]
+    marks = set(markers_after)
+    for k in range(veh.shape[0]):
+        if k in marks:
+            out.append([0, 0, 0, 0, 0, 0, 0, 0, 0])
+        for body in order:
+            p = veh[k] if body == 1 else pay[k]
+            out.append([-1, body, *map(float, p), *q_level])
+    if veh.shape[0] in marks:
+        out.append([0, 0, 0, 0, 0, 0, 0, 0, 0])
+    return out
+
+
+def rows_intervals(t, veh, pay, jitter_s: float = 0.0, second_s: float = 0.0005, seed: int = 2) -> list[list]:
+    """2026-01-13 style: the vehicle row's timestamp is the time since the previous frame (the
+    first one's a nominal period), the payload row's the time since the vehicle row; with
+    `jitter_s` the frames' receive times jitter (intervals change, the clock does not drift)."""
+    rng = np.random.default_rng(seed)
+    recv = t + (rng.uniform(-jitter_s, jitter_s, t.size) if jitter_s else 0.0)
+    iv = np.diff(recv, prepend=recv[0] - (t[1] - t[0]))
+    out = []
+    q_level = [0.0, 0.0, 0.0, 1.0]
+    for k in range(t.size):
+        out.append([float(iv[k]), 1, *map(float, veh[k]), *q_level])
+        out.append([second_s, 2, *map(float, pay[k]), *q_level])
+    return out
+
+
+def write_manifest(folder, entries: dict, header: str = "file,date,k_c,notes") -> None:
+    """MANIFEST.csv beside records: {file name: (date, k_c text)}."""
+    lines = [header] + [f"{name},{date},{kc},synthetic" for name, (date, kc) in entries.items()]
+    (folder / "MANIFEST.csv").write_text("\n".join(lines) + "\n")

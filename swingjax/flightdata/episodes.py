@@ -16,7 +16,7 @@ import pandas as pd
 from scipy.signal import find_peaks, hilbert
 
 from swingjax.engine.grid import WINDOW_S  # the paper's window: tau over the 20 s after control ON
-from swingjax.flightdata import FlightDataError
+from swingjax.flightdata import FlightDataError, decay_cycles
 from swingjax.flightdata.mocap import EAST_AXIS, NORTH_AXIS, UP_AXIS, MocapRecord, true_runs
 from swingjax.sim.params import GRAVITY_M_S2, SimParams
 
@@ -38,6 +38,7 @@ MIN_SEPARATION_S = 5.0
 MIN_WINDOW_S = 5.0              # a shorter decay is reported, not measured
 HANG_SPREAD = 0.1               # payload hangs: 5-95 % spread of the marker distance / median,
 HANG_OFFSET = 0.1               # and its median horizontal offset / distance (0.003-0.023 here)
+AIRBORNE_SHARE = 0.99           # a record whose payload hangs in this share of its frames never landed
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,13 @@ def hover_segments(rec: MocapRecord, min_height_m: float = MIN_HEIGHT_M, settle_
     median (after the climb, before the descent); each says whether the payload hangs."""
     h = pd.Series(rec.vehicle[:, UP_AXIS] - ground_level_m(rec)).ffill().bfill().to_numpy()
     out = []
-    for a, b in true_runs(h > min_height_m):
+    runs = true_runs(h > min_height_m)
+    if airborne_throughout(rec):
+        # No take-off or landing recorded (the damped records): the whole record is airborne,
+        # its height over MoCap's floor (y = 0 at calibration).
+        h = pd.Series(rec.vehicle[:, UP_AXIS]).ffill().bfill().to_numpy()
+        runs = [(0, h.size)]
+    for a, b in runs:
         med = float(np.median(h[a:b]))
         near = np.flatnonzero(np.abs(h[a:b] - med) <= settle_m)
         if near.size == 0:
@@ -103,6 +110,18 @@ def hover_segments(rec: MocapRecord, min_height_m: float = MIN_HEIGHT_M, settle_
         out.append(Hover(float(rec.t_s[s]), float(rec.t_s[e - 1]), float(np.median(h[s:e])),
                          d_med, hangs, note))
     return out
+
+
+def airborne_throughout(rec: MocapRecord) -> bool:
+    """The payload hangs below the vehicle (by over half their distance) in AIRBORNE_SHARE of
+    the measured frames: the record starts and ends in flight (on the ground the payload lies
+    beside the vehicle)."""
+    v = rec.valid
+    if v.sum() < 2:
+        return False
+    d = np.linalg.norm(rec.payload[v] - rec.vehicle[v], axis=1)
+    below = rec.vehicle[v, UP_AXIS] - rec.payload[v, UP_AXIS]
+    return bool(np.mean(below > 0.5 * np.median(d)) >= AIRBORNE_SHARE)
 
 
 def swing_envelope_m(rec: MocapRecord, s: int, e: int) -> tuple[np.ndarray, np.ndarray]:
@@ -174,6 +193,61 @@ def swing_episodes(rec: MocapRecord, hovers: list[Hover] | None = None,
     return out
 
 
+def _window(rec: MocapRecord, release: int, end: int, window_s: float) -> tuple[float, str]:
+    avail = (end - release) / rec.rate_hz
+    w = min(window_s, avail)
+    note = "" if w >= window_s else (
+        f"decay {avail:.1f} s < {window_s:g} s: window shortened" if w >= MIN_WINDOW_S
+        else f"decay {avail:.1f} s too short to measure")
+    return float(w), note
+
+
+def marked_episodes(rec: MocapRecord, hovers: list[Hover], window_s: float = WINDOW_S) -> list[Episode]:
+    """One episode per event marker inside a hanging hover (the 2026-01-14 records: the marker is
+    the release, mocap_damped/README.md); the pump starts where the envelope last left its dip
+    before the marker, as in `swing_episodes` (the hover's start if it never dipped)."""
+    out = []
+    for m_s in rec.markers_s:
+        for i, hv in enumerate(hovers):
+            if not (hv.hanging and hv.start_s <= m_s < hv.end_s):
+                continue
+            s = int(round(hv.start_s * rec.rate_hz))
+            e = int(round(hv.end_s * rec.rate_hz)) + 1
+            rel = int(round(m_s * rec.rate_hz)) - s
+            _, env = swing_envelope_m(rec, s, e)
+            seg = np.where(np.isfinite(env[:rel + 1]), env[:rel + 1], np.inf)
+            peak = float(np.nanmax(env[max(0, rel - int(ENVELOPE_S * rec.rate_hz)):rel + 1]))
+            start = 0
+            if np.isfinite(seg).any() and np.isfinite(peak):
+                low = seg.min() + START_SHARE * (peak - seg.min())
+                start = int(np.flatnonzero(seg <= low)[-1]) if (seg <= low).any() else 0
+            w, note = _window(rec, rel, e - s - 1, window_s)
+            note = "; ".join(x for x in ("released at the event marker", note) if x)
+            out.append(Episode(i, float(rec.t_s[s + start]), float(rec.t_s[s + rel]), float(rec.t_s[e - 1]), w, note))
+    return out
+
+
+def free_start_episode(rec: MocapRecord, hovers: list[Hover], window_s: float = WINDOW_S) -> list[Episode]:
+    """A record that starts in flight with the swing already free (the 2026-01-13 records: no
+    marker, no pump): one episode released at the largest swing extremum of its first swing
+    period, if that swing is at least MIN_SWING_DEG; [] otherwise."""
+    if not hovers or not hovers[0].hanging or not airborne_throughout(rec):
+        return []
+    hv = hovers[0]
+    s = int(round(hv.start_s * rec.rate_hz))
+    e = int(round(hv.end_s * rec.rate_hz)) + 1
+    mag, _ = swing_envelope_m(rec, s, e)
+    first = mag[:int(round(ENVELOPE_S * rec.rate_hz))]
+    if not np.isfinite(first).any():
+        return []
+    rel = int(np.nanargmax(first))
+    if first[rel] < hv.marker_distance_m * np.sin(np.radians(MIN_SWING_DEG)):
+        return []
+    w, note = _window(rec, rel, e - s - 1, window_s)
+    note = "; ".join(x for x in ("swing free at the record's start (no pump recorded)", note) if x)
+    return [Episode(0, float(rec.t_s[s]), float(rec.t_s[s + rel]), float(rec.t_s[e - 1]), w, note)]
+
+
 # ----------------------------------------------------------------------------------------------
 # Figures (the same for real and simulated traces)
 # ----------------------------------------------------------------------------------------------
@@ -200,7 +274,7 @@ def _next_pow2(n: int) -> int:
 
 
 def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WINDOW_S,
-                  valid=None, hook_m: float = HOOK_BELOW_CG_M) -> dict:
+                  valid=None, hook_m: float = HOOK_BELOW_CG_M, band_m=decay_cycles.BAND_M) -> dict:
     """The simulator's swing figures of one decay: window [release_s, release_s + window_s).
 
     `t_s` (n,) uniform; `vehicle`, `payload` (n, 3) in MoCap axes [m] (NaN allowed where
@@ -235,7 +309,15 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
                           (where decay_fit takes its C): the swing left in hover;
       valid_fraction, dropout_s, longest_dropout_s  the window's measured share, its unmeasured
                           time and longest hole (decay_fit zeroes a hole before the Hilbert
-                          transform, which bends the envelope for about a period around it).
+                          transform, which bends the envelope for about a period around it);
+      tau_cyc_s, tau_cyc_lo_s, tau_cyc_hi_s, cycles_fit, n_fit_cyc, tau_cyc_note, ...
+                          `decay_cycles.cycle_decay` of the horizontal swing amplitude |d_rel -
+                          c| over the window, in the amplitude band `band_m` (a short decay's
+                          fit: its cycles, its 68 % interval (tau_cyc_lo_s..hi_s), and the reason where
+                          it refuses a number; tau_cyc_x_*: the same on d_rel,x alone);
+                          freq_cyc_hz from its extrema; fit_t0_s / fit_t1_s its span after the
+                          release; pivot_ratio_fit_x, pivot_phase_fit_x_deg the pivot ratio over
+                          that span (where the damper acts), as pivot_ratio_x.
     """
     from swingjax.analysis import metrics   # JAX only when figures are computed
 
@@ -301,6 +383,28 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
     rx, px = ratio(NORTH_AXIS)
     rz, pz = ratio(EAST_AXIS)
 
+    tw = t[sl] - t[i0]
+    cyc = {"": decay_cycles.cycle_decay(tw, dx, v, fx, band_m, z=dz),
+           "_x": decay_cycles.cycle_decay(tw, dx, v, fx, band_m)}
+    span = cyc[""] if cyc[""]["n"] >= 2 else cyc["_x"]
+    if span["n"] >= 2:
+        j0 = i0 + int(round(span["t0_s"] / dt))
+        nj = int(round((span["t1_s"] - span["t0_s"]) / dt)) + 1
+        cf = _pivot_ratio(t, veh[:, NORTH_AXIS], d[:, NORTH_AXIS], ok, j0, nj)
+        rfit, pfit = float(abs(cf)), float(np.degrees(np.angle(cf)))
+    else:
+        rfit = pfit = float("nan")
+    cyc_keys = {}
+    for sfx, c in cyc.items():
+        cyc_keys.update({
+            f"tau_cyc{sfx}_s": c["tau_s"], f"tau_cyc{sfx}_lo_s": c["tau_lo_s"],
+            f"tau_cyc{sfx}_hi_s": c["tau_hi_s"], f"cycles_fit{sfx}": c["cycles"],
+            f"n_fit_cyc{sfx}": int(c["n"]), f"tau_cyc{sfx}_note": c["note"],
+            f"amp_fit0{sfx}_m": c["amp0_m"], f"amp_fit1{sfx}_m": c["amp1_m"],
+            f"end_ratio_cyc{sfx}": c["end_ratio"]})
+    cyc_keys.update(freq_cyc_hz=span["freq_hz"], fit_t0_s=span["t0_s"], fit_t1_s=span["t1_s"],
+                    pivot_ratio_fit_x=rfit, pivot_phase_fit_x_deg=pfit)
+
     m = max(1, int(round(SMOOTH_S / dt)))
     lo, hi = i0 - m, i0 + n_win + m
     idx = np.arange(lo, hi)
@@ -354,6 +458,7 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
         "residual_rms_m": resid,
         "offset_x_m": off_x,
         "offset_z_m": off_z,
+        **cyc_keys,
     }
 
 
@@ -364,10 +469,17 @@ def swing_figures(t_s, vehicle, payload, release_s: float, window_s: float = WIN
 def analyse(rec: MocapRecord, window_s: float = WINDOW_S) -> dict:
     """Hovers, episodes and each measurable episode's figures (a dict per episode)."""
     hovers = hover_segments(rec)
-    episodes = swing_episodes(rec, hovers, window_s)
+    if rec.markers_s:
+        episodes = marked_episodes(rec, hovers, window_s)
+    else:
+        episodes = swing_episodes(rec, hovers, window_s)
+        if not episodes:
+            episodes = free_start_episode(rec, hovers, window_s)
     rows = []
     for ep in episodes:
         row = {"file": rec.path.name, **asdict(ep)}
+        if np.isfinite(rec.kc):
+            row.update(kc=float(rec.kc), date=rec.manifest.get("date", ""))
         if ep.window_s >= MIN_WINDOW_S:
             hv = hovers[ep.hover]
             s = int(round(hv.start_s * rec.rate_hz))
@@ -381,12 +493,17 @@ def analyse(rec: MocapRecord, window_s: float = WINDOW_S) -> dict:
     if not any(h.hanging for h in hovers):
         why = "no hover" if not hovers else "; ".join(h.note for h in hovers if h.note)
         note = f"no swing episode: {why}"
+    elif not episodes and rec.markers_s:
+        note = "no swing episode: no event marker inside a hover with a hanging payload"
     elif not episodes:
         note = "no swing episode: no pumped swing above " f"{MIN_SWING_DEG:g} deg in the hover"
     else:
         note = ""
-    return {"file": rec.path.name, "rate_hz": rec.rate_hz, "duration_s": float(rec.t_s[-1]),
-            "dropouts": rec.dropouts, "hovers": hovers, "episodes": rows, "note": note}
+    out = {"file": rec.path.name, "rate_hz": rec.rate_hz, "duration_s": float(rec.t_s[-1]),
+           "dropouts": rec.dropouts, "hovers": hovers, "episodes": rows, "note": note}
+    if rec.time_base != "stamps" or rec.markers_s or np.isfinite(rec.kc):
+        out.update(time_base=rec.time_base, markers_s=list(rec.markers_s), kc=float(rec.kc))
+    return out
 
 
 def length_groups(distances, rel_gap: float = 0.05) -> np.ndarray:
@@ -435,6 +552,60 @@ def summary_by_length(rows: list[dict], window_s: float = WINDOW_S) -> list[dict
     return out
 
 
+KC_KEYS = ("tau_cyc_s", "tau_cyc_x_s", "cycles_fit", "tau_s", "tau_mag_s", "freq_x_hz", "freq_cyc_hz",
+           "amplitude0_x_m", "pivot_ratio_x", "pivot_phase_x_deg", "pivot_ratio_fit_x",
+           "pivot_phase_fit_x_deg")
+
+
+def _stats(x) -> dict:
+    x = np.asarray(x, float)
+    num = x[~np.isnan(x)]          # inf (no decay) counts in the median, NaN (refused) does not
+    fin = x[np.isfinite(x)]
+    return {"median": float(np.median(num)) if num.size else float("nan"),
+            "min": float(fin.min()) if fin.size else float("nan"),
+            "max": float(fin.max()) if fin.size else float("nan"),
+            "n": int(num.size), "not_finite": int(num.size - fin.size), "refused": int(x.size - num.size)}
+
+
+def summary_by_kc(rows: list[dict]) -> list[dict]:
+    """Median [min, max] over the measured episodes of each (date, k_c), for records whose k_c is
+    known (their MANIFEST.csv); a refused figure (NaN) is counted, not taken."""
+    rows = [r for r in rows if np.isfinite(r.get("kc", np.nan)) and "tau_s" in r]
+    out = []
+    for key in sorted({(r.get("date", ""), r["kc"]) for r in rows}):
+        group = [r for r in rows if (r.get("date", ""), r["kc"]) == key]
+        item = {"date": key[0], "kc": key[1], "episodes": len(group), "files": len({r["file"] for r in group}),
+                "marker_distance_m": float(np.median([r["marker_distance_m"] for r in group]))}
+        for k in KC_KEYS:
+            item[k] = _stats([r.get(k, np.nan) for r in group])
+        out.append(item)
+    return out
+
+
+def format_kc_summary(summary: list[dict]) -> str:
+    """One line per (date, k_c): the short-decay fit's tau, frequency and the vehicle's motion."""
+    if not summary:
+        return ""
+    lines = ["by damper gain (records with a k_c in their MANIFEST.csv): median [min to max] over episodes",
+             "  date        k_c   n  tau_cyc s            tau_cyc,x s          cycles  f_x Hz  vehicle x/d_rel (window)"
+             "  (fit span)"]
+
+    def rng(st, fmt):
+        if st["n"] == 0:
+            return "-"
+        extra = f", {st['refused']} refused" if st["refused"] else ""
+        return f"{_f(st['median'], fmt)} [{_f(st['min'], fmt)}-{_f(st['max'], fmt)}{extra}]"
+
+    for g in summary:
+        lines.append(
+            f"  {g['date'] or '-':10s}  {g['kc']:.2f}  {g['episodes']:>2d}  {rng(g['tau_cyc_s'], '.2f'):19s}  "
+            f"{rng(g['tau_cyc_x_s'], '.2f'):19s}  {_f(g['cycles_fit']['median'], '.1f'):>6s}  "
+            f"{_f(g['freq_x_hz']['median'], '.3f')}   {_f(g['pivot_ratio_x']['median'], '.2f')} at "
+            f"{_f(g['pivot_phase_x_deg']['median'], '.0f')} deg  ({_f(g['pivot_ratio_fit_x']['median'], '.2f')} at "
+            f"{_f(g['pivot_phase_fit_x_deg']['median'], '.0f')} deg)")
+    return "\n".join(lines)
+
+
 # ----------------------------------------------------------------------------------------------
 # Printing
 # ----------------------------------------------------------------------------------------------
@@ -451,6 +622,11 @@ def format_file(result: dict) -> str:
     """One record: its dropouts and hovers, then a row per episode."""
     lines = [f"{result['file']}: {result['duration_s']:.1f} s at {result['rate_hz']:.2f} Hz; "
              f"{result['dropouts'].summary()}"]
+    if "time_base" in result:
+        marks = ", ".join(f"{m:.2f}" for m in result["markers_s"])
+        lines.append(f"  time base {result['time_base'].replace('_', ' ')}"
+                     + (f"; event marker at {marks} s" if marks else "")
+                     + f"; k_c {_f(result['kc'], '.2f')}" + ("" if np.isfinite(result["kc"]) else " (not in a MANIFEST.csv)"))
     for i, h in enumerate(result["hovers"]):
         lines.append(f"  hover {i}: {h.start_s:.1f}-{h.end_s:.1f} s at {h.height_m:.2f} m, marker "
                      f"distance {_f(h.marker_distance_m, '.3f')} m" + (f"; {h.note}" if h.note else ""))
@@ -476,7 +652,20 @@ def format_file(result: dict) -> str:
             f"  {_f(r['pivot_share'], '5.2f')}  {_f(r['residual_rms_m'], '.3f')}"
             f"  {_f(r['dropout_s'], '5.2f')}"
             + (f"  ({r['note']})" if r["note"] else ""))
+        if "tau_cyc_s" in r:
+            lines.append(
+                f"         short-decay fit {decay_cycles.BAND_M[0]:g}-{decay_cycles.BAND_M[1]:g} m: tau "
+                f"{_tau_cyc(r, '')}; x only {_tau_cyc(r, '_x')}; f {_f(r['freq_cyc_hz'], '.3f')} Hz; vehicle "
+                f"x/d_rel over it {_f(r['pivot_ratio_fit_x'], '.3f')} at {_f(r['pivot_phase_fit_x_deg'], '.0f')} deg")
     return "\n".join(lines)
+
+
+def _tau_cyc(r: dict, sfx: str) -> str:
+    tau, note = r[f"tau_cyc{sfx}_s"], r[f"tau_cyc{sfx}_note"]
+    if note:
+        return f"- ({note})" if not np.isfinite(tau) or np.isnan(tau) else f"{_f(tau, '.2f')} ({note})"
+    return (f"{tau:.2f} s [{_f(r[f'tau_cyc{sfx}_lo_s'], '.2f')}, {_f(r[f'tau_cyc{sfx}_hi_s'], '.2f')}] "
+            f"over {r[f'cycles_fit{sfx}']:.1f} cycles ({r[f'n_fit_cyc{sfx}']} extrema)")
 
 
 def format_summary(summary: list[dict]) -> str:

@@ -3,8 +3,13 @@
 `read_mocap(path)` gives a `MocapRecord` in MoCap's own axes (Motive is right-handed and Y-up:
 x the paper's North, y up, z East; `swingjax.sim.frames.ned_to_mocap` brings simulated NED
 positions into them). Nothing is interpolated: samples that are not measurements keep their
-slot, are marked invalid (`valid_vehicle`, `valid_payload`) and listed in `dropouts`. The file
-format, time base and dropout rules: docs/models.md, "flightdata/mocap.py".
+slot, are marked invalid (`valid_vehicle`, `valid_payload`) and listed in `dropouts`. Three time
+bases are read (`MocapRecord.time_base`): "stamps" (receive times in ns, the 2026-05/06 records),
+"frame_index" (timestamp -1 on every row, the frame rate assumed, all-zero rigid-body-0 rows are
+event markers: the 2026-01-14 damped records) and "intervals" (each row's timestamp is the time
+since the previous frame: the 2026-01-13 damped records). The damper gain k_c of a record comes
+from the MANIFEST.csv beside it (`kc`, NaN when it has none). The file format, time base and
+dropout rules: docs/models.md, "flightdata/mocap.py".
 """
 
 from __future__ import annotations
@@ -28,6 +33,13 @@ EAST_AXIS = 2        # MoCap z
 # Intervals above this many frame periods are gaps (missing frames); the published files'
 # receive jitter reaches 1.8 periods, one missing frame would read 2.
 GAP_FACTOR = 2.5
+MARKER_ID = 0                # frame-index records: an all-zero row of this id marks an event
+# Frame-index records carry no time base: the rate is assumed, as the authors' MATLAB scripts
+# do for the 2026-01-14 records (mocap_damped/README.md).
+FRAME_INDEX_RATE_HZ = 50.0
+# Interval records: every timestamp is a per-frame interval below this (s); a clock is not.
+INTERVAL_MAX_S = 1.0
+MANIFEST = "MANIFEST.csv"    # beside the records: columns `file` and (damped records) `k_c`
 
 
 @dataclass(frozen=True)
@@ -77,7 +89,13 @@ class MocapRecord:
 
     vehicle, payload: (n, 3) marker-centroid positions [m], NaN where invalid.
     vehicle_quat_wxyz: (n, 4) the vehicle rigid body's attitude (w, x, y, z), body to MoCap.
-    stamp_s: (n,) the file's own timestamps from the first frame [s], NaN for inserted frames.
+    stamp_s: (n,) the file's own timestamps from the first frame [s], NaN for inserted frames
+             (intervals: their running sum; frame_index: NaN, the file has none).
+    time_base: "stamps", "frame_index" or "intervals" (module docstring).
+    markers_s: times of the file's event-marker rows on t_s (frame_index records: the release),
+             each at the first frame after the marker row.
+    kc: the damper gain k_c [rad/(m/s^2)] from the MANIFEST.csv beside the file; NaN if unknown.
+    manifest: the file's MANIFEST.csv row (column -> text), {} if none.
     """
     path: Path
     t_s: np.ndarray
@@ -89,6 +107,10 @@ class MocapRecord:
     stamp_s: np.ndarray
     rate_hz: float
     dropouts: Dropouts
+    time_base: str = "stamps"
+    markers_s: tuple = ()
+    kc: float = float("nan")
+    manifest: dict = field(default_factory=dict)
 
     @property
     def valid(self) -> np.ndarray:
@@ -98,6 +120,9 @@ class MocapRecord:
     @property
     def dt_s(self) -> float:
         return 1.0 / self.rate_hz
+
+
+TIMESTAMP_F = "_timestamp_float"
 
 
 def _bad(path: Path, what: str) -> FlightDataError:
@@ -145,6 +170,8 @@ def _parse(path: Path) -> pd.DataFrame:
                 out[c] = col.astype(np.int64).to_numpy()
             else:
                 out[c] = num.to_numpy().astype(np.int64)
+            if c == "timestamp":
+                out[TIMESTAMP_F] = num.to_numpy(dtype=float)   # an interval record's seconds
         else:
             out[c] = num.to_numpy(dtype=float)
     return pd.DataFrame(out)
@@ -186,10 +213,137 @@ def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2]))
 
 
-def read_mocap(path, gap_factor: float = GAP_FACTOR) -> MocapRecord:
-    """Read an OptiTrack rigid-body CSV; refuse a bad file with one line (FlightDataError)."""
+# ----------------------------------------------------------------------------------------------
+# Time bases without receive stamps: brought onto integer ns stamps, then read as any record
+
+def _time_base(path: Path, df: pd.DataFrame, frame_rate_hz: float):
+    """(df with ns stamps, time base, frames before each marker row).
+
+    "stamps" leaves the frame untouched. "frame_index" (timestamp -1 on every vehicle and payload
+    row): a frame is a run of rows without a repeated body, stamped k / frame_rate_hz; all-zero
+    rows of rigid body 0 are markers, removed. "intervals" (every timestamp in [0, INTERVAL_MAX_S)
+    and not a clock): the body with the longer median interval is the frame clock (its interval is
+    the time since its previous row; the first row's, before the record, is dropped), another
+    body's row is stamped its interval after the clock body's row before it."""
+    ids = df["rigid_body_id"].to_numpy()
+    st = df["timestamp"].to_numpy()
+    sf = df[TIMESTAMP_F].to_numpy()
+    body = (ids == VEHICLE_ID) | (ids == PAYLOAD_ID)
+    minus = body & (st == -1) & (sf == -1.0)
+    if minus.any() and not minus[body].all():
+        rows = np.flatnonzero(body)
+        i = int(rows[np.flatnonzero(minus[rows] != minus[rows[0]])[0]])
+        raise _bad(path, f"timestamp -1 on {int(minus.sum())} of {int(body.sum())} vehicle/payload rows "
+                         f"(data row {i + 1} differs): neither a clock nor a frame-index record")
+    if minus.any():
+        return _frame_index(path, df, frame_rate_hz)
+    fb = sf[body]
+    not_int = np.any(fb != np.round(fb))
+    if not_int and np.all(np.isfinite(fb)) and fb.min() >= 0.0 and fb.max() < INTERVAL_MAX_S:
+        clock = np.all(np.diff(sf[ids == VEHICLE_ID]) >= 0) and np.all(np.diff(sf[ids == PAYLOAD_ID]) >= 0)
+        if not clock:
+            return _intervals(path, df)
+    return df, "stamps", ()
+
+
+def _frame_index(path: Path, df: pd.DataFrame, rate_hz: float):
+    ids = df["rigid_body_id"].to_numpy()
+    cols = [c for c in COLUMNS if c != "rigid_body_id"]
+    zero = np.all(df[cols].to_numpy(dtype=float) == 0.0, axis=1)
+    m0 = ids == MARKER_ID
+    odd = np.flatnonzero(m0 & ~zero)
+    if odd.size:
+        raise _bad(path, f"data row {odd[0] + 1}: rigid body {MARKER_ID} with data in a frame-index record "
+                         "(its marker rows are all zeros)")
+    period_ns = 1e9 / rate_hz
+    stamp = np.zeros(ids.size, np.int64)
+    markers = []
+    k, seen = -1, set()
+    for i, b in enumerate(ids):
+        if b == MARKER_ID:
+            markers.append(k + 1)          # frames before the marker row
+            continue
+        if b in (VEHICLE_ID, PAYLOAD_ID):
+            if k < 0 or b in seen:
+                k += 1
+                seen = set()
+            seen.add(b)
+        stamp[i] = int(round(max(k, 0) * period_ns))
+    out = df.loc[~m0].copy()
+    out["timestamp"] = stamp[~m0]
+    return out.reset_index(drop=True), "frame_index", tuple(markers)
+
+
+def _intervals(path: Path, df: pd.DataFrame):
+    ids = df["rigid_body_id"].to_numpy()
+    sf = df[TIMESTAMP_F].to_numpy()
+    med = {b: float(np.median(sf[ids == b])) for b in (VEHICLE_ID, PAYLOAD_ID)}
+    clock_id = max(med, key=med.get)
+    rows = np.flatnonzero(ids == clock_id)
+    bad = rows[1:][~(sf[rows[1:]] > 0.0)]
+    if bad.size:
+        raise _bad(path, f"data row {bad[0] + 1}: frame interval {sf[bad[0]]:g} s of rigid body {clock_id} "
+                         "is not positive (an interval record's timestamp is the time since the previous frame)")
+    clock = 0.0
+    started = False
+    stamp = np.zeros(ids.size, np.int64)
+    for i, (b, dt) in enumerate(zip(ids, sf)):
+        if b == clock_id:
+            clock = clock + dt if started else 0.0
+            started = True
+            stamp[i] = int(round(clock * 1e9))
+        else:
+            stamp[i] = int(round((clock + (dt if started else 0.0)) * 1e9))
+    out = df.copy()
+    out["timestamp"] = stamp
+    return out, "intervals", ()
+
+
+def manifest_entry(path) -> dict:
+    """The row of `path` in the MANIFEST.csv beside it (matched on the file name; column -> text),
+    {} when there is no manifest or no row. A manifest that is not CSV, or that lists the file
+    twice with different contents, is refused."""
+    path = Path(path)
+    m = path.parent / MANIFEST
+    if path.name == MANIFEST or not m.is_file():
+        return {}
+    try:
+        table = pd.read_csv(m, dtype=str, keep_default_na=False)
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as e:
+        raise _bad(m, f"cannot read the manifest ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+    if "file" not in table.columns:
+        return {}
+    names = table["file"].map(lambda x: Path(x.strip()).name)
+    hits = table[names == path.name]
+    if hits.empty:
+        return {}
+    if len(hits.drop_duplicates()) > 1:
+        raise _bad(m, f"lists {path.name} {len(hits)} times with different entries")
+    return {k: str(v).strip() for k, v in hits.iloc[0].to_dict().items()}
+
+
+def manifest_kc(path, entry: dict) -> float:
+    """k_c of a manifest entry (`k_c` column), NaN if it has none; refused if not a gain."""
+    text = entry.get("k_c", "")
+    if text == "":
+        return float("nan")
+    try:
+        kc = float(text)
+    except ValueError:
+        kc = float("nan")
+    if not (np.isfinite(kc) and kc >= 0.0):
+        raise _bad(Path(path).parent / MANIFEST, f"k_c of {Path(path).name} is {text!r}: expected a gain >= 0")
+    return kc
+
+
+def read_mocap(path, gap_factor: float = GAP_FACTOR, frame_rate_hz: float = FRAME_INDEX_RATE_HZ) -> MocapRecord:
+    """Read an OptiTrack rigid-body CSV; refuse a bad file with one line (FlightDataError).
+    `frame_rate_hz`: the rate of a frame-index record (it has no time base of its own)."""
     path = Path(path)
     df = _parse(path)
+    entry = manifest_entry(path)
+    kc = manifest_kc(path, entry)
+    df, time_base, marker_frames = _time_base(path, df, frame_rate_hz)
     ids = df["rigid_body_id"].to_numpy()
     for bid, name in ((VEHICLE_ID, "vehicle"), (PAYLOAD_ID, "payload")):
         if not (ids == bid).any():
@@ -297,7 +451,13 @@ def read_mocap(path, gap_factor: float = GAP_FACTOR) -> MocapRecord:
         repeated_stamps=int(np.sum(d_ns == 0)), ignored_rows=ignored,
         jitter_s=float(np.max(np.abs(normal - period_ns)) * 1e-9) if normal.size else 0.0,
         spans=tuple(spans))
+    if time_base == "frame_index":
+        stamp_s = np.full(n, np.nan)        # the file has no time of its own
+    # A marker row sits between frames: its time is the next frame's slot (frames before it / rate).
+    markers_s = tuple(float(slot[min(f, n_f - 1)] / rate_hz) if f < n_f else float(n / rate_hz)
+                      for f in marker_frames)
     return MocapRecord(path=path, t_s=t, vehicle=pos[VEHICLE_ID], payload=pos[PAYLOAD_ID],
                        vehicle_quat_wxyz=quat_g, valid_vehicle=valid["vehicle"],
                        valid_payload=valid["payload"], stamp_s=stamp_s, rate_hz=rate_hz,
-                       dropouts=dropouts)
+                       dropouts=dropouts, time_base=time_base, markers_s=markers_s, kc=kc,
+                       manifest=entry)
