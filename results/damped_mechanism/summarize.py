@@ -1,0 +1,57 @@
+"""Tables of results/damped_mechanism/*.csv (written by experiment.py): per variant and k_c the
+median and interquartile range over seeds of the flights' figures, and the flights beside them.
+
+    python results/damped_mechanism/summarize.py > results/damped_mechanism/tables.md
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+HERE = Path(__file__).resolve().parent
+FLIGHT_ISSUE = {0.0: 7.6, 0.04: 7.0, 0.08: 4.4, 0.2: 2.0}   # issue 25's independent measurement
+
+
+def q(x, fmt="{:.1f}"):
+    x = np.asarray(x, float)
+    if x.size == 0:
+        return "-"
+    lo, med, hi = np.nanpercentile(np.where(np.isnan(x), np.inf, x), [25, 50, 75])
+    f = lambda v: "inf" if not np.isfinite(v) else fmt.format(v)
+    return f"{f(med)} ({f(lo)}-{f(hi)})"
+
+
+def table(df: pd.DataFrame, flights: pd.DataFrame) -> str:
+    cols = ["variant", "k_c", "n", "div", "tau_band [s] med (IQR)", "x flight", "tau_s (paper fit) [s]",
+            "tau engine [s]", "resid [m]", "ratio_x", "phase_x [deg]", "ratio_fit", "phase_fit [deg]"]
+    out = ["| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+    fl = flights.groupby("kc")["tau_band_s"].median()
+    for kc, g in flights.groupby("kc"):
+        out.append(f"| flights 2026-01-14 | {kc:g} | {len(g)} files | - | {q(g.tau_band_s)} | 1 | {q(g.tau_s)} | - | "
+                   f"{q(g.residual_rms_m, '{:.3f}')} | {q(g.pivot_ratio_x, '{:.2f}')} | {q(g.pivot_phase_x_deg, '{:.0f}')} | "
+                   f"{q(g.pivot_ratio_fit_x, '{:.2f}')} | {q(g.pivot_phase_fit_x_deg, '{:.0f}')} |")
+    for (v, kc), g in df.groupby(["variant", "kc"], sort=False):
+        ok = g[~g.diverged]
+        med = np.nanmedian(np.where(np.isnan(ok.tau_band_s), np.inf, ok.tau_band_s)) if len(ok) else np.nan
+        rel = med / fl[kc] if kc in fl.index else np.nan
+        out.append(f"| {v} | {kc:g} | {len(g)} | {int(g.diverged.sum())} | {q(ok.tau_band_s)} | "
+                   f"{'-' if np.isnan(rel) else f'{rel:.2f}'} | {q(ok.tau_s)} | {q(ok.tau_engine_s)} | "
+                   f"{q(ok.residual_rms_m, '{:.3f}')} | {q(ok.pivot_ratio_x, '{:.2f}')} | {q(ok.pivot_phase_x_deg, '{:.0f}')} | "
+                   f"{q(ok.pivot_ratio_fit_x, '{:.2f}')} | {q(ok.pivot_phase_fit_x_deg, '{:.0f}')} |")
+    return "\n".join(out)
+
+
+def main():
+    flights = pd.read_csv(HERE / "flights.csv")
+    parts = [pd.read_csv(p) for p in (HERE / f"{n}.csv" for n in ("baseline", "variants", "gains", "ekf")) if p.exists()]
+    df = pd.concat(parts, ignore_index=True)
+    print("Medians over seeds (interquartile range); tau_band: decay_cycles' rate of the horizontal swing between "
+          "0.40 and 0.12 m after the release, 1/rate (refusals kept); 'x flight': model / flight median tau_band; "
+          "div: rollouts that diverged (left out of the figures).\n")
+    print(table(df, flights))
+    print("\nIssue 25's independent flight figures: " + ", ".join(f"k_c {k:g}: {v} s" for k, v in FLIGHT_ISSUE.items()))
+
+
+if __name__ == "__main__":
+    main()
