@@ -26,6 +26,7 @@ from swingjax.sim.params import PHYSICS_HZ, SimParams, field_meta, with_values
 # Every binary DataFlash log starts with the FMT message that defines FMT (type 128):
 # header bytes 0xA3 0x95, then the type id (pymavlink DFReader_binary HEAD1, HEAD2, 0x80).
 MAGIC = b"\xa3\x95\x80"
+HEADER = MAGIC[:2]   # every message starts with these two bytes
 # The time stamp of every modern (ArduPilot >= 3.3) message, in microseconds since boot; t_s is it in s.
 TIME_COLUMN = "TimeUS"
 
@@ -119,6 +120,16 @@ def _check_start(path: Path) -> None:
         raise FlightDataError(f"{path}: {kind}")
 
 
+def _cut_message(reader, tail: bytes) -> bool:
+    """The bytes after the last whole message are the start of one more, cut off by the end of the
+    file: its two header bytes (or the first), then a known type shorter than its length (a log
+    copied short, or one whose writer stopped; DFReader does not index such a message)."""
+    if len(tail) < 3:
+        return HEADER.startswith(tail)
+    fmt = reader.formats.get(tail[2])
+    return tail[:2] == HEADER and fmt is not None and len(tail) < fmt.len
+
+
 def _integrity(reader, path: Path, strict: bool) -> list[str]:
     """Judge the log from DFReader's index: bytes outside every message mean corruption."""
     offs, lens, names = [], [], []
@@ -166,10 +177,11 @@ def _integrity(reader, path: Path, strict: bool) -> list[str]:
         with path.open("rb") as fh:
             fh.seek(end)
             tail = fh.read()
-        if len(tail) < len(MAGIC) and MAGIC.startswith(tail):  # cut inside the next header
+        if _cut_message(reader, tail):  # a further message cut off: its header, or its start
             if strict:
-                raise FlightDataError(f"{path}: truncated: the file ends inside a message header at byte {end}")
-            notes.append(f"the file ends {len(tail)} bytes into the header of a further message; ignored")
+                raise FlightDataError(f"{path}: truncated: the file ends {len(tail)} bytes into a further "
+                                      f"message at byte {end}")
+            notes.append(f"the file ends {len(tail)} bytes into a further message (at byte {end}); it is ignored")
         elif tail.strip(b"\x00") and tail.strip(b"\xff"):
             raise FlightDataError(f"{path}: corrupt: {size - end} bytes after byte {end} are not DataFlash messages")
         else:

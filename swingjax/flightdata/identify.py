@@ -419,6 +419,13 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
     if unknown:
         raise FlightDataError(f"--fit {unknown[0]!r}: expected some of {', '.join(PARTS)}")
     hovers = read_hovers(log_paths, say)
+    # What the later parts measure is read now, so that a log or record without it is refused
+    # before any part simulates (issue 28).
+    swing_rows = None
+    if "swing" in parts:
+        from swingjax.flightdata import swing_fit
+        swing_rows = swing_fit.real_swings(log_paths, say)
+    mocap_rows = mocap_fit_rows([Path(p) for p in mocap_paths], say) if mocap_paths else None
     base = dict(base_profile.settings) if base_profile is not None else {}
     base_params = with_values(SimParams(), base, where="base profile")
     vehicle_kg = float(base_params.airframe.mass_kg)
@@ -530,7 +537,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
 
     if "swing" in parts:
         from swingjax.flightdata import swing_fit
-        sw = swing_fit.fit_swing(log_paths, settings, payload_kg, say)
+        sw = swing_fit.fit_swing(log_paths, settings, payload_kg, say, rows=swing_rows)
         results["swing"] = sw
         c, d = sw["candidates"][sw["choice"]], sw["distances"][sw["choice"]]
         names = [f for f, _, _ in swing_fit.TARGETS + swing_fit.CHECKS]
@@ -554,7 +561,7 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
                          + "; tau per log " + " ".join(f"{o.get('tau_s', float('nan')):.2f}" for o in sims) + " s")
 
     if mocap_paths:
-        mc = fit_mocap([Path(p) for p in mocap_paths], settings, payload_kg, say)
+        mc = fit_mocap([Path(p) for p in mocap_paths], settings, payload_kg, say, rows=mocap_rows)
         results["mocap"] = mc
         c = mc["candidates"][mc["choice"]]
         d = mc["distances"][mc["choice"]]
@@ -669,12 +676,12 @@ def mocap_candidates() -> list[dict]:
             for i in MOCAP_INERTIA_KGM2 for tau in MOCAP_MOTOR_TAU_S]
 
 
-def fit_mocap(paths, settings: dict, mass_kg: float, progress=None) -> dict:
+def fit_mocap(paths, settings: dict, mass_kg: float, progress=None, rows=None) -> dict:
     """Every candidate x every fit episode, simulated as flown in one batch; the candidate nearest
     the flights' medians of MOCAP_TARGETS."""
     from swingjax.flightdata import simulate, validate
     say = progress or (lambda s: None)
-    rows = mocap_fit_rows(paths, say)
+    rows = mocap_fit_rows(paths, say) if rows is None else rows
     cands = mocap_candidates()
     configs = [validate.episode_config(r, {**settings, **c}, mass_kg) for c in cands for r in rows]
     say(f"mocap: {len(cands)} candidates x {len(rows)} episodes = {len(configs)} rollouts of "

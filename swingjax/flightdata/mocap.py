@@ -358,7 +358,8 @@ def read_mocap(path, gap_factor: float = GAP_FACTOR, frame_rate_hz: float = FRAM
     d_veh = np.diff(st[is_veh]).astype(float)
     d_veh = d_veh[d_veh > 0]
     if d_veh.size == 0:
-        raise _bad(path, "timestamps never increase")
+        from swingjax.flightdata.inputs import out_of_order
+        raise out_of_order(path, "the vehicle's timestamps never increase")
     frame = _frames(df, float(np.median(d_veh)))
     n_f = int(frame[-1]) + 1
     pos = {b: np.full((n_f, 3), np.nan) for b in (VEHICLE_ID, PAYLOAD_ID)}
@@ -397,6 +398,9 @@ def read_mocap(path, gap_factor: float = GAP_FACTOR, frame_rate_hz: float = FRAM
     # A frame stamped earlier than the last good one: its time is unknown.
     running = np.maximum.accumulate(stamp)
     non_mono[1:] |= stamp[1:] < running[:-1]
+    # One frame-order check for every time base (issue 28): a reversed or shuffled record is refused.
+    from swingjax.flightdata.inputs import check_frame_order
+    check_frame_order(path, non_mono, pos[VEHICLE_ID], pos[PAYLOAD_ID], period_ns * 1e-9)
 
     # Slots on the uniform grid: gaps above gap_factor periods insert missing frames.
     steps = np.ones(n_f, int)

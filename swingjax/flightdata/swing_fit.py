@@ -98,11 +98,11 @@ def candidates() -> list[dict]:
             for h in HOOK_BELOW_CG_M for i in INERTIA_KGM2]
 
 
-def fit_swing(paths, settings: dict, mass_kg: float, progress=None) -> dict:
+def fit_swing(paths, settings: dict, mass_kg: float, progress=None, rows=None) -> dict:
     """Every candidate x every swinging log in one batch; the candidate nearest the logs."""
     from swingjax.flightdata import identify, simulate, validate
     say = progress or (lambda s: None)
-    rows = real_swings(paths, say)
+    rows = real_swings(paths, say) if rows is None else rows
     cands = candidates()
     configs = [flight_config(r, settings, c, mass_kg) for c in cands for r in rows]
     say(f"swing: {len(cands)} candidates x {len(rows)} logs = {len(configs)} rollouts of {validate.DURATION_S:g} s "
