@@ -214,7 +214,7 @@ def test_a_log_cut_after_a_message_header_is_truncated_not_corrupt(tmp_path, fil
         p = tmp_path / f"cut{keep}.BIN"
         p.write_bytes(whole[:last + keep])
         got = read_dataflash(p, types=("CTUN",))
-        assert any("into a further message" in n or "cut off" in n for n in got.notes), got.notes
+        assert any("bytes into " in n or "cut off" in n for n in got.notes), got.notes
         with pytest.raises(FlightDataError, match=rf"{p}: truncated"):
             read_dataflash(p, types=("CTUN",), strict=True)
 

@@ -178,10 +178,11 @@ def _integrity(reader, path: Path, strict: bool) -> list[str]:
             fh.seek(end)
             tail = fh.read()
         if _cut_message(reader, tail):  # a further message cut off: its header, or its start
+            what = "the header of a further message" if len(tail) < 3 else \
+                f"a further {reader.formats[tail[2]].name} message"
             if strict:
-                raise FlightDataError(f"{path}: truncated: the file ends {len(tail)} bytes into a further "
-                                      f"message at byte {end}")
-            notes.append(f"the file ends {len(tail)} bytes into a further message (at byte {end}); it is ignored")
+                raise FlightDataError(f"{path}: truncated: the file ends {len(tail)} bytes into {what} at byte {end}")
+            notes.append(f"the file ends {len(tail)} bytes into {what} (at byte {end}); it is ignored")
         elif tail.strip(b"\x00") and tail.strip(b"\xff"):
             raise FlightDataError(f"{path}: corrupt: {size - end} bytes after byte {end} are not DataFlash messages")
         else:
