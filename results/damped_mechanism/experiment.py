@@ -9,7 +9,7 @@ control ON) is computed on the same traces for comparison (`tau_engine_s`).
 
     python results/damped_mechanism/experiment.py PART [--seeds 16]
 
-PART: flights | baseline | variants | gains | ekf (or several). Seed s uses jax.random.PRNGKey(s) at every
+PART: flights | baseline | variants | gains | script | ekf (or several). Seed s uses jax.random.PRNGKey(s) at every
 condition (same noise at every condition). Rows go to results/damped_mechanism/<part>.csv.
 """
 
@@ -74,6 +74,12 @@ VARIANTS = {   # name: (overrides of AS_FLOWN, k_c values)
 GAINS = {f"PSC {pp:g} / {vp:g}, {vi:g}, {vd:g}": {"flight.pos_p": pp, "flight.vel_p": vp, "flight.vel_i": vi,
                                                  "flight.vel_d": vd}
          for pp, vp, vi, vd in ((2.0, 4.0, 2.5, 1.2), (1.0, 4.0, 2.5, 1.2), (5.0, 2.0, 1.0, 0.5), (2.0, 2.0, 1.0, 0.5))}
+# The gains of the RLS-era parameter script of 2026-01-15 (POSXY_P 5, VELXY_P 4, I 2.5, D 1.2: the
+# nearest in time to the sweeps) with the as-flown observer, and its two strongest observer knobs.
+RLS_PSC = {"flight.vel_p": 4.0, "flight.vel_i": 2.5, "flight.vel_d": 1.2}
+SCRIPT = {"RLS-script PSC, as flown": (RLS_PSC, KC4),
+          "RLS-script PSC, lambda 0.98": ({**RLS_PSC, "observer.rls_lambda": 0.98}, (0.20,)),
+          "RLS-script PSC, freq 0.489": ({**RLS_PSC, "observer.rls_freq_hz": 0.489}, (0.20,))}
 EKF_VARIANTS = {"EKF shaped": ({**EKF}, (0.0, 0.1, 0.2, 0.3))}
 
 FIG = ("release_s", "amplitude0_x_m", "freq_x_hz", "tau_s", "tau_mag_s", "tau_cyc_s", "tau_cyc_lo_s",
@@ -94,6 +100,10 @@ def band_fit(t, vehicle, payload, release_s, freq_hz, window_s=20.0) -> dict:
     ok = np.all(np.isfinite(d[sl]), axis=1)
     c = decay_cycles.cycle_decay(t[sl] - t[i0], d[sl, NORTH_AXIS], ok, freq_hz, z=d[sl, EAST_AXIS])
     r, se = c["rate_1_s"], c["rate_se_1_s"]
+    if not np.isfinite(r):      # refused before a rate: too few extrema in the band (a quick decay)
+        return {"tau_band_s": float("nan"), "tau_band_lo_s": float("nan"), "tau_band_hi_s": float("nan"),
+                "band_n": c["n"], "band_t0_s": c["t0_s"], "band_t1_s": c["t1_s"], "band_amp0_m": c["amp0_m"],
+                "band_amp1_m": c["amp1_m"], "band_note": c["note"]}
     return {"tau_band_s": 1 / r if r > 0 else float("inf"), "tau_band_lo_s": 1 / (r + se) if r + se > 0 else float("inf"),
             "tau_band_hi_s": 1 / (r - se) if r - se > 0 else float("inf"), "band_n": c["n"],
             "band_t0_s": c["t0_s"], "band_t1_s": c["t1_s"], "band_amp0_m": c["amp0_m"], "band_amp1_m": c["amp1_m"]}
@@ -108,6 +118,8 @@ def conditions(part: str):
         out += [(name, kc, ov) for name, (ov, kcs) in VARIANTS.items() for kc in kcs]
     elif part == "gains":
         out += [(name, kc, ov) for name, ov in GAINS.items() for kc in (0.0, 0.08, 0.20)]
+    elif part == "script":
+        out += [(name, kc, ov) for name, (ov, kcs) in SCRIPT.items() for kc in kcs]
     elif part == "ekf":
         out += [(name, kc, ov) for name, (ov, kcs) in EKF_VARIANTS.items() for kc in kcs]
     return out
@@ -184,7 +196,7 @@ def simulate(conds, seeds: int) -> pd.DataFrame:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("parts", nargs="+", choices=("flights", "baseline", "variants", "gains", "ekf"))
+    ap.add_argument("parts", nargs="+", choices=("flights", "baseline", "variants", "gains", "script", "ekf"))
     ap.add_argument("--seeds", type=int, default=16)
     a = ap.parse_args()
     for part in a.parts:
