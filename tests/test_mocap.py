@@ -78,8 +78,9 @@ def test_dropouts_are_marked_invalid_and_reported(tmp_path):
     assert np.isnan(rec.payload[~rec.valid_payload]).all()
     # Nothing else was touched: every valid sample is the written one.
     ok = rec.valid_payload
-    np.testing.assert_array_equal(rec.payload[ok], pay[ok])
-    np.testing.assert_array_equal(rec.vehicle[rec.valid_vehicle], veh[rec.valid_vehicle])
+    # To round-off: how the last digit of a float survives the CSV differs between numpy releases.
+    np.testing.assert_allclose(rec.payload[ok], pay[ok], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rec.vehicle[rec.valid_vehicle], veh[rec.valid_vehicle], rtol=0, atol=1e-12)
     kinds = {(s.body, s.kind) for s in d.spans}
     assert {("payload", "held"), ("payload", "lost"), ("vehicle", "lost"), ("both", "gap"),
             ("both", "non_monotonic")} <= kinds
