@@ -798,10 +798,18 @@ def validate(
     force: bool = typer.Option(False, help="overwrite an existing report in --out"),
     as_json: bool = typer.Option(False, "--json", help="print the summary table as JSON records"),
     airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; the base of every simulated flight"),
+    observer: str = typer.Option("rls", help="damped records (a k_c in their MANIFEST.csv): the observer preset "
+                                 "they fly (rls, rls-swing, ekf-frozen; swingjax/flightdata/damped.py)"),
+    set_: list[str] = typer.Option([], "--set", help="damped records: NAME=VALUE on top of the observer preset"),
+    seeds: int = typer.Option(8, help="damped records: rollouts per record and payload mass, each its own noise"),
+    mass_sweep: str = typer.Option("", help="damped records: more payload masses [kg], comma separated "
+                                   "(e.g. 0.25,0.31,0.43,0.47), beside --mass"),
+    batch: int = typer.Option(32, help="damped records: rollouts per compiled batch"),
 ):
     """Model vs flight: simulate each real swing episode and hover as it was flown and compare the
     same figures side by side (swing frequency, tau, pivot ratio and phase, hover throttle,
-    accelerometer noise in the swing band, attitude tracking)."""
+    accelerometer noise in the swing band, attitude tracking). Damped records (k_c in their
+    MANIFEST.csv) fly their k_c with the observer as flown, over seeds and payload masses."""
     import time
 
     mocap, dataflash = [], []
@@ -824,9 +832,31 @@ def validate(
     if not _payload_ok(mass):
         fail(f"--mass {mass:g} kg must be in {_payload_range()}")
     _check_out(out, True, "--out", folder=True)
+    from swingjax.flightdata import damped as damped_flights
+    from swingjax.settings import SettingsError
+    from swingjax.settings.names import fixed_settings
+
+    try:
+        sweep = tuple(float(x) for x in mass_sweep.split(",") if x.strip())
+    except ValueError:
+        fail(f"--mass-sweep {mass_sweep}: expected masses in kg, comma separated")
+    for m in sweep:
+        if not _payload_ok(m):
+            fail(f"--mass-sweep {m:g} kg must be in {_payload_range()}")
+    if observer not in damped_flights.OBSERVERS:
+        fail(f"--observer {observer}: expected one of {', '.join(damped_flights.OBSERVERS)}")
+    if not 1 <= seeds <= 1000:
+        fail(f"--seeds {seeds}: expected 1 to 1000")
+    if not 1 <= batch <= 100_000:
+        fail(f"--batch {batch}: expected 1 to 100000")
+    try:
+        extra = fixed_settings(set_)
+    except SettingsError as e:
+        fail(str(e))
+    setup = damped_flights.Setup(observer=observer, settings=extra, masses_kg=(mass, *sweep), seeds=seeds, batch=batch)
     from swingjax.flightdata import validation_report
 
-    existing = [out / f for f in validation_report.FILES if (out / f).exists()]
+    existing = [out / f for f in validation_report.FILES + validation_report.DAMPED_FILES if (out / f).exists()]
     if existing and not force:
         fail(f"--out {existing[0]} exists; pass --force to overwrite it")
     from swingjax.sim.params import ParamError
@@ -837,21 +867,24 @@ def validate(
     t0 = time.perf_counter()
     try:
         result = run_validation(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=say,
-                       airframe=None if airframe is None else _airframe_settings(airframe), airframe_name=airframe)
+                       airframe=None if airframe is None else _airframe_settings(airframe), airframe_name=airframe,
+                       damped_setup=setup)
     except (FlightDataError, ParamError) as e:
         fail(str(e))
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
     written = validation_report.write(result, out, command, time.perf_counter() - t0)
     if as_json:
-        typer.echo(_json(result["summary"].to_dict("records")))
+        typer.echo(_json(result["summary"].to_dict("records") + result["damped_summary"].to_dict("records")))
         return
-    for name in result["gain_sets"]:
+    for name in result["gain_sets"] if len(result["summary"]) else []:
         gaps = validation_report.gaps(result["summary"], name)
         band = validation_report.RATIO_BAND
         typer.echo(f"{name} gains: {len(gaps)} figure(s) outside x{band[0]:.2f}-x{band[1]:g} "
                    f"(angles {validation_report.ANGLE_BAND_DEG:g} deg) of the flights" + (":" if gaps else ""))
         for g in gaps:
             typer.echo(f"  {g}")
+    if len(result["damped_summary"]):
+        typer.echo(validation_report.damped_lines(result))
     for p in written:
         typer.echo(f"wrote {p}")
 

@@ -36,15 +36,19 @@ def stack(configs: list[SimParams]) -> SimParams:
                                   *configs)
 
 
-def run(configs: list[SimParams], duration_s: float, seed: int = 0) -> list[dict]:
+def run(configs: list[SimParams], duration_s: float, seed: int = 0, keys=None) -> list[dict]:
     """Simulate each configuration for `duration_s` (static); returns numpy traces, one dict each.
 
     Positions come back in the MoCap's axes as well (`vehicle_mocap`, `payload_mocap`), so the
-    episode figures read simulated and real records alike.
+    episode figures read simulated and real records alike. `keys`: one PRNG key per configuration
+    (default: `seed` split over them).
     """
     for i, c in enumerate(configs):
         validate(c, where=f"simulated configuration {i}")
-    keys = jax.random.split(jax.random.PRNGKey(seed), len(configs))
+    if keys is None:
+        keys = jax.random.split(jax.random.PRNGKey(seed), len(configs))
+    elif len(keys) != len(configs):
+        raise ValueError(f"simulate.run: {len(keys)} keys for {len(configs)} configurations")
     out = _batched(float(duration_s))(stack(configs), keys)
     out = {k: np.asarray(v) for k, v in out.items()}
     traces = []

@@ -220,15 +220,28 @@ def simulated_tracking(trace: dict, release_s: float, window_s: float) -> dict:
 
 def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None = None,
         mass_kg: float = NOMINAL_PAYLOAD_KG, progress=None, airframe: dict | None = None,
-        airframe_name: str | None = None) -> dict:
+        airframe_name: str | None = None, damped_setup=None) -> dict:
     """Everything `swingjax validate` reports, as tables (pandas) and notes; `airframe`: the
-    settings of an airframe profile, the base of every simulated flight."""
-    from swingjax.flightdata import simulate
+    settings of an airframe profile, the base of every simulated flight. MoCap records whose
+    MANIFEST.csv gives a k_c are damped: they are flown by `damped.fly` under `damped_setup`
+    (a `damped.Setup`; its default when None), the others as passive episodes."""
+    from swingjax.flightdata import damped, simulate
 
     say = progress or (lambda s: None)
     sets, param_notes = gain_sets(params_log, airframe)
     ep_rows, files = real_episodes(mocap_paths, say)
+    damped_rows = [r for r in ep_rows if np.isfinite(r.get("kc", np.nan))]
+    ep_rows = [r for r in ep_rows if not np.isfinite(r.get("kc", np.nan))]
+    setup = damped_setup or damped.Setup()
+    if damped_rows:
+        setup.check()
     log_rows = real_logs(log_paths, say)
+    if not any(f["measured"] for f in files) and not any(r["hover_s"] > 0 for r in log_rows):
+        from swingjax.flightdata.inputs import nothing_measurable   # refused before any compile (issue 28)
+        raise nothing_measurable("validate", [f"{q}: {f['note'] or 'no measurable swing episode'}"
+                                              for q, f in zip(mocap_paths, files)]
+                                 + [f"{q}: no hover" for q, r in zip(log_paths, log_rows)],
+                                 "a swing episode in a MoCap record or a hover in a DataFlash log")
     jobs = []   # (kind, gain set, real row, config)
     for name, settings in sets.items():
         jobs += [("episode", name, r, episode_config(r, settings, mass_kg)) for r in ep_rows]
@@ -239,8 +252,9 @@ def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None 
     swings = swing_fit.real_swings(log_paths, say, log_rows=log_rows, refuse=False) if log_rows else []
     plant = next(iter(sets.values()))
     jobs += [("swing", None, r, swing_fit.flight_config(r, plant, {}, mass_kg)) for r in swings]
-    say(f"simulating {len(jobs)} rollouts of {DURATION_S:g} s in one batch "
-        f"({len(sets)} gain set(s); the first run compiles, ~30-60 s on CPU) ...")
+    if jobs:
+        say(f"simulating {len(jobs)} rollouts of {DURATION_S:g} s in one batch "
+            f"({len(sets)} gain set(s); the first run compiles, ~30-60 s on CPU) ...")
     traces = simulate.run([j[3] for j in jobs], DURATION_S) if jobs else []
 
     episodes_out, logs_out = [], []
@@ -274,10 +288,14 @@ def run(mocap_paths: list[Path], log_paths: list[Path], params_log: Path | None 
                        sim_pitch_rms_error_deg=sim.get("pitch_rms_error_deg", np.nan))
     ep = pd.DataFrame(episodes_out)
     lg = pd.DataFrame(logs_out)
+    dm = damped.fly(damped_rows, plant, setup, say) if damped_rows else pd.DataFrame()
     return {"episodes": ep, "logs": lg, "files": files, "param_notes": param_notes,
             "gain_sets": sets, "params_log": None if params_log is None else str(params_log),
             "airframe": airframe_name,
-            "summary": summary(ep, lg)}
+            "summary": summary(ep, lg),
+            "damped": dm, "damped_summary": damped.summary(dm), "damped_setup": setup,
+            "damped_real": damped_rows,
+            "damped_freq_hz": damped.swing_frequency(damped_rows) if damped_rows else {}}
 
 
 def _compare(real, sim, how: str) -> float:

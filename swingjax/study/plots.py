@@ -626,3 +626,55 @@ def convergence_line(conv: pd.DataFrame, axis: str, bound: pd.DataFrame, path: P
     fig.suptitle(f"EKF convergence over {regions.label(axis)}"
                  + (f" (worst case over {','.join(aggregated)})" if aggregated else ""), fontsize=9)
     return _save_figure(fig, path, warning)
+
+
+def tau_vs_kc(flights, model, path: Path, figure: str = "tau_cyc_x_s", nominal_kg: float | None = None,
+              title: str = "") -> None:
+    """The damped records' decay time constant against k_c: each flight (dots, its 68 % interval
+    where the fit gives one) and the model's median over records x seeds with its 16-84 % band,
+    one line per payload mass (`nominal_kg` bold). `flights`: one row per record (kc, date,
+    `figure`, `figure`'s _lo/_hi); `model`: damped.summary's rows of `figure`. A refused fit (NaN)
+    is not drawn; the count of refusals is in the legend."""
+    flights = pd.DataFrame(flights)
+    model = pd.DataFrame(model)
+    lo_k, hi_k = figure.replace("_s", "_lo_s"), figure.replace("_s", "_hi_s")
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    for j, (date, g) in enumerate(flights.groupby("date", sort=True) if len(flights) else []):
+        x = g["kc"].to_numpy(float) + 0.002 * (j - 0.5)
+        y = g[figure].to_numpy(float)
+        fin = np.isfinite(y)
+        refused = int((~fin).sum())
+        if lo_k in g and hi_k in g:
+            lo = np.where(fin, y - g[lo_k].to_numpy(float), np.nan)
+            hi = np.where(fin, np.minimum(g[hi_k].to_numpy(float), 3 * np.nanmax(y[fin], initial=1.0)) - y, np.nan)
+            ax.errorbar(x[fin], y[fin], yerr=[lo[fin], hi[fin]], fmt="o", ms=5, capsize=3, lw=0.8,
+                        color=f"C{j}", label=f"flights {date}" + (f" ({refused} refused)" if refused else ""))
+        else:
+            ax.plot(x[fin], y[fin], "o", color=f"C{j}", label=f"flights {date}")
+    tops = []
+    if len(model):
+        masses = sorted(model["mass_kg"].unique())
+        nominal = nominal_kg if nominal_kg is not None else masses[len(masses) // 2]
+        for (date, mass), g in model.groupby(["date", "mass_kg"], sort=True):
+            g = g.sort_values("kc")
+            bold = abs(mass - nominal) < 1e-9
+            ls = "-" if date == sorted(model["date"].unique())[-1] else "--"
+            color = "k" if bold else plt.cm.viridis((mass - 0.2) / 0.3)
+            ax.plot(g["kc"], g["sim_median"], ls, marker="s" if bold else None, ms=4, lw=2.0 if bold else 0.9,
+                    color=color, label=f"model {date}, m_L {mass:g} kg" + (" (median, 16-84 %)" if bold else ""))
+            if bold:
+                ax.fill_between(g["kc"], g["sim_p16"], g["sim_p84"], color="k", alpha=0.12, lw=0)
+            top = np.isinf(g["sim_median"].to_numpy(float))
+            if top.any():      # no decay: drawn at the top edge
+                tops.append((g["kc"].to_numpy(float)[top], color))
+    ymax = ax.get_ylim()[1]
+    for x, color in tops:
+        ax.plot(x, np.full(x.size, 0.97 * ymax), "^", color=color, ms=7, mfc="none",
+                label="model: no decay" if not any(h.get_label() == "model: no decay" for h in ax.lines) else None)
+    ax.set_xlabel("k_c [rad/(m/s^2)]")
+    ax.set_ylabel(f"{figure} [s]")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.set_title(title or f"decay time constant against the damper gain ({figure})", fontsize=9)
+    ax.legend(fontsize=6.5, loc="upper right")
+    _save(fig, path)
