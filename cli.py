@@ -695,6 +695,8 @@ def replay(
     except (FlightDataError, ParamError) as e:
         fail(str(e))
     figs = out["figures"]
+    if figs["window"] is None:   # nothing to set the observer against: a refusal, no --plot (issue 28)
+        fail(f"{log}: nothing measurable: no airborne hover in this log (CTUN); replay needs one")
     if plot is not None:
         from swingjax.study import plots
         plots.replay(out["traces"], figs, plot)
@@ -727,7 +729,11 @@ def episodes(
     from swingjax.flightdata.episodes import (analyse, format_file, format_kc_summary, format_summary,
                                               summary_by_kc, summary_by_length, to_jsonable)
     from swingjax.flightdata.mocap import read_mocap
+    from swingjax.flightdata.inputs import distinct, nothing_measurable, staged
 
+    records, notes = distinct(records, "record")
+    for note in notes:
+        typer.echo(f"note: {note}", err=True)
     results, recs = [], []
     try:
         for path in records:
@@ -737,6 +743,9 @@ def episodes(
     except FlightDataError as e:
         fail(str(e))
     rows = [r for res in results for r in res["episodes"] if "tau_s" in r]
+    if not rows:
+        fail(str(nothing_measurable("episodes", [f"{q}: {res['note'] or 'no measurable swing episode'}"
+                                                 for q, res in zip(records, results)], "a pumped and released swing")))
     summary = summary_by_length(rows, window_s=window)
     by_kc = summary_by_kc(rows)
     written = []
@@ -747,13 +756,13 @@ def episodes(
         if existing and not force:
             fail(f"--plot {existing[0]} exists; pass --force to overwrite it")
         from swingjax.study import plots
-        plot.mkdir(parents=True, exist_ok=True)
-        for rec, res, r, p in jobs:
-            hv = res["hovers"][r["hover"]]
-            s, e = int(round(hv.start_s * rec.rate_hz)), int(round(hv.end_s * rec.rate_hz)) + 1
-            plots.swing_episode(rec.t_s[s:e], rec.vehicle[s:e], rec.payload[s:e], r, p,
-                                valid=rec.valid[s:e], pump_start_s=r["pump_start_s"], title=r["file"])
-            written.append(p)
+        with staged(plot) as tmp:   # every PNG, or none
+            for rec, res, r, p in jobs:
+                hv = res["hovers"][r["hover"]]
+                s, e = int(round(hv.start_s * rec.rate_hz)), int(round(hv.end_s * rec.rate_hz)) + 1
+                plots.swing_episode(rec.t_s[s:e], rec.vehicle[s:e], rec.payload[s:e], r, tmp / p.name,
+                                    valid=rec.valid[s:e], pump_start_s=r["pump_start_s"], title=r["file"])
+                written.append(p)
     if as_json:
         typer.echo(_json(to_jsonable({"files": results, "summary": summary, "by_kc": by_kc})))
     else:
@@ -827,6 +836,11 @@ def validate(
             fail(f"{p}: expected a MoCap .csv record or a DataFlash .BIN log")
     if not mocap and not dataflash:
         fail(f"{records[0]}: no .csv record or .BIN log in it")
+    from swingjax.flightdata.inputs import distinct, moved, staged
+    mocap, notes = distinct(mocap, "record")
+    dataflash, more = distinct(dataflash, "log")
+    for note in notes + more:
+        typer.echo(f"note: {note}", err=True)
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     if not _payload_ok(mass):
@@ -872,7 +886,8 @@ def validate(
     except (FlightDataError, ParamError) as e:
         fail(str(e))
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
-    written = validation_report.write(result, out, command, time.perf_counter() - t0)
+    with staged(out) as tmp:   # every file of the report, or none (issue 28)
+        written = moved(validation_report.write(result, tmp, command, time.perf_counter() - t0), tmp, out)
     if as_json:
         typer.echo(_json(result["summary"].to_dict("records") + result["damped_summary"].to_dict("records")))
         return
@@ -958,6 +973,11 @@ def identify(
             paths.append(p)
     if not paths:
         fail(f"{logs[0]}: no .BIN log in it")
+    from swingjax.flightdata.inputs import distinct
+    paths, notes = distinct(paths, "log")
+    mocap_paths, more = distinct(mocap_paths, "record")
+    for note in notes + more:
+        typer.echo(f"note: {note}", err=True)
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     parts = [s.strip() for s in fit.split(",") if s.strip()]
