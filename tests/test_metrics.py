@@ -169,7 +169,7 @@ def test_decay_fit_flags_growth_steady_and_noise():
     r = jax.tree.map(np.asarray, jax.vmap(lambda v: metrics.decay_fit(v, DT, 0, WIN))(x))
     # No decay -> +inf, never a finite (let alone negative) time constant.
     assert np.all(np.isposinf(r["tau_s"])), r["tau_s"]
-    assert np.all(r["end_to_start"][:2] > 2.0)                  # growing
+    assert np.all(r["end_to_start"][:2] > 2.0) and r["grew"][:2].all()    # growing
     assert np.all(np.abs(r["end_to_start"][2:] - 1) < 0.1)      # steady and noise
     # Noise: also no regression to speak of (a handful of samples, R^2 NaN or low).
     r2 = r["r2"][4:]
@@ -212,6 +212,25 @@ def test_decay_fit_keeps_every_decay_that_halves_in_the_window():
     assert np.all(np.isfinite(r["tau_s"])), r["tau_s"]
     np.testing.assert_array_equal(r["tau_s"], unruled["tau_s"])
     assert np.all(r["end_to_start"] < metrics.STEADY_RATIO), r["end_to_start"]
+    assert not r["grew"].any()
+
+
+def test_decay_fit_does_not_invent_a_decay_of_a_swing_that_grew():
+    # Pumped up mid-window (x1.6 to x2.4 of its start), then cut back below a third of its start:
+    # the envelope ends low, so end_to_start alone passes it, and the fit over the fall read
+    # 1-2 s. A decay time of a swing that got larger is invented: +inf, flagged as grown.
+    # A swing that grows by less than the margin and then decays keeps its tau.
+    t = np.arange(2000) * DT
+    bump = lambda height: 1.0 + (height - 1.0) * np.exp(-((t - 6.0) / 1.5) ** 2)
+    fall = np.where(t < 6.0, 1.0, np.exp(-(t - 6.0) / 1.5))
+    sig = [bump(h) * fall * np.sin(2 * np.pi * 0.5 * t) for h in (1.6, 2.0, 2.4, 1.1)]
+    x = jnp.asarray(np.stack(sig), jnp.float32)
+    r = jax.tree.map(np.asarray, jax.vmap(lambda v: metrics.decay_fit(v, DT, 0, 2000))(x))
+    unruled = jax.tree.map(np.asarray, jax.vmap(
+        lambda v: metrics.decay_fit(v, DT, 0, 2000, growth_ratio=np.inf))(x))
+    assert np.all(np.isfinite(unruled["tau_s"][:3])) and np.all(unruled["end_to_start"] < metrics.STEADY_RATIO)
+    assert np.all(np.isposinf(r["tau_s"][:3])) and r["grew"][:3].all(), (r["tau_s"], r["grew"])
+    assert not r["grew"][3] and np.isfinite(r["tau_s"][3])
 
 
 def test_decay_fit_too_few_samples_is_nan():

@@ -107,6 +107,7 @@ def figures(trace: dict, params: SimParams, duration_s: float, window_s: float =
         "tau_s": decay["tau_s"],
         "tau_r2": decay["r2"],
         "tau_end_to_start": decay["end_to_start"],
+        "tau_grew": decay["grew"],
         "residual_c_m": decay["residual_c"],
         "ekf_freq_hz": final["mean_hz"],
         "ekf_fft_diff_hz": final["err_hz"],

@@ -36,6 +36,9 @@ TAIL_FRACTION = 0.2
 # (steady, growing, noise) or settled into a sustained oscillation, around which a fit of a few
 # samples would report a short, meaningless tau (0.82 s for a diverged +-1 m rollout at 0.9).
 STEADY_RATIO = 0.5
+# An envelope that rises above its starting level by this factor inside the window has grown:
+# whatever it does afterwards, a decay time of it would be invented (issue 26, item 3).
+GROWTH_RATIO = 1.25
 
 
 def _tail_count(length: int) -> int:
@@ -124,12 +127,12 @@ def _log_linear_fit(t, y_pos, mask, min_samples):
 @partial(jax.jit, static_argnames=("length", "offset", "edge_samples", "min_samples",
                                    "c_iters"))
 def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ratio=STEADY_RATIO,
-              offset: str = "tail", edge_samples: int = 20, min_samples: int = 20,
-              c_iters: int = 0):
+              growth_ratio=GROWTH_RATIO, offset: str = "tail", edge_samples: int = 20,
+              min_samples: int = 20, c_iters: int = 0, growth_smooth: int = 50):
     """Decay time constant of the swing in x[start:start+length] by the paper's method.
 
-    Static: `length`, `offset`, `edge_samples`, `min_samples`, `c_iters`. Traced: `x`, `dt`,
-    `start`, `valid`, `floor_rel`, `steady_ratio`. `start` is clamped to
+    Static: `length`, `offset`, `edge_samples`, `min_samples`, `c_iters`, `growth_smooth`. Traced: `x`, `dt`,
+    `start`, `valid`, `floor_rel`, `steady_ratio`, `growth_ratio`. `start` is clamped to
     [0, len(x) - length] (dynamic_slice semantics). `valid` (optional, bool, shape of x)
     marks usable samples: the others are left out of every median and of the regression,
     and set to zero before the Hilbert transform.
@@ -164,7 +167,9 @@ def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ra
       above the residual would otherwise return a short, meaningless tau. It also marks a
       decay too slow for the window (a clean exponential keeps half its start from the
       head to the tail median for tau > ~1.1 T), which the paper's estimator cannot
-      measure anyway (below). Fewer than `min_samples` samples
+      measure anyway (below). A swing whose envelope (averaged over `growth_smooth` samples) rises after the
+      first 20 % above `growth_ratio` (1.25) times its largest value in them has grown: tau = +inf and `grew` is set, however
+      low it ends. Fewer than `min_samples` samples
       in the fit (of a swing that did decay) gives NaN for tau_s, r2 and amplitude0.
     `c_iters` > 0 (not in the paper) re-estimates C a few times as the median of
     env - A exp(-t/tau) over the final 20 % and refits, which removes most of the paper
@@ -186,7 +191,8 @@ def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ra
     Returns a dict of float32 scalars (n_fit int32): tau_s, residual_c (C, units of x),
     r2 (of the log-linear fit), amplitude0 (fitted A at the window start, units of x),
     n_fit (samples in the regression), end_to_start (the paper's C over the median
-    envelope of the first 20 % after the edge: ~0 decayed, ~1 steady, > 1 growing).
+    envelope of the first 20 % after the edge: ~0 decayed, ~1 steady, > 1 growing), grew
+    (bool: the envelope rose above growth_ratio times its start inside the window).
     residual_c is the refined C when c_iters > 0.
     """
     x = jnp.asarray(x, _F32)
@@ -254,6 +260,21 @@ def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ra
     tau = jnp.where(slope < 0, -1.0 / jnp.where(slope < 0, slope, -1.0), jnp.inf)
     tau = jnp.where(jnp.isnan(slope), jnp.nan, tau)
     tau = jnp.where(end_to_start >= steady_ratio, jnp.inf, tau)
+    # Growth: a swing pumped up inside the window and then cut back (a limit cycle, a flip
+    # caught late) can end below half its start, and the fit over its fall reads a short tau
+    # that the swing never had. The envelope's largest value after the head, against the head.
+    # Both levels are maxima of the envelope averaged over `growth_smooth` samples (a quarter
+    # of a 0.5 Hz swing at 100 Hz), so that noise peaks do not count as growth and a fast decay
+    # is measured from where it starts.
+    k = min(max(growth_smooth, 1), length)
+    kernel = jnp.ones(k, _F32) / k
+    weight = jnp.convolve(usable.astype(_F32), kernel, mode="same")
+    smooth = jnp.convolve(jnp.where(usable, env, 0.0), kernel, mode="same") / jnp.maximum(weight, 1e-6)
+    idx = jnp.arange(length)
+    head_max = jnp.max(jnp.where(usable & (idx >= e0) & (idx < e0 + nt), smooth, -jnp.inf))
+    later_max = jnp.max(jnp.where(usable & (idx >= e0 + nt), smooth, -jnp.inf))
+    grew = later_max > growth_ratio * head_max
+    tau = jnp.where(grew, jnp.inf, tau)
     return dict(
         tau_s=tau.astype(_F32),
         residual_c=jnp.asarray(c, _F32),
@@ -261,6 +282,7 @@ def decay_fit(x, dt, start, length: int, valid=None, *, floor_rel=0.1, steady_ra
         amplitude0=jnp.exp(intercept).astype(_F32),
         n_fit=n.astype(jnp.int32),
         end_to_start=end_to_start.astype(_F32),
+        grew=grew,
     )
 
 

@@ -84,6 +84,8 @@ def summarize(df: pd.DataFrame, names: list) -> pd.DataFrame:
                 row.update({f"{m}.{k}": s for k, s in _stats_of(v).items()})
         if "tau_s" in g:
             row["tau_s.no_decay"] = int((~div & ~np.isfinite(g["tau_s"].to_numpy(np.float64))).sum())
+            if "tau_grew" in g:   # of those, the ones whose swing grew in the window
+                row["tau_s.grew"] = int((~div & g["tau_grew"].to_numpy(bool)).sum())
         for m in RATE_METRICS:
             if m in g:
                 row[f"{m}.rate"] = float(g[m].mean())
