@@ -27,8 +27,8 @@ def test_pairs_bodies_of_a_frame_despite_receive_jitter(tmp_path, order):
     assert rec.t_s.size == t.size
     assert rec.rate_hz == pytest.approx(mocap_writer.RATE_HZ, rel=2e-3)
     np.testing.assert_allclose(rec.t_s, np.arange(t.size) / rec.rate_hz)
-    np.testing.assert_array_equal(rec.vehicle, veh)
-    np.testing.assert_array_equal(rec.payload, pay)
+    np.testing.assert_allclose(rec.vehicle, veh, rtol=0, atol=1e-12)   # to round-off through the CSV
+    np.testing.assert_allclose(rec.payload, pay, rtol=0, atol=1e-12)   # to round-off through the CSV
     assert rec.valid.all()
     d = rec.dropouts
     assert d.missing_frames == d.lost_payload == d.held_payload == d.non_monotonic == 0

@@ -31,8 +31,8 @@ def test_frame_index_record_with_its_marker(tmp_path, sampled):
     assert rec.time_base == "frame_index"
     assert rec.rate_hz == 50.0
     np.testing.assert_array_equal(rec.t_s, np.arange(t.size) / 50.0)
-    np.testing.assert_array_equal(rec.vehicle, veh)
-    np.testing.assert_array_equal(rec.payload, pay)
+    np.testing.assert_allclose(rec.vehicle, veh, rtol=0, atol=1e-12)   # to round-off through the CSV
+    np.testing.assert_allclose(rec.payload, pay, rtol=0, atol=1e-12)   # to round-off through the CSV
     assert rec.markers_s == (10.0,)               # 500 frames before it, at 50 Hz
     assert rec.valid.all() and rec.dropouts.ignored_rows == 0
     assert np.isnan(rec.stamp_s).all()            # the file has no time of its own
@@ -55,8 +55,8 @@ def test_interval_record_is_clocked_by_its_vehicle_rows(tmp_path, sampled):
     assert rec.time_base == "intervals"
     assert rec.t_s.size == t.size
     assert rec.rate_hz == pytest.approx(50.0, rel=1e-3)
-    np.testing.assert_array_equal(rec.vehicle, veh)
-    np.testing.assert_array_equal(rec.payload, pay)
+    np.testing.assert_allclose(rec.vehicle, veh, rtol=0, atol=1e-12)   # to round-off through the CSV
+    np.testing.assert_allclose(rec.payload, pay, rtol=0, atol=1e-12)   # to round-off through the CSV
     assert rec.markers_s == () and rec.valid.all()
     assert rec.dropouts.missing_frames == 0 and 0.001 < rec.dropouts.jitter_s < 0.01
     # stamp_s is the running sum of the vehicle rows' intervals: within the jitter of t.
