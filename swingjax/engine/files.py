@@ -5,11 +5,11 @@ the system refuses to read or write is a FileAccessError (exit 1). Writing files
 
 from __future__ import annotations
 
-import json
-import math
 import tempfile
 import tomllib
 from pathlib import Path
+
+from swingjax.console import dumps, finite  # noqa: F401  (re-exported: the CLI's standard JSON)
 
 
 class OutputError(ValueError):
@@ -56,24 +56,6 @@ def check_writable(path, flag: str, force: bool = False, folder: bool = False, s
             pass
     except OSError as e:
         raise FileAccessError(f"{flag} {path}: cannot write in {parent} ({e.strerror or e})") from None
-
-
-def finite(value):
-    """NaN and infinities as None (JSON null), recursively through dicts, lists and tuples."""
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [finite(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if hasattr(value, "item") and getattr(value, "ndim", None) == 0:  # numpy scalars
-        return finite(value.item())
-    return value
-
-
-def dumps(value, **kwargs) -> str:
-    """Standard JSON: non-finite numbers become null (Python's json would write NaN/Infinity)."""
-    return json.dumps(finite(value), allow_nan=False, **kwargs)
 
 
 def read_toml(path: Path, what: str, error) -> dict:
