@@ -134,6 +134,15 @@ class Payload:
     # The physical estimate, not a calibration: the position loop alone already damps the swing
     # faster than the paper's 6.43 s, and drag only shortens tau (README "Calibration").
     drag_coef_ns2_m2: float = field(0.0024, "N s^2/m^2", "[est] 0.5*1.2*0.5*pi*0.05^2", lo=0.0)
+    # The payload hangs in the rotors' wake: its drag acts on its velocity relative to air moving
+    # down at this speed, F = -c |v - w| (v - w), w = (0, 0, -downwash). For a small swing
+    # velocity v the horizontal part is -c w v: a linear damping c w (N s/m) on top of the
+    # quadratic one, and c w^2 pushes the payload down. 0 = still air (the model until
+    # results/passive_plateau; bit for bit). Momentum theory puts the hover induced velocity
+    # at sqrt(T / (2 rho A)) = sqrt(17.4 / (2 * 1.2 * 0.203)) ~ 6 m/s for this quad (four 10"
+    # rotors); a free wake a few rotor diameters below spreads and slows, so 2-8 m/s at 1 m.
+    downwash_m_s: float = field(0.0, "m/s", "[est] 0 = still air; ~6 = momentum-theory v_h at hover", lo=0.0,
+                                hi=20.0, doc="downward air speed at the payload (rotor wake) its drag is relative to")
 
 
 @pytree_dataclass

@@ -64,6 +64,14 @@ def payload_kg(params: SimParams, hangs):
     return jnp.where(hangs, params.payload.mass_kg, plant.PAYLOAD_NONE_KG)
 
 
+def payload_drag(v_pay_nwu, drag_coef, downwash_m_s):
+    """Quadratic drag on the payload relative to the air, which moves down (world NWU -z) at
+    `downwash_m_s` in the rotors' wake: -c |v_rel| v_rel, v_rel = v - (0, 0, -downwash).
+    With downwash 0 this is -c |v| v bit for bit (v - 0 is v)."""
+    v_rel = v_pay_nwu - jnp.stack([0.0, 0.0, -downwash_m_s])
+    return -drag_coef * jnp.linalg.norm(v_rel) * v_rel
+
+
 def _external_forces(d, step, params: SimParams, pump_nwu):
     """Quadratic air drag on vehicle and payload, plus the scripted excitation on the payload
     (the kick, and the pump's push when it pumps by force); none on a payload that is not there."""
@@ -71,7 +79,7 @@ def _external_forces(d, step, params: SimParams, pump_nwu):
     v_veh = _point_velocity(d, plant.VEHICLE)
     v_pay = _point_velocity(d, plant.PAYLOAD)
     f_veh = -a.drag_coef_ns2_m2 * jnp.linalg.norm(v_veh) * v_veh
-    f_pay = -pl.drag_coef_ns2_m2 * jnp.linalg.norm(v_pay) * v_pay
+    f_pay = payload_drag(v_pay, pl.drag_coef_ns2_m2, pl.downwash_m_s)
     k0 = jnp.round(sc.kick_time_s * PHYSICS_HZ).astype(jnp.int32)
     k1 = k0 + jnp.round(sc.kick_duration_s * PHYSICS_HZ).astype(jnp.int32)
     on = ((step >= k0) & (step < k1)).astype(jnp.float32)
