@@ -13,7 +13,7 @@ import typer
 from swingjax.engine import grid          # the sweep names, modes and scenarios (no JAX)
 from swingjax.engine.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
 from swingjax.engine.spec import SweepSpec
-from swingjax.sim.params import SimParams, field_meta   # every default (no JAX)
+from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
 
 # rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
 app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
@@ -32,9 +32,6 @@ EXIT_INTERRUPTED = 130
 SIMULATES = {"simulate", "sweep", "run", "validate", "identify", "bench"}
 
 
-DEFAULT = SimParams()
-
-
 def _choice(name: str, values) -> type:
     """A command-line choice of names the package defines (members spelt with _ for -)."""
     return Enum(name, [(v.replace("-", "_"), v) for v in values], type=str)
@@ -47,28 +44,12 @@ Scenario = _choice("Scenario", grid.SCENARIOS)
 Sample = _choice("Sample", grid.SAMPLES)
 
 
-def _default(name: str) -> float:
-    """SimParams()' value of a sweep name (in the unit the user types) or a dotted leaf."""
-    if name in grid.SWEEPABLE:
-        return float(grid.user_value(name, DEFAULT))
-    group, _, leaf = name.partition(".")
-    return float(getattr(getattr(DEFAULT, group), leaf))
-
-
-def _unit(name: str) -> str:
-    """The unit of a sweep name (grid.SWEEPABLE) or a dotted leaf (params.py)."""
-    return grid.SWEEPABLE[name].unit if name in grid.SWEEPABLE else field_meta(*name.split("."))["unit"]
-
-
-def _value(choice: Optional[Enum]) -> Optional[str]:
-    """The word of a choice flag (None = not given)."""
-    return None if choice is None else choice.value
-
-
-def _mode_default(mode: str) -> str:
-    """The named mode SimParams() runs (freq_mode: online)."""
-    dotted, choices = grid.MODES[mode]
-    return next(c for c, v in choices.items() if v == _default(dotted))
+def _call(stage: str, command: str, flags: dict) -> None:
+    """Run swingjax/<stage>/commands.py's command with the parsed flags (choices as their words);
+    imported here so that --help and the stages' refusals stay clear of JAX."""
+    import importlib
+    run = getattr(importlib.import_module(f"swingjax.{stage}.commands"), command)
+    run(**{k: v.value if isinstance(v, Enum) else v for k, v in flags.items()})
 
 
 INJECT_HELP = ("where the correction enters: accel = the Lua applet's acceleration offset (the default; "
@@ -127,11 +108,7 @@ def simulate(
 
     The correction enters as the Lua applet's acceleration offset unless --inject attitude or
     --corr-mode choose the fork's (or another) attitude injection."""
-    from swingjax.engine.commands import simulate as command
-    command(length=length, mass=mass, vehicle_mass=vehicle_mass, airframe=airframe, duration=duration, kc=kc, qw=qw,
-            w_init_hz=w_init_hz, freq_mode=_value(freq_mode), inject=_value(inject), corr_mode=_value(corr_mode),
-            control_on=control_on, kick=kick, vibration=vibration, seed=seed, out=out, plot=plot, force=force,
-            as_json=as_json, lean_feedback=lean_feedback)
+    _call("engine", "simulate", locals())
 
 
 @app.command()
@@ -151,9 +128,7 @@ def track(
     """How closely the observer's estimate follows a swing that decays (no simulation: its
     steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
     and the fastest decay it can follow."""
-    from swingjax.analysis.commands import track as command
-    command(length=length, freq_hz=freq_hz, tau=tau, rmeas=rmeas, q_d=q_d, q_dd=q_dd, q_c=q_c, pred_time=pred_time,
-            as_json=as_json)
+    _call("analysis", "track", locals())
 
 
 WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
@@ -197,12 +172,7 @@ def sweep(
 
     The correction enters as the Lua applet's acceleration offset unless --inject, --corr-mode,
     --set or a swept inject_accel / corr_mode choose another path."""
-    from swingjax.engine.commands import sweep as command
-    command(param=param, seeds=seeds, scenario=_value(scenario), out=out, resume=resume, force=force,
-            sample=_value(sample), n=n, duration=duration, window=window, freq_mode=_value(freq_mode),
-            inject=_value(inject), corr_mode=_value(corr_mode), set_=set_, chunk=chunk, cluster=cluster,
-            workers=workers, cpus_per_task=cpus_per_task, gpus_per_task=gpus_per_task, as_json=as_json, yes=yes,
-            airframe=airframe)
+    _call("engine", "sweep", locals())
 
 
 @app.command("run")
@@ -222,9 +192,7 @@ def run_study(
 
     A committed study's folder (results/<study>: sweep.json and the report, no runs) is computed
     again from scratch and its report rewritten."""
-    from swingjax.study.commands import run as command
-    command(study_file=study_file, seeds=seeds, out=out, force=force, resume=resume, no_traces=no_traces,
-            report_only=report_only, yes=yes, airframe=airframe)
+    _call("study", "run", locals())
 
 
 @app.command()
@@ -234,8 +202,7 @@ def regions(
                                "their provenance check (incomplete, mixed or edited; the warning goes into every file)"),
 ):
     """Turn a sweep into region maps: helps / hurts / diverged over k_c, convergence over Q_W x L."""
-    from swingjax.study.commands import regions as command
-    command(sweep_dir=sweep_dir, force=force)
+    _call("study", "regions", locals())
 
 
 @app.command()
@@ -251,8 +218,7 @@ def tune(
 ):
     """Pick k_c and Q_W for a payload-mass and cable-length band; write DIR/tuned.toml with the
     sweep's whole configuration (what swingjax export writes)."""
-    from swingjax.study.commands import tune as command
-    command(sweep_dir=sweep_dir, mass=mass, length=length, margin=margin, out=out, force=force)
+    _call("study", "tune", locals())
 
 
 def _export_choices():
@@ -288,9 +254,7 @@ def export(
     tuned constants on top; refused (unless --force) when the target flies another injection path
     than the one simulated, or when a --set moves k_c out of the safe region or changes a simulated
     setting. From --kc: refused (unless --force) past the model's lean-feedback boundary."""
-    from swingjax.vehicle.commands import export as command
-    command(out=out, from_=from_, kc=kc, qw=qw, set_=set_, payload_mass=payload_mass, fmt=_value(fmt),
-            target=_value(target), force=force, lean_feedback=lean_feedback)
+    _call("vehicle", "export", locals())
 
 
 class Device(str, Enum):
@@ -308,9 +272,7 @@ def bench(
     as_json: bool = typer.Option(False, "--json", help="print the measurements as one JSON object"),
 ):
     """Closed-loop rollout-steps/s against the serial mj_step baseline and raw batched mjx.step."""
-    from swingjax.engine.commands import bench as command
-    command(batch=batch, device=_value(device), duration=duration, repeats=repeats, serial_rollouts=serial_rollouts,
-            as_json=as_json)
+    _call("engine", "bench", locals())
 
 
 @app.command()
@@ -325,8 +287,7 @@ def replay(
 ):
     """Run this project's observer on a flight log's own accelerometer (at the log's IMU rate);
     print its frequency over time beside the FFT peak of the measured force, and its convergence."""
-    from swingjax.flightdata.commands import replay as command
-    command(log=log, set_=set_, every=every, plot=plot, force=force, as_json=as_json)
+    _call("flightdata", "replay", locals())
 
 
 @app.command()
@@ -340,8 +301,7 @@ def episodes(
     """Swing episodes of motion-capture records: per pump-and-release, the simulator's figures
     (cable length, frequency, amplitude, tau, pivot ratio and share, residual), then a summary
     by cable length."""
-    from swingjax.flightdata.commands import episodes as command
-    command(records=records, window=window, plot=plot, force=force, as_json=as_json)
+    _call("flightdata", "episodes", locals())
 
 
 @app.command()
@@ -367,9 +327,7 @@ def validate(
     same figures side by side (swing frequency, tau, pivot ratio and phase, hover throttle,
     accelerometer noise in the swing band, attitude tracking). Damped records (k_c in their
     MANIFEST.csv) fly their k_c with the observer as flown, over seeds and payload masses."""
-    from swingjax.flightdata.commands import validate as command
-    command(records=records, params_from=params_from, mass=mass, out=out, force=force, as_json=as_json,
-            airframe=airframe, observer=observer, set_=set_, seeds=seeds, mass_sweep=mass_sweep, batch=batch)
+    _call("flightdata", "validate", locals())
 
 
 def _version(value: bool) -> None:
@@ -399,9 +357,7 @@ def identify(
     """Identify an airframe from flight logs: thrust curve from hovers with and without payload,
     input shaping and rate-loop bounds from the flown gains, accelerometer noise from hovers
     without a swing; print the fit quality per figure and write an airframe profile."""
-    from swingjax.flightdata.commands import identify as command
-    command(logs=logs, out=out, base=base, params_from=params_from, payload_kg=payload_kg, fit=fit, mocap=mocap,
-            name=name, force=force)
+    _call("flightdata", "identify", locals())
 
 
 @app.callback()

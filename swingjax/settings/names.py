@@ -6,11 +6,12 @@ engine/grid.py's."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
 
-from swingjax.sim.params import GROUPS, ParamError, Scenario, SimParams
+from swingjax.sim.params import GROUPS, ParamError, Scenario, SimParams, field_meta
 
 
 class SettingsError(ParamError):
@@ -126,6 +127,31 @@ MODES = {
 def mode_setting(mode: str, choice: str) -> tuple[str, float]:
     dotted, choices = MODES[mode]
     return dotted, choices[choice]
+
+
+def default_value(name: str) -> float:
+    """SimParams()' value of a sweep name (in the unit the user types) or a dotted leaf (help texts)."""
+    defaults = _defaults()
+    if name in SWEEPABLE:
+        return float(user_value(name, defaults))
+    group, _, leaf = name.partition(".")
+    return float(getattr(getattr(defaults, group), leaf))
+
+
+@functools.cache
+def _defaults() -> SimParams:
+    return SimParams()
+
+
+def unit(name: str) -> str:
+    """The unit of a sweep name (SWEEPABLE) or a dotted leaf (params.py)."""
+    return SWEEPABLE[name].unit if name in SWEEPABLE else field_meta(*name.split("."))["unit"]
+
+
+def mode_default(mode: str) -> str:
+    """The named mode SimParams() runs (freq_mode: online)."""
+    dotted, choices = MODES[mode]
+    return next(c for c, v in choices.items() if v == default_value(dotted))
 
 
 SCENARIOS = {
