@@ -1,13 +1,13 @@
 """Enumerations and switches take only their members. Which leaves they are comes from params.py's
 field metadata (unit "flag": 0 or 1; unit "enum": the integers from its lo to its hi), so a field
 added there is checked without an edit here; the members' words come from the named modes and
-scenarios (names.MODES, names.SCENARIOS)."""
+scenarios (words.MODES, words.SCENARIOS)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from swingjax.settings.names import MODES, SCENARIOS, SettingsError
+from swingjax.settings.words import MODES, SCENARIOS, SettingsError
 from swingjax.sim.params import field_meta
 
 

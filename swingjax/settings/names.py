@@ -11,11 +11,9 @@ import math
 
 import numpy as np
 
+from swingjax.settings.members import check_members
+from swingjax.settings.words import MODES, SCENARIOS, SettingsError  # noqa: F401  (re-exported)
 from swingjax.sim.params import GROUPS, ParamError, Scenario, SimParams, field_meta
-
-
-class SettingsError(ParamError):
-    """A setting that cannot be honoured as given; the message names the value and where it came from."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,14 +114,6 @@ def user_value(name: str, params: SimParams):
 
 # ---------------------------------------------------------------- named modes, scenarios, fixed settings
 
-# Named modes -> the traced leaf and its value (a study file's and the command line's words).
-MODES = {
-    "freq_mode": ("observer.freq_online", {"online": 1.0, "frozen": 0.0}),
-    "inject": ("damper.inject_accel", {"attitude": 0.0, "accel": 1.0}),
-    "corr_mode": ("flight.corr_mode", {"fork": 0.0, "shaped": 1.0, "desired": 2.0}),
-}
-
-
 def mode_setting(mode: str, choice: str) -> tuple[str, float]:
     dotted, choices = MODES[mode]
     return dotted, choices[choice]
@@ -154,14 +144,6 @@ def mode_default(mode: str) -> str:
     return next(c for c, v in choices.items() if v == default_value(dotted))
 
 
-SCENARIOS = {
-    # The paper's hover experiments: a kick on the payload at 1 s, control ON at 5 s.
-    "hover-kick": {"scenario.path": 0.0},
-    # III-F: the triangular-wave path from control ON on, no kick; the paper's 8 s window.
-    "zigzag": {"scenario.path": 1.0, "scenario.kick_force_n": 0.0},
-    # The MoCap flights' excitation: the vehicle pumps the swing up to release_amp_m, then holds.
-    "pump-release": {"scenario.path": 2.0, "scenario.kick_force_n": 0.0},
-}
 # The evaluation window after control ON: the paper's 20 s, its 8 s for the zigzag path.
 WINDOW_S = 20.0
 SCENARIO_WINDOW_S = {"zigzag": 8.0}
@@ -207,7 +189,6 @@ def _leaf(name: str, value: float, where: str) -> tuple[str, float]:
 def _tied(dotted: str, value: float, where: str) -> dict:
     """{dotted: value} and the leaves tied to it (vehicle_mass: the observer's m_Q); a switch or an
     enumeration only with one of its members."""
-    from swingjax.settings.members import check_members   # members reads this module's words
     out = {dotted: value}
     for sw in SWEEPABLE.values():
         if sw.dotted == dotted:
