@@ -11,7 +11,7 @@ from typing import Optional
 import typer
 
 from swingjax.engine import grid          # the sweep names, modes and scenarios (no JAX)
-from swingjax.engine.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
+from swingjax.study.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
 from swingjax.engine.spec import SweepSpec
 from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
 
@@ -108,7 +108,7 @@ def simulate(
 
     The correction enters as the Lua applet's acceleration offset unless --inject attitude or
     --corr-mode choose the fork's (or another) attitude injection."""
-    _call("engine", "simulate", locals())
+    _call("study", "simulate", locals())
 
 
 @app.command()
@@ -172,7 +172,7 @@ def sweep(
 
     The correction enters as the Lua applet's acceleration offset unless --inject, --corr-mode,
     --set or a swept inject_accel / corr_mode choose another path."""
-    _call("engine", "sweep", locals())
+    _call("study", "sweep", locals())
 
 
 @app.command("run")

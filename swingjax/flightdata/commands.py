@@ -127,7 +127,7 @@ def validate(*, records: list, params_from: Optional[Path], mass: float, out: Pa
     """Model vs flight: each real swing episode and hover simulated as flown, the figures side by side."""
     import time
 
-    from swingjax.engine.commands import airframe_settings
+    from swingjax.study.commands import airframe_settings
 
     mocap, dataflash = [], []
     for p in records:

@@ -1,13 +1,163 @@
-"""The study stage's commands: `run` (a study file as one sweep and its report), `regions` (region
-maps of a sweep) and `tune` (k_c and Q_W for a band). Each refuses bad input before any JAX import,
-runs the stage and prints its answer; cli.py only declares the flags."""
+"""The study stage's commands: `simulate` (one rollout), `sweep` (a grid x seeds, resumable), `run` (a
+study file as one sweep and its report), `regions` (region maps of a sweep) and `tune` (k_c and Q_W
+for a band). Each takes the parsed flags (mode flags as their words, None = not given), refuses bad
+input before any JAX import (console.fail), composes the settings (settings/, the --airframe profile
+beneath), runs the engine and prints its answer; cli.py only declares the flags. The profile and the
+lean-feedback boundary are read by vehicle/ (airframe.py, lean_feedback.py), imported lazily where a
+flag names them."""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Optional
 
-from swingjax.engine.console import check_out, confirm_size, echo, fail, interrupted, say, verified_runs
+from swingjax.engine import grid
+from swingjax.engine.console import (check_out, check_seed, confirm_size, dumps, echo, fail, interrupted, modes,
+                                     note, say, verified_runs)
+
+
+SAMPLE_N = 64   # points --sample random|sobol draws without --n
+
+
+def airframe_settings(airframe: str) -> dict:
+    """The settings of an --airframe profile (a .toml file or a shipped name)."""
+    from swingjax.vehicle.airframe import AirframeError, settings
+    try:
+        return settings(airframe)
+    except AirframeError as e:
+        fail(f"--airframe {e}")
+
+
+def compose(airframe: Optional[str] = None, **kwargs):
+    """settings.compose with the --airframe profile beneath; notes go to stderr."""
+    from swingjax.settings import compose as compose_settings
+    profile = None if airframe is None else (airframe_settings(airframe), f"--airframe {airframe}")
+    composed = compose_settings(profile=profile, **kwargs)
+    for n in composed.notes:
+        note(n)
+    return composed
+
+
+def lean_boundary(folder: Optional[Path]):
+    """The |G| up to which the model damps, from a lean_feedback study's folder (default the committed one)."""
+    from swingjax.vehicle.lean_feedback import BoundaryError, read_boundary
+    try:
+        return read_boundary(folder)
+    except BoundaryError as e:
+        fail(f"--lean-feedback {e}" if folder is not None else str(e))
+
+
+def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc: float, qw: float, w_init_hz,
+             freq_mode: str, inject, corr_mode, control_on: float, kick: float, vibration, seed: int,
+             out: Optional[Path], plot: Optional[Path], force: bool, as_json: bool, lean_feedback) -> None:
+    """One hover-and-kick rollout: its swing frequency, decay and EKF figures."""
+    from swingjax.engine.spec import injection_path, path_text
+    from swingjax.settings import Given, SettingsError, check
+
+    check_out(out, force, "--out", suffix=".parquet")
+    check_out(plot, force, "--plot", suffix=".png")
+    check_seed(seed)
+    boundary = lean_boundary(lean_feedback)
+    flags = [("length", length, "--length"), ("mass", mass, "--mass"), ("vehicle_mass", vehicle_mass, "--vehicle-mass"),
+             ("scenario.control_on_s", control_on, "--control-on"), ("scenario.kick_force_n", kick, "--kick"),
+             ("kc", kc, "--kc"), ("qw", qw, "--qw"), ("w_init", w_init_hz, "--w-init-hz"),
+             ("vibration", vibration, "--vibration")]
+    try:
+        composed = compose(given=[Given(*f) for f in flags if f[1] is not None], duration=(duration, "--duration"),
+                           modes=modes(freq_mode=freq_mode, inject=inject, corr_mode=corr_mode), airframe=airframe)
+        if not (0.0 <= control_on < composed.duration_s):
+            fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
+        params = check(composed.fixed, composed.sources)
+    except SettingsError as e:
+        fail(str(e))
+    path = injection_path(composed.fixed)
+    if not as_json:
+        say(f"simulating {duration:g} s: L = {length:g} m, m_L = {float(params.payload.mass_kg):g} kg, k_c = {kc:g} "
+            f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
+            f"it from the compile cache) ...")
+    from swingjax.engine import simulation
+    trace, figures = simulation.run_one(params, seed)
+    if out is not None:
+        simulation.write_trace(trace, out)
+    if plot is not None:
+        from swingjax.study import plots
+        plots.rollout(trace, figures, params, plot)
+    if as_json:
+        echo(dumps({**figures, "injection_path": path}))
+    else:
+        echo(f"injection path                     {path_text(path)}")
+        echo(simulation.format_figures(figures, boundary.damps_up_to, boundary.source))
+        for path in (out, plot):
+            if path is not None:
+                echo(f"wrote {path}")
+
+
+def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: bool, sample: str, n, duration,
+          window, freq_mode, inject, corr_mode, set_: list, chunk, cluster, workers, cpus_per_task, gpus_per_task,
+          as_json: bool, yes: bool, airframe) -> None:
+    """A grid x seeds as one batched jit-once run, resumable; prints the per-condition summary."""
+    from swingjax.engine.spec import make_spec, path_text, spec_paths
+    from swingjax.settings import Given
+
+    if not param:
+        fail(f"--param: give at least one parameter to sweep; valid names: {grid.valid_names()}")
+    if chunk is not None and chunk < 1:
+        fail(f"--chunk {chunk}: must be a positive integer")
+    from swingjax.engine.spec import BATCH_MAX
+    if chunk is not None and chunk > BATCH_MAX:
+        fail(f"--chunk {chunk}: more than the {BATCH_MAX} rollouts one call may batch")
+    if force and resume:
+        fail("--force starts over and --resume finishes what is in --out; give one of them")
+    if n is not None and sample == "grid":
+        fail(f"--n {n} draws points for --sample random|sobol; a grid runs every point (--sample grid)")
+    if cluster is None and (workers is not None or cpus_per_task is not None or gpus_per_task is not None):
+        fail("--workers, --cpus-per-task and --gpus-per-task need --cluster ray[://ADDRESS]")
+    check_out(out, True, "--out", folder=True)
+    try:
+        axes = [grid.parse_axis(t) for t in param]
+        composed = compose(
+            given=[Given(*grid.split_setting(t), f"--set {t}") for t in set_],
+            modes=modes(freq_mode=freq_mode, inject=inject, corr_mode=corr_mode),
+            scenario=None if scenario is None else (scenario, f"--scenario {scenario}"),
+            duration=None if duration is None else (duration, "--duration"),
+            swept=[(a.name, a.values) for a in axes], swept_where={a.name: f"--param {a.spec}" for a in axes},
+            airframe=airframe)
+        if window is None:
+            window = grid.SCENARIO_WINDOW_S.get(composed.scenario)
+        spec = make_spec(axes, seeds=seeds, fixed=composed.fixed, duration_s=composed.duration_s, window_s=window,
+                         sample=sample, n=SAMPLE_N if n is None else n, where="sweep")
+    except ValueError as e:
+        fail(str(e))
+    paths = spec_paths(spec)
+    if cluster is None and not resume:
+        confirm_size(spec.n_rollouts, spec.duration_s, yes)
+    from swingjax.engine import store
+    from swingjax.engine.sweep import SweepError, run as run_sweep
+    from swingjax.study.report import screen
+    say(f"injection path: {'; '.join(path_text(p) for p in paths)}")
+    try:
+        if cluster is None:
+            df = run_sweep(spec, out, resume=resume, force=force, chunk_size=chunk)
+        else:
+            from swingjax.engine.cluster import parse_cluster, run_ray
+            df = run_ray(spec, out, resume=resume, force=force, chunk_size=chunk,
+                         address=parse_cluster(cluster), num_workers=workers,
+                         cpus_per_task=cpus_per_task, gpus_per_task=gpus_per_task)
+    except SweepError as e:
+        fail(str(e))
+    except KeyboardInterrupt:
+        interrupted(out)
+    table = screen(df, list(spec.names))
+    if as_json:
+        for row in table.to_dict(orient="records"):
+            echo(dumps({**row, **({"injection_path": paths[0]} if len(paths) == 1 else {})}))
+    else:
+        import pandas as pd
+        echo(f"injection path: {', '.join(paths)}")
+        with pd.option_context("display.max_rows", 60, "display.width", 160):
+            echo(table.to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+        echo(f"wrote {out / store.TABLE} ({len(df)} rollouts); maps: swingjax regions {out}; "
+             f"constants: swingjax tune {out}")
 
 
 def run(*, study_file: Path, seeds: Optional[int], out: Optional[Path], force: bool, resume: bool, no_traces: bool,

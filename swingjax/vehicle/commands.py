@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 from typing import Optional
 
-from swingjax.engine.commands import lean_boundary
+from swingjax.study.commands import lean_boundary
 from swingjax.engine.console import check_out, echo, fail
 
 
