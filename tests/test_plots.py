@@ -248,7 +248,7 @@ def test_flight_overlay_one_column_per_cable_with_flight_and_model(drawn, tmp_pa
     assert fig.axes[0].get_ylabel() == "d_rel,x = payload - vehicle [m]"
 
 
-# --- region maps (regions.write draws them) -------------------------------------------------
+# --- region maps (maps.write draws them) -------------------------------------------------
 
 def test_ratio_heatmap_shades_the_worst_case_ratio_and_draws_the_safe_boundary(drawn, tmp_path):
     ratios = regions.tau_ratio(damping_table(), by=["kc", "mass", "length"])

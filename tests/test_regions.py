@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from swingjax.engine import grid
-from swingjax.study import regions
+from swingjax.study import maps, regions
 
 DEFAULTS = {"kc": 0.0, "qw": 0.0005, "length": 1.04, "mass": 0.378, "rmeas": 46.0, "inn_max": 0.7,
             "w_init": 0.6, "theta_max": 0.5, "pred_time": 0.0, "vehicle_mass": 1.4, "vibration": 3.2,
@@ -299,7 +299,7 @@ def _assert_png(path):
 
 
 def test_write_damping_maps(tmp_path, damping):
-    paths = regions.write(tmp_path, damping)
+    paths = maps.write(tmp_path, damping)
     names = {p.name for p in paths}
     assert {"tau_ratio_kc_mass.png", "tau_ratio_kc_length.png", "boundaries.csv", "summary.md",
             "tau_ratio.csv", "convergence_length.png"} <= names
@@ -319,7 +319,7 @@ def test_write_damping_maps(tmp_path, damping):
 
 def test_write_convergence_map_reads_the_table_from_disk(tmp_path, conv_df):
     conv_df.to_parquet(tmp_path / "runs.parquet", index=False)
-    paths = regions.write(tmp_path)
+    paths = maps.write(tmp_path)
     assert "convergence_qw_length.png" in {p.name for p in paths}
     _assert_png(tmp_path / "regions" / "convergence_qw_length.png")
     bounds = pd.read_csv(tmp_path / "regions" / "boundaries.csv").set_index("axis_value")
@@ -330,14 +330,14 @@ def test_write_convergence_map_reads_the_table_from_disk(tmp_path, conv_df):
 
 
 def test_write_one_dimensional_sweeps_draw_lines(tmp_path):
-    regions.write(tmp_path, damping_table())                 # an earlier 2-D sweep into the same folder
+    maps.write(tmp_path, damping_table())                 # an earlier 2-D sweep into the same folder
     df = damping_table(masses=(0.471,), lengths=(1.04,))
     summary_md = tmp_path / "regions" / "summary.md"
     summary_md.write_text("edited by hand")
     with pytest.raises(regions.RegionError, match="exists; pass --force"):   # the rule of every output
-        regions.write(tmp_path, df)
+        maps.write(tmp_path, df)
     assert summary_md.read_text() == "edited by hand"
-    names = {p.name for p in regions.write(tmp_path, df, force=True)}
+    names = {p.name for p in maps.write(tmp_path, df, force=True)}
     assert "tau_ratio_kc.png" in names and not any("kc_mass" in n for n in names)
     assert sorted(p.name for p in (tmp_path / "regions").iterdir()) == sorted(names)   # stale maps removed
     _assert_png(tmp_path / "regions" / "tau_ratio_kc.png")
@@ -350,13 +350,13 @@ def test_write_not_visible_when_the_mass_does_not_matter(tmp_path):
     df = damping_table(masses=(0.378, 0.471), lengths=(1.04,))
     df["tau_s"] = np.where(df["kc"] == 0, 4.0, 3.0)     # helps everywhere, independent of mass
     df["diverged"] = False
-    regions.write(tmp_path, df)
+    maps.write(tmp_path, df)
     assert "gain excess at heavy mass: **not visible**" in (tmp_path / "regions" / "summary.md").read_text()
 
 
 def test_write_refuses_a_sweep_with_nothing_to_map(tmp_path):
     df = table({"vibration": (2.0, 3.0)}, lambda row, seed: {}, seeds=2)
     with pytest.raises(regions.RegionError, match="nothing to map"):
-        regions.write(tmp_path, df)
+        maps.write(tmp_path, df)
     with pytest.raises(regions.RegionError, match="no sweep table"):
-        regions.write(tmp_path / "missing")
+        maps.write(tmp_path / "missing")

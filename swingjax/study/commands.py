@@ -212,7 +212,8 @@ def run(*, study_file: Path, seeds: Optional[int], out: Optional[Path], force: b
 
 def regions(*, sweep_dir: Path, force: bool) -> None:
     """Region maps of a sweep: helps / hurts / diverged over k_c, convergence over Q_W x L."""
-    from swingjax.study.regions import RegionError, existing_outputs, write as write_maps
+    from swingjax.study.maps import existing_outputs, write as write_maps
+    from swingjax.study.regions import RegionError
 
     if not sweep_dir.is_dir():
         fail(f"{sweep_dir}: no such sweep folder")

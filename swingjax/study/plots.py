@@ -434,7 +434,7 @@ def validation_ratios(summary, path: Path, band=(2.0 / 3.0, 1.5)) -> None:
 
 
 # ------------------------------------------------------------------------------------------
-# region maps of a sweep (regions.write)
+# region maps of a sweep (maps.write)
 # ------------------------------------------------------------------------------------------
 
 _REGION_COLORS = {"helps": "#2166ac", "neutral": "#f7f7f7", "hurts": "#b2182b",
