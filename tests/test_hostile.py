@@ -334,7 +334,7 @@ def test_help_and_readme_promise_what_main_does(capsys):
     text = " ".join(out.split())
     assert "1 the system refused to read or write a file" in text and "2 bad input" in text
     readme = " ".join((ROOT / "README.md").read_text().split())
-    assert "A file the system refuses to read or write (permission, a read-only or full disk) is exit code 1" in readme
+    assert "A file the system refuses to read or write (permission, a read-only or full disk), or an install whose mujoco and mujoco-mjx do not belong together, is exit code 1" in readme
     assert math.isfinite(cli.EXIT_IO) and cli.EXIT_IO == 1 and cli.EXIT_BAD_INPUT == 2 and cli.EXIT_INTERRUPTED == 130
 
 
