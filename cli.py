@@ -10,7 +10,8 @@ from typing import Optional
 
 import typer
 
-from swingjax.engine import grid          # the sweep names, modes and scenarios (no JAX)
+from swingjax.engine import devices, grid   # the device kinds; the sweep names, modes and scenarios (no JAX)
+from swingjax.sim import versions              # MJX's implementations (stdlib only)
 from swingjax.study.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
 from swingjax.engine.spec import SweepSpec
 from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
@@ -257,15 +258,16 @@ def export(
     _call("vehicle", "export", locals())
 
 
-class Device(str, Enum):
-    cpu = "cpu"
-    gpu = "gpu"
+Device = _choice("Device", devices.KINDS)
+Impl = _choice("Impl", versions.IMPLS)
 
 
 @app.command()
 def bench(
     batch: str = typer.Option("64,256", help="comma-separated batch sizes (rollouts per call)"),
     device: Device = typer.Option(Device.cpu, help="where the batched runs go"),
+    impl: Impl = typer.Option(Impl.jax, help="MJX's implementation: jax (the default everywhere) or warp "
+                              "(NVIDIA Warp kernels; needs warp-lang: pip install 'mujoco-mjx[warp]')"),
     duration: float = typer.Option(10.0, help="simulated time per rollout [s]"),
     repeats: int = typer.Option(3, help="timed runs per measurement (medians are reported)"),
     serial_rollouts: int = typer.Option(2, help="rollouts per timing of the serial baseline"),

@@ -15,7 +15,7 @@ from swingjax.engine import bench
 from swingjax.sim.params import PHYSICS_HZ
 
 DURATION_S, REPEATS = 6.0, 2   # the shortest run the command accepts (control ON at 5 s)
-TOP = {"device", "platform", "host", "cpu_count", "jax", "duration_s", "repeats", "serial", "batches",
+TOP = {"device", "platform", "host", "cpu_count", "jax", "impl", "duration_s", "repeats", "serial", "batches",
        "best_batch", "closed_loop_steps_per_s", "ratio", "physics_fraction", "host_peak_rss_bytes"}
 ROW = {"batch", "closed_loop_steps_per_s", "physics_steps_per_s", "serial_steps_per_s", "ratio",
        "physics_fraction", "closed_loop_compile_s", "physics_compile_s", "closed_loop_times_s",
@@ -52,6 +52,7 @@ def test_json_has_the_documented_keys_and_sane_rates(measured):
     r, progress = measured
     assert set(r) - {"device_peak_bytes"} == TOP      # the device peak only where the device reports it
     assert r["platform"] == "cpu" and r["duration_s"] == DURATION_S and r["repeats"] == REPEATS
+    assert r["impl"] == "jax"                         # MJX's implementation unless --impl says otherwise
     assert positive(r["cpu_count"]) and positive(r["host_peak_rss_bytes"])
     (row,) = r["batches"]
     assert set(row) == ROW and row["batch"] == 1 == r["best_batch"]
@@ -77,6 +78,7 @@ def test_json_has_the_documented_keys_and_sane_rates(measured):
     assert 0.0 < row["physics_fraction"] < 1.5
     assert positive(row["chunk_temp_bytes"])
     assert progress[0].startswith("device: ") and f"= {steps} steps" in progress[0]
+    assert "MJX implementation jax" in progress[0]
 
 
 @pytest.mark.slow
@@ -99,7 +101,8 @@ def test_report_layout_on_a_known_measurement():
          "best_batch": 64, "closed_loop_steps_per_s": 1.25e5, "ratio": 50.0, "physics_fraction": 0.25,
          "host_peak_rss_bytes": 512 * 2 ** 20}
     lines = bench.format_report(r).splitlines()
-    assert lines[0] == "device cpu (cpu), 2 CPU cores, jax 0.0; 10 s rollouts, medians of 3"
+    # a measurement without "impl" (written before issue 27) ran MJX's JAX implementation
+    assert lines[0] == "device cpu (cpu), 2 CPU cores, jax 0.0, MJX jax; 10 s rollouts, medians of 3"
     assert lines[1].endswith(": 2.5e+03 steps/s")
     assert lines[2].split() == ["batch", "closed", "loop", "raw", "mjx.step", "ratio", "physics", "frac",
                                 "compile", "chunk", "temp"]
@@ -107,6 +110,8 @@ def test_report_layout_on_a_known_measurement():
     assert lines[4] == "best: batch 64, 1.25e+05 steps/s, 50.0x serial, 25 % of raw mjx.step; host peak RSS 512 MB"
     r["device_peak_bytes"] = 2 ** 30
     assert bench.format_report(r).endswith("host peak RSS 512 MB, device peak 1.00 GB")
+    r["impl"] = "warp"
+    assert bench.format_report(r).startswith("device cpu (cpu), 2 CPU cores, jax 0.0, MJX warp; ")
 
 
 @pytest.mark.parametrize("args, needle", [

@@ -16,25 +16,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from swingjax.engine import sweep
+from swingjax.engine import devices, sweep
 from swingjax.sim import flight, plant, rollout
-from swingjax.sim._mjx import mjx
+from swingjax.sim._mjx import IMPL, mjx
 from swingjax.sim.params import SUBSTEPS, Scenario, SimParams, replace, with_values
 
 
-class BenchError(ValueError):
-    pass
-
-
-def pick_devices(kind: str):
-    try:
-        devs = jax.devices(kind)
-    except RuntimeError:
-        devs = []
-    if not devs:
-        raise BenchError(f"--device {kind}: JAX sees no {kind.upper()} here "
-                         f"(backends: {', '.join(sorted({d.platform for d in jax.devices()}))})")
-    return devs
+# bench's refusals are the device choice's, shared with identify and validate (devices.py).
+BenchError = devices.DeviceError
+pick_devices = devices.pick
 
 
 def _timed(fn, repeats: int) -> list:
@@ -46,10 +36,10 @@ def _timed(fn, repeats: int) -> list:
     return out
 
 
-def closed_loop(batch: int, duration_s: float, repeats: int, device) -> dict:
+def closed_loop(batch: int, duration_s: float, repeats: int, device, impl: str = IMPL) -> dict:
     leaves = ("damper.kc",)
     window = min(20.0, duration_s - float(Scenario().control_on_s))
-    fn = sweep.chunk_function(leaves, float(duration_s), float(window))
+    fn = sweep.chunk_function(leaves, float(duration_s), float(window), impl)
     base = with_values(SimParams(), {"scenario.duration_s": duration_s})
     kc = np.linspace(0.0, 0.3, batch, dtype=np.float32)
     params = replace(base, damper=replace(base.damper, kc=kc))
@@ -66,29 +56,28 @@ def closed_loop(batch: int, duration_s: float, repeats: int, device) -> dict:
             "temp_bytes": int(getattr(mem, "temp_size_in_bytes", 0) or 0)}
 
 
-def physics(batch: int, n_steps: int, repeats: int, device) -> dict:
+def physics(batch: int, n_steps: int, repeats: int, device, impl: str = IMPL) -> dict:
     p = SimParams()
-    model = plant.apply(plant.base_model(), p.airframe, p.payload)
+    model = plant.apply(plant.base_model(impl), p.airframe, p.payload)
     hover = flight.hover_throttle(p.airframe, p.payload, p.flight)
     thrust = plant.rotor_thrust_n(flight.thrust_to_actuator(hover, p.flight), p.airframe, p.flight)
-    d = mjx.make_data(model).replace(qpos=plant.initial_qpos(1.0), act=thrust * jnp.ones(4),
-                                     ctrl=thrust * jnp.ones(4))
-    d = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), d)
+
+    # The data is made inside the vmap, as the closed loop makes it: Warp's mjx.Data keeps some
+    # fields once for the whole batch, so a Data copied along a batch axis is not one of its.
+    def one(tilt):
+        d = plant.make_data(model).replace(qpos=plant.initial_qpos(1.0), act=thrust * jnp.ones(4),
+                                           ctrl=thrust * jnp.ones(4))
+        d = d.replace(qvel=d.qvel.at[3].set(tilt))
+        return jax.lax.scan(lambda d, _: (mjx.step(model, d), None), d, None, length=n_steps)[0].qpos
+
+    fn = jax.jit(jax.vmap(one))
     # A tiny per-rollout tilt so the batch is not one rollout copied.
-    d = d.replace(qvel=d.qvel.at[:, 3].set(jnp.linspace(0.0, 0.01, batch)))
-
-    def run(d):
-        def body(d, _):
-            return jax.vmap(mjx.step, in_axes=(None, 0))(model, d), None
-        return jax.lax.scan(body, d, None, length=n_steps)[0].qpos
-
-    fn = jax.jit(run)
-    d = jax.device_put(d, device)
+    tilts = jax.device_put(jnp.linspace(0.0, 0.01, batch), device)
     t = time.perf_counter()
-    compiled = fn.lower(d).compile()
+    compiled = fn.lower(tilts).compile()
     compile_s = time.perf_counter() - t
-    jax.block_until_ready(compiled(d))
-    times = _timed(lambda: compiled(d), repeats)
+    jax.block_until_ready(compiled(tilts))
+    times = _timed(lambda: compiled(tilts), repeats)
     return {"steps_per_s": batch * n_steps / statistics.median(times), "median_s": statistics.median(times),
             "times_s": times, "compile_s": compile_s}
 
@@ -113,18 +102,18 @@ def peak_memory_bytes(device) -> dict:
 
 
 def run(batches: list, kind: str = "cpu", duration_s: float = 10.0, repeats: int = 3,
-        serial_rollouts: int = 2, progress=print) -> dict:
+        serial_rollouts: int = 2, progress=print, impl: str = IMPL) -> dict:
     device = pick_devices(kind)[0]
-    progress(f"device: {device.device_kind} ({device.platform}); rollouts of {duration_s:g} s "
-             f"= {rollout.n_ticks(duration_s) * SUBSTEPS} steps")
+    progress(f"device: {device.device_kind} ({device.platform}), MJX implementation {impl}; rollouts of "
+             f"{duration_s:g} s = {rollout.n_ticks(duration_s) * SUBSTEPS} steps")
     progress(f"serial baseline: classic mj_step + numpy stack, {serial_rollouts} rollouts x {repeats} ...")
     ser = serial(serial_rollouts, duration_s, repeats)
     rows = []
     for b in batches:
         progress(f"batch {b}: closed loop (compile + {repeats} runs) ...")
-        cl = closed_loop(b, duration_s, repeats, device)
+        cl = closed_loop(b, duration_s, repeats, device, impl)
         progress(f"batch {b}: raw mjx.step ...")
-        ph = physics(b, rollout.n_ticks(duration_s) * SUBSTEPS, repeats, device)
+        ph = physics(b, rollout.n_ticks(duration_s) * SUBSTEPS, repeats, device, impl)
         rows.append({"batch": b, "closed_loop_steps_per_s": cl["steps_per_s"],
                      "physics_steps_per_s": ph["steps_per_s"],
                      "serial_steps_per_s": ser["steps_per_s"],
@@ -135,7 +124,7 @@ def run(batches: list, kind: str = "cpu", duration_s: float = 10.0, repeats: int
                      "chunk_temp_bytes": cl["temp_bytes"]})
     best = max(rows, key=lambda r: r["closed_loop_steps_per_s"])
     return {"device": device.device_kind, "platform": device.platform, "host": platform.node(),
-            "cpu_count": _cpu_count(), "jax": jax.__version__, "duration_s": duration_s,
+            "cpu_count": _cpu_count(), "jax": jax.__version__, "impl": impl, "duration_s": duration_s,
             "repeats": repeats, "serial": ser, "batches": rows,
             "best_batch": best["batch"], "closed_loop_steps_per_s": best["closed_loop_steps_per_s"],
             "ratio": best["ratio"], "physics_fraction": best["physics_fraction"],
@@ -151,7 +140,9 @@ def _cpu_count() -> int:
 
 
 def format_report(r: dict) -> str:
-    lines = [f"device {r['device']} ({r['platform']}), {r['cpu_count']} CPU cores, jax {r['jax']}; "
+    # "impl" is absent from measurements written before issue 27: those ran MJX's JAX implementation.
+    lines = [f"device {r['device']} ({r['platform']}), {r['cpu_count']} CPU cores, jax {r['jax']}, "
+             f"MJX {r.get('impl', 'jax')}; "
              f"{r['duration_s']:g} s rollouts, medians of {r['repeats']}",
              f"serial baseline (mj_step + numpy, one rollout after another): "
              f"{r['serial']['steps_per_s']:.3g} steps/s",

@@ -11,8 +11,13 @@ import math
 from swingjax.engine.console import dumps, echo, fail, say
 
 
-def bench(*, batch: str, device: str, duration: float, repeats: int, serial_rollouts: int, as_json: bool) -> None:
+def bench(*, batch: str, device: str, duration: float, repeats: int, serial_rollouts: int, as_json: bool,
+          impl: str = "jax") -> None:
     """Closed-loop rollout-steps/s against the serial mj_step baseline and raw batched mjx.step."""
+    from swingjax.sim import versions   # stdlib only: no JAX yet
+    if impl not in versions.IMPLS:
+        fail(f"--impl {impl!r}: expected one of {', '.join(versions.IMPLS)}")
+    versions.require(impl)   # a missing warp-lang is an install to mend: exit code 1
     try:
         batches = [int(b) for b in batch.split(",")]
     except ValueError:
@@ -28,7 +33,7 @@ def bench(*, batch: str, device: str, duration: float, repeats: int, serial_roll
         fail("--repeats and --serial-rollouts must be positive")
     from swingjax.engine.bench import BenchError, format_report, run as run_bench   # JAX: the flags are checked
     try:
-        result = run_bench(batches, device, duration, repeats, serial_rollouts, progress=say)
+        result = run_bench(batches, device, duration, repeats, serial_rollouts, progress=say, impl=impl)
     except BenchError as e:
         fail(str(e))
     if as_json:

@@ -25,6 +25,7 @@ from swingjax.analysis import evaluate
 from swingjax.engine import grid, store
 from swingjax.engine.spec import SweepError, SweepSpec, base_params, spec_hash
 from swingjax.sim import rollout
+from swingjax.sim._mjx import IMPL
 from swingjax.sim.params import SimParams, replace
 
 # Device memory a rollout needs per simulated second, with a third in hand over XLA's memory
@@ -83,15 +84,20 @@ def in_axes(spec: SweepSpec) -> SimParams:
     return _axes_for(swept_leaves(spec))
 
 
-@functools.lru_cache(maxsize=8)
-def chunk_function(leaves: tuple, duration_s: float, window_s: float):
+def chunk_function(leaves: tuple, duration_s: float, window_s: float, impl: str = IMPL):
     """jit(vmap(rollout -> figures)) for one set of swept leaves. Values, fixed settings and seeds
-    are all traced arguments: only the set of swept leaves and the two static lengths key it."""
+    are all traced arguments: only the set of swept leaves, the two static lengths and MJX's
+    implementation (sim/_mjx.py) key it."""
+    return _chunk_function(leaves, float(duration_s), float(window_s), impl)
+
+
+@functools.lru_cache(maxsize=8)
+def _chunk_function(leaves: tuple, duration_s: float, window_s: float, impl: str):
     axes = _axes_for(leaves)
 
     def one(params, seed):
         trace = rollout.simulate(params, jax.random.PRNGKey(seed), duration_s=duration_s,
-                                 outputs="metrics")
+                                 outputs="metrics", impl=impl)
         figs = evaluate.figures(trace, params, duration_s, window_s)
         figs.update(evaluate.energy_figures(trace, params, duration_s, window_s))
         figs.update(evaluate.payload_figures(trace, params, duration_s))

@@ -100,12 +100,29 @@ def mj_model() -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(mjcf())
 
 
-@functools.lru_cache(maxsize=1)
-def base_model() -> mjx.Model:
+def base_model(impl: str = IMPL) -> mjx.Model:
+    """The mjx.Model of MJX's implementation `impl` (sim/_mjx.py: "jax" unless a caller asks)."""
+    return _base_model(impl)
+
+
+@functools.lru_cache(maxsize=2)
+def _base_model(impl: str) -> mjx.Model:
     # Cached across traces: build it eagerly even when first asked for inside a jit trace,
     # or the cache would keep that trace's tracers.
     with jax.ensure_compile_time_eval():
-        return mjx.put_model(mj_model(), impl=IMPL)
+        return mjx.put_model(mj_model(), impl=impl)
+
+
+def is_warp(model) -> bool:
+    """The model runs MJX's Warp implementation (a static field: decided when tracing)."""
+    return model.impl == mjx.Impl.WARP
+
+
+def make_data(model) -> mjx.Data:
+    """mjx.make_data for the model's implementation: Warp's allocates from the MjModel only."""
+    if is_warp(model):
+        return mjx.make_data(mj_model(), impl=mjx.Impl.WARP)
+    return mjx.make_data(model)
 
 
 SENSOR_ACCEL = slice(0, 3)
@@ -177,10 +194,16 @@ def forward(model, d):
 
     mujoco-mjx 3.17's `forward` returns early when there are no constraints (our case: contacts
     off) and then never calls `sensor_acc`, so the accelerometer would read exactly zero.
+    Warp's forward computes every sensor and has no separate `sensor_acc`.
     """
+    if is_warp(model):
+        return mjx.forward(model, d)
     return mjx.sensor_acc(model, mjx.forward(model, d))
 
 
 def step(model, d):
-    """One Euler step (what mjx.step does for this model) with a working accelerometer."""
+    """One Euler step (what mjx.step does for this model) with a working accelerometer.
+    Warp's `euler` does not exist outside its `step`, which runs forward (all sensors) first."""
+    if is_warp(model):
+        return mjx.step(model, d)
     return mjx.euler(model, forward(model, d))

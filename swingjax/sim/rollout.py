@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from swingjax.sim._mjx import mjx
+from swingjax.sim._mjx import IMPL
 
 from swingjax.sim import damper, flight, frames, mass_estimate, observer, plant, rls_observer, scenario, sensors
 from swingjax.sim.params import (CONTROL_HZ, DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS, SimParams,
@@ -27,7 +27,7 @@ def n_ticks(duration_s: float) -> int:
 
 
 def _initial_data(model, params: SimParams, hover_thr):
-    d = mjx.make_data(model)
+    d = plant.make_data(model)
     qpos = plant.initial_qpos(params.scenario.hover_alt_m)
     actuator = flight.thrust_to_actuator(hover_thr, params.flight)
     thrust = plant.rotor_thrust_n(actuator, params.airframe, params.flight) * jnp.ones(4)
@@ -109,14 +109,15 @@ def _physics_step(carry, substep, model, params: SimParams, command, hover_thr, 
     return (d, fs, imu, step + 1, key), (acc, throttle)
 
 
-def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "trace"):
+def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "trace", impl: str = IMPL):
     """Run one closed-loop rollout. Returns a dict of 100 Hz traces (NED, FRD, SI units).
 
-    `duration_s` (static) defaults to params.scenario.duration_s, which must then be concrete.
+    `duration_s` (static) defaults to params.scenario.duration_s, which must then be concrete;
+    `impl` (static) is MJX's implementation (sim/_mjx.py).
     """
     duration_s = params.scenario.duration_s if duration_s is None else duration_s
     ticks = n_ticks(duration_s)
-    model = plant.apply(plant.base_model(), params.airframe, params.payload)
+    model = plant.apply(plant.base_model(impl), params.airframe, params.payload)
     hover_thr = flight.hover_throttle(params.airframe, params.payload, params.flight)
     # A payload to be picked up hangs at no weight from the start, and the flight stack's hover
     # throttle is the one without it.

@@ -11,8 +11,18 @@ from importlib import metadata
 FIX = "pip install -r requirements/py311.txt -e .  (py312.txt on Python 3.12)"
 
 
+# MJX's implementations the simulator runs; sim/_mjx.py names the default ("jax"). "warp" runs
+# NVIDIA Warp kernels (a CUDA GPU, or the CPU) and needs warp-lang, mujoco-mjx's `warp` extra,
+# which is not in the lock files (a 150 MB wheel; docs/reference.md, issue 27).
+IMPLS = ("jax", "warp")
+
+
 class VersionMismatch(ImportError):
     """mujoco and mujoco-mjx are missing, of different minor releases, or do not import."""
+
+
+class MissingPackage(VersionMismatch):
+    """An optional package a chosen option needs is not installed: an install to mend (exit code 1)."""
 
 
 def installed(distribution: str) -> str | None:
@@ -43,3 +53,17 @@ def check(core: str | None = None, accelerated: str | None = None) -> None:
         raise VersionMismatch(
             f"mujoco {core or 'not installed'} and mujoco-mjx {accelerated or 'not installed'} do not "
             f"belong together (they must share a minor release); fix the install with: {FIX}")
+
+
+def warp_fix() -> str:
+    """The command that adds MJX's Warp implementation to this install (warp-lang at the version
+    the installed mujoco-mjx asks for)."""
+    return f"pip install 'mujoco-mjx[warp]=={installed('mujoco-mjx') or '4.2.0'}'"
+
+
+def require(impl: str, where: str = "--impl") -> None:
+    """Raise MissingPackage unless what MJX's implementation `impl` needs is installed (checked
+    without importing it: warp-lang's import prints, and takes seconds)."""
+    if impl == "warp" and installed("warp-lang") is None:
+        raise MissingPackage(f"{where} warp: MJX's Warp implementation needs warp-lang, which is not "
+                             f"installed; install it with: {warp_fix()}")
