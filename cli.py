@@ -260,6 +260,7 @@ def export(
 
 Device = _choice("Device", devices.KINDS)
 Impl = _choice("Impl", versions.IMPLS)
+DEVICE_HELP = "where the rollouts run (default: JAX's default device, the GPU where JAX has one)"
 
 
 @app.command()
@@ -324,6 +325,7 @@ def validate(
     mass_sweep: str = typer.Option("", help="damped records: more payload masses [kg], comma separated "
                                    "(e.g. 0.25,0.31,0.43,0.47), beside --mass"),
     batch: int = typer.Option(32, help="damped records: rollouts per compiled batch"),
+    device: Optional[Device] = typer.Option(None, help=DEVICE_HELP),
 ):
     """Model vs flight: simulate each real swing episode and hover as it was flown and compare the
     same figures side by side (swing frequency, tau, pivot ratio and phase, hover throttle,
@@ -355,6 +357,7 @@ def identify(
                                      "inertia [kg m^2] and motor lag [s] to their 1.0 m swing episodes"),
     name: Optional[str] = typer.Option(None, help="profile name (default the --out file's stem)"),
     force: bool = typer.Option(False, help="overwrite --out"),
+    device: Optional[Device] = typer.Option(None, help=DEVICE_HELP),
 ):
     """Identify an airframe from flight logs: thrust curve from hovers with and without payload,
     input shaping and rate-loop bounds from the flown gains, accelerometer noise from hovers

@@ -122,8 +122,19 @@ def replay(*, log: Path, set_: list, every: float, plot: Optional[Path], force: 
             echo(f"wrote {plot}")
 
 
+def on_device(kind: Optional[str]):
+    """The context a command's rollouts run in: `--device` (engine/devices.py, as bench chooses),
+    refused in one line where JAX sees no such device; None keeps JAX's default device."""
+    from swingjax.engine import devices
+    try:
+        return devices.on(kind)
+    except devices.DeviceError as e:
+        fail(str(e))
+
+
 def validate(*, records: list, params_from: Optional[Path], mass: float, out: Path, force: bool, as_json: bool,
-             airframe: Optional[str], observer: str, set_: list, seeds: int, mass_sweep: str, batch: int) -> None:
+             airframe: Optional[str], observer: str, set_: list, seeds: int, mass_sweep: str, batch: int,
+             device: Optional[str] = None) -> None:
     """Model vs flight: each real swing episode and hover simulated as flown, the figures side by side."""
     import time
 
@@ -186,11 +197,13 @@ def validate(*, records: list, params_from: Optional[Path], mass: float, out: Pa
     from swingjax.flightdata.validate import run as run_validation
 
     progress = (lambda s: None) if as_json else say
+    where = on_device(device)
     t0 = time.perf_counter()
     try:
-        result = run_validation(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass, progress=progress,
-                                airframe=None if airframe is None else airframe_settings(airframe),
-                                airframe_name=airframe, damped_setup=setup)
+        with where:
+            result = run_validation(list(mocap), list(dataflash), params_log=params_from, mass_kg=mass,
+                                    progress=progress, airframe=None if airframe is None else airframe_settings(airframe),
+                                    airframe_name=airframe, damped_setup=setup)
     except (FlightDataError, ParamError) as e:
         fail(str(e))
     command = "swingjax validate " + " ".join(sys.argv[2:]) if len(sys.argv) > 2 else "swingjax validate"
@@ -213,7 +226,7 @@ def validate(*, records: list, params_from: Optional[Path], mass: float, out: Pa
 
 
 def identify(*, logs: list, out: Path, base: str, params_from: Optional[Path], payload_kg: Optional[float], fit: str,
-             mocap: list, name: Optional[str], force: bool) -> None:
+             mocap: list, name: Optional[str], force: bool, device: Optional[str] = None) -> None:
     """An airframe profile from flight logs; prints the fit quality per figure."""
     check_out(out, force, "--out", suffix=".toml")
     mocap_paths = []
@@ -259,9 +272,11 @@ def identify(*, logs: list, out: Path, base: str, params_from: Optional[Path], p
         base_profile = load_profile(base)
     except AirframeError as e:
         fail(f"--base {e}")
+    where = on_device(device)
     try:
-        result = identify_airframe(paths, base_profile, params_from=params_from, payload_kg=payload_kg,
-                                   parts=parts, progress=say, mocap_paths=mocap_paths)
+        with where:
+            result = identify_airframe(paths, base_profile, params_from=params_from, payload_kg=payload_kg,
+                                       parts=parts, progress=say, mocap_paths=mocap_paths)
     except (FlightDataError, ParamError) as e:
         fail(str(e))
     title = f"identified by swingjax identify from {len(paths)} logs ({', '.join(parts)})"
