@@ -12,7 +12,7 @@ from scipy import signal
 import dataflash_writer
 from swingjax.sim.params import Airframe, SimParams, with_values
 from swingjax.flightdata import FlightDataError
-from swingjax.flightdata import identify
+from swingjax.flightdata import fit_distance, identify
 
 T_MAX_N, EXPO, SPIN_MIN = 10.5, 0.35, 0.05   # the "unknown" airframe
 DURATION_S = 30.0
@@ -194,10 +194,10 @@ def test_mocap_distance_in_units_of_the_targets():
     at = {"tau_s": 6.0 * 1.2, "pivot_ratio_x": 0.1 / 1.5, "pivot_phase_x_deg": -25.0 + 30.0, "freq_x_hz": 0.5 * 1.03}
     np.testing.assert_allclose(identify.score_candidates(real, [at]), [[1.0, 1.0, 1.0, 1.0]], rtol=1e-12)
     # Angles wrap: 170 against -170 deg is 20 deg apart.
-    assert identify.figure_distance(-170.0, 170.0, "diff", 30.0) == pytest.approx(20.0 / 30.0)
-    assert identify.figure_distance(6.0, math.inf, "ratio", 0.2) == identify.NO_DECAY_DISTANCE
-    assert identify.figure_distance(0.1, -0.1, "ratio", 0.5) == math.inf
-    assert identify.figure_distance(0.1, math.nan, "ratio", 0.5) == math.inf
+    assert fit_distance.figure_distance(-170.0, 170.0, "diff", 30.0) == pytest.approx(20.0 / 30.0)
+    assert fit_distance.figure_distance(6.0, math.inf, "ratio", 0.2) == fit_distance.NO_DECAY_DISTANCE
+    assert fit_distance.figure_distance(0.1, -0.1, "ratio", 0.5) == math.inf
+    assert fit_distance.figure_distance(0.1, math.nan, "ratio", 0.5) == math.inf
 
 
 def test_mocap_pick_on_a_synthetic_table():
@@ -211,14 +211,14 @@ def test_mocap_pick_on_a_synthetic_table():
         off = abs(k - true)
         sims.append({"tau_s": 6.0 * (1.0 + 0.1 * off), "pivot_ratio_x": 0.1 * (1.0 + 0.2 * off),
                      "pivot_phase_x_deg": -25.0 + 15.0 * off, "freq_x_hz": 0.5})
-    assert identify.pick_candidate(identify.score_candidates(real, sims)) == true
+    assert fit_distance.pick_candidate(identify.score_candidates(real, sims)) == true
     perm = np.random.default_rng(0).permutation(len(sims))
-    assert perm[identify.pick_candidate(identify.score_candidates(real, [sims[i] for i in perm]))] == true
+    assert perm[fit_distance.pick_candidate(identify.score_candidates(real, [sims[i] for i in perm]))] == true
     # A candidate that lost a figure (inf) is never picked over a finite one, however close the rest.
     sims[true] = {**sims[true], "pivot_ratio_x": math.nan}
-    assert identify.pick_candidate(identify.score_candidates(real, sims)) != true
+    assert fit_distance.pick_candidate(identify.score_candidates(real, sims)) != true
     with pytest.raises(FlightDataError, match="every candidate"):
-        identify.pick_candidate(np.full((3, 4), np.inf))
+        fit_distance.pick_candidate(np.full((3, 4), np.inf))
 
 
 def test_mocap_refuses_a_record_without_episodes(tmp_path):

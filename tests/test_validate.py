@@ -9,9 +9,9 @@ import pytest
 
 import dataflash_writer
 import mocap_writer
-from swingjax.flightdata import episodes, simulate, validate, validation_report
+from swingjax.flightdata import as_flown, episodes, simulate, validate, validation_report
 
-DT_RECORD = 1.0 / validate.MOCAP_HZ
+DT_RECORD = 1.0 / as_flown.MOCAP_HZ
 
 
 def _figures_of(trace):
@@ -25,15 +25,15 @@ def _figures_of(trace):
 @pytest.fixture(scope="module")
 def own_flight():
     """A pump-and-release flight of the model itself, then validate's simulation of it."""
-    flown = validate.episode_config({"file": "own", "release_s": 0.0, "cable_length_m": 0.70,
+    flown = as_flown.episode_config({"file": "own", "release_s": 0.0, "cable_length_m": 0.70,
                                      "amplitude0_x_m": 0.5}, {}, 0.378)
-    hover = validate.hover_config({"file": "own", "payload_on": False, "thst_expo": 0.0,
+    hover = as_flown.hover_config({"file": "own", "payload_on": False, "thst_expo": 0.0,
                                    "spin_min": 0.15, "spin_max": 0.95}, {})
-    first = simulate.run([flight_with_vehicle_pump(flown), hover], validate.DURATION_S)
+    first = simulate.run([flight_with_vehicle_pump(flown), hover], as_flown.DURATION_S)
     release, real = _figures_of(first[0])
     row = {"file": "own", "release_s": release, "window_s": 20.0, **real}
-    second = simulate.run([validate.episode_config(row, {}, 0.378), hover], validate.DURATION_S)
-    return row, validate.simulated_episode(second[0], row), second[1]
+    second = simulate.run([as_flown.episode_config(row, {}, 0.378), hover], as_flown.DURATION_S)
+    return row, as_flown.simulated_episode(second[0], row), second[1]
 
 
 def flight_with_vehicle_pump(config):
@@ -61,13 +61,13 @@ def test_the_model_validates_against_its_own_flight(own_flight):
 @pytest.mark.slow
 def test_simulated_hover_figures_are_sampled_as_the_logs_are(own_flight):
     *_, hover = own_flight
-    figs = validate.simulated_hover(hover)
+    figs = as_flown.simulated_hover(hover)
     assert not figs["sim_diverged"]
     # Hover throttle of a 1.4 kg vehicle (1 g payload) with MOT_THST_EXPO 0: the model's own
     # hover point, T = m g, through its rotor curve (flight.hover_throttle).
     from swingjax.sim import flight
     from swingjax.sim.params import SimParams, with_values
-    p = with_values(SimParams(), {"flight.thst_expo": 0.0, "payload.mass_kg": validate.PAYLOAD_OFF_KG})
+    p = with_values(SimParams(), {"flight.thst_expo": 0.0, "payload.mass_kg": as_flown.PAYLOAD_OFF_KG})
     assert figs["sim_hover_throttle"] == pytest.approx(float(flight.hover_throttle(p.airframe, p.payload, p.flight)),
                                                        rel=0.02)
     for ax in "xyz":

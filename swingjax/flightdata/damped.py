@@ -2,7 +2,7 @@
 as the firmware ran it, pumped to the flown release amplitude, over payload masses and seeds.
 
 A record is damped when its MANIFEST.csv gives its k_c (`mocap.read_mocap`). Each becomes, per
-payload mass and seed, one rollout of `validate.episode_config` (its cable from the marker
+payload mass and seed, one rollout of `as_flown.episode_config` (its cable from the marker
 distance, the pump-then-release scenario to the flown amplitude) with `damper.kc` its k_c, the
 damper on from the start (the January 2026 firmware had no switch: the correction ran whenever
 the observer had a result, during the pilot's pump too; docs/research-notes.md C.1, C.3), and
@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from swingjax.flightdata import FlightDataError
+from swingjax.sim.params import ParamError, with_values
+from swingjax.flightdata import FlightDataError, as_flown
 
 SWING = "swing"    # a preset's placeholder: the records' median swing frequency (per date)
 # The observer presets. Every one injects after the input shaping, non-accumulating
@@ -104,16 +105,12 @@ def model_settings(setup: Setup, freq_hz: float) -> dict:
 
 def configs(rows: list[dict], base: dict, setup: Setup) -> list[tuple[dict, object]]:
     """(job, SimParams) per record, mass and seed: job = {row, mass_kg, seed, settings}."""
-    from swingjax.flightdata import validate
-    from swingjax.sim.params import ParamError
-
     freq = swing_frequency(rows)
     jobs = []
     for r in rows:
         extra = model_settings(setup, freq[r.get("date", "")])
         for m in setup.masses_kg:
-            p = validate.episode_config(r, base, m)
-            from swingjax.sim.params import with_values
+            p = as_flown.episode_config(r, base, m)
             try:
                 p = with_values(p, {"damper.kc": float(r["kc"]), "scenario.control_on_s": CONTROL_ON_S, **extra},
                                 where=f"{r['file']} flown damped")
@@ -151,22 +148,20 @@ def run_batches(params: list, duration_s: float, batch: int, progress=None, seed
 def fly(rows: list[dict], base: dict, setup: Setup, progress=None) -> pd.DataFrame:
     """Every damped record flown: one row per record, mass and seed, flight and model side by side
     (`sim_` columns, as validate's episodes table)."""
-    from swingjax.flightdata import validate
-
     setup.check()
     jobs = configs(rows, base, setup)
     say = progress or (lambda s: None)
     say(f"damped records: {len(rows)} releases x {len(setup.masses_kg)} mass(es) x {setup.seeds} seeds = "
-        f"{len(jobs)} rollouts of {validate.DURATION_S:g} s in batches of {min(setup.batch, len(jobs))} "
+        f"{len(jobs)} rollouts of {as_flown.DURATION_S:g} s in batches of {min(setup.batch, len(jobs))} "
         f"(observer {setup.observer}; the first batch compiles)")
-    traces = run_batches([p for _, p in jobs], validate.DURATION_S, setup.batch, say)
+    traces = run_batches([p for _, p in jobs], as_flown.DURATION_S, setup.batch, say)
     out = []
     for (job, _), tr in zip(jobs, traces):
         real = {k: v for k, v in job["row"].items() if k != "trace"}
         # The model's window is at least WINDOW_S: a record ends where the recording stopped (the
         # 01-13 ones while still swinging, 10-20 s after the release), the simulated flight need not.
         # The fits are matched by the amplitude band, not by the window.
-        sim = validate.simulated_episode(tr, {**job["row"], "window_s": max(float(job["row"]["window_s"]), SIM_WINDOW_S)})
+        sim = as_flown.simulated_episode(tr, {**job["row"], "window_s": max(float(job["row"]["window_s"]), SIM_WINDOW_S)})
         sim.pop("sim_trace", None)
         out.append({**real, "mass_kg": job["mass_kg"], "seed": job["seed"], "observer": setup.observer, **sim})
     return pd.DataFrame(out)

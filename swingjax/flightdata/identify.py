@@ -17,12 +17,13 @@ import numpy as np
 
 from swingjax.sim.params import FlightStack, GRAVITY_M_S2, PHYSICS_HZ, Payload, SimParams, with_values
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
+from swingjax.flightdata.fit_distance import figure_distance, pick_candidate
 
 LOG_TYPES = ("PARM", "CTUN", "IMU", "VIBE")
 BANDS_HZ = {"band": (0.3, 1.0), "mid": (1.5, 4.0)}     # swing band (issue 15's target) and one above it
 FIGURES = ("band", "mid", "broadband")
 AXES = "xyz"
-PAYLOAD_ON_RATIO = 1.1       # as validate: on if the hover command is this far above the lightest
+PAYLOAD_ON_RATIO = 1.1       # as as_flown: on if the hover command is this far above the lightest
 SHAPING_BAND_HZ = (0.3, 1.0)
 SHAPING_MIN_COHERENCE = 0.9
 NOISE_HOVER_S = 60.0         # simulated hover per seed for the noise fit and its check
@@ -320,7 +321,7 @@ def simulated_hover_noise(settings: dict, log_hz: float, seeds: int = NOISE_SEED
 # ---------------------------------------------------------------------------------------------
 # Rate loop: what the flown gain sets prove
 
-PAYLOAD_OFF_KG = 0.001       # validate's payload-off hover: a 1 g mass on the cable
+PAYLOAD_OFF_KG = 0.001       # as_flown's payload-off hover: a 1 g mass on the cable
 CABLE_M = 1.0
 
 
@@ -618,32 +619,12 @@ MOCAP_MOTOR_TAU_S = (0.02, 0.04, 0.06)                           # and one step 
 # units of its target, so a candidate within every target has every distance <= 1.
 MOCAP_TARGETS = (("tau_s", "ratio", 0.2), ("pivot_ratio_x", "ratio", 0.5),
                  ("pivot_phase_x_deg", "diff", 30.0), ("freq_x_hz", "ratio", 0.03))
-NO_DECAY_DISTANCE = 10.0     # a simulated swing that does not decay (tau inf) while the real one does
-
-
-def figure_distance(real: float, sim: float, how: str, target: float) -> float:
-    """Error of one simulated median against the real one in units of its target (1 = at the target)."""
-    if not np.isfinite(sim) and not np.isnan(sim) and np.isfinite(real):
-        return NO_DECAY_DISTANCE
-    if not (np.isfinite(real) and np.isfinite(sim)) or (how == "ratio" and (real <= 0.0 or sim <= 0.0)):
-        return float("inf")
-    if how == "diff":
-        return abs((sim - real + 180.0) % 360.0 - 180.0) / target
-    return abs(math.log(sim / real)) / math.log(1.0 + target)
 
 
 def score_candidates(real: dict, sims: list[dict], targets=MOCAP_TARGETS) -> np.ndarray:
     """(candidates, figures) distances of each candidate's medians to the real medians."""
     return np.array([[figure_distance(real[f], s.get(f, float("nan")), how, tol) for f, how, tol in targets]
                      for s in sims])
-
-
-def pick_candidate(distances: np.ndarray) -> int:
-    """The candidate with the smallest RMS distance over the figures (inf where any is not finite)."""
-    rms = np.sqrt(np.mean(np.square(distances), axis=1))
-    if not np.isfinite(rms).any():
-        raise FlightDataError("mocap: every candidate diverged or lost a figure; nothing to pick")
-    return int(np.argmin(np.where(np.isfinite(rms), rms, np.inf)))
 
 
 def _median(values) -> float:
@@ -654,10 +635,10 @@ def _median(values) -> float:
 
 def mocap_fit_rows(paths, progress=None) -> list[dict]:
     """The measured episodes of the fit cable; a record without a measurable episode is refused."""
-    from swingjax.flightdata import episodes, validate
+    from swingjax.flightdata import as_flown, episodes
     rows = []
     for path in paths:
-        r, files = validate.real_episodes([Path(path)], progress)
+        r, files = as_flown.real_episodes([Path(path)], progress)
         if not r:
             raise FlightDataError(f"{path}: no measurable swing episode ({files[0]['note'] or 'none found'}); "
                                   f"the MoCap fit needs released swings")
@@ -679,18 +660,18 @@ def mocap_candidates() -> list[dict]:
 def fit_mocap(paths, settings: dict, mass_kg: float, progress=None, rows=None) -> dict:
     """Every candidate x every fit episode, simulated as flown in one batch; the candidate nearest
     the flights' medians of MOCAP_TARGETS."""
-    from swingjax.flightdata import simulate, validate
+    from swingjax.flightdata import as_flown, simulate
     say = progress or (lambda s: None)
     rows = mocap_fit_rows(paths, say) if rows is None else rows
     cands = mocap_candidates()
-    configs = [validate.episode_config(r, {**settings, **c}, mass_kg) for c in cands for r in rows]
+    configs = [as_flown.episode_config(r, {**settings, **c}, mass_kg) for c in cands for r in rows]
     say(f"mocap: {len(cands)} candidates x {len(rows)} episodes = {len(configs)} rollouts of "
-        f"{validate.DURATION_S:g} s in one batch ...")
-    traces = simulate.run(configs, validate.DURATION_S)
+        f"{as_flown.DURATION_S:g} s in one batch ...")
+    traces = simulate.run(configs, as_flown.DURATION_S)
     real = {f: _median([r[f] for r in rows]) for f, _, _ in MOCAP_TARGETS}
     sims, failed = [], []
     for c in range(len(cands)):
-        outs = [validate.simulated_episode(tr, r) for tr, r in zip(traces[c * len(rows):(c + 1) * len(rows)], rows)]
+        outs = [as_flown.simulated_episode(tr, r) for tr, r in zip(traces[c * len(rows):(c + 1) * len(rows)], rows)]
         ok = [o for o in outs if not o.get("sim_note")]
         failed.append(len(outs) - len(ok))
         sims.append({f: (_median([o[f"sim_{f}"] for o in ok]) if ok else float("nan")) for f, _, _ in MOCAP_TARGETS})

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from swingjax.sim.params import GRAVITY_M_S2, SimParams, with_values
-from swingjax.flightdata import FlightDataError, dataflash, logfigures
+from swingjax.flightdata import FlightDataError, as_flown, dataflash, logfigures
+from swingjax.flightdata.fit_distance import figure_distance, pick_candidate
 
 HOOK_BELOW_CG_M = (0.0, 0.01, 0.02, 0.035, 0.05)
 INERTIA_KGM2 = (0.0045, 0.0063, 0.0089, 0.0126)
@@ -29,12 +30,11 @@ WINDOW_S = logfigures.DECAY_WINDOW_S
 def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> list[dict]:
     """Swinging logs with a free decay and the damper off: gains, decays and attitude tracking.
 
-    `log_rows`: `validate.real_logs` of these paths, if already read; `refuse`: no such log is an
+    `log_rows`: `as_flown.real_logs` of these paths, if already read; `refuse`: no such log is an
     error (the fit needs them) rather than an empty list (validate reports what there is)."""
-    from swingjax.flightdata import validate
     say = progress or (lambda s: None)
     rows = []
-    for row in (log_rows if log_rows is not None else validate.real_logs([Path(p) for p in paths])):
+    for row in (log_rows if log_rows is not None else as_flown.real_logs([Path(p) for p in paths])):
         path = next(Path(p) for p in paths if Path(p).name == row["file"])
         if not row["swinging"]:
             continue
@@ -63,7 +63,6 @@ def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> lis
 
 def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> SimParams:
     """One swinging log as flown, on the candidate airframe."""
-    from swingjax.flightdata import validate
     settings = {**base, **row["settings"], **candidate}
     p = with_values(SimParams(), settings, where=row["file"])
     length = GRAVITY_M_S2 / (2.0 * math.pi * row["freq_hz"]) ** 2          # CG to payload
@@ -71,12 +70,11 @@ def flight_config(row: dict, base: dict, candidate: dict, mass_kg: float) -> Sim
     theta = math.asin(min(0.95, m_q * row["amplitude_m_s2"] / (mass_kg * GRAVITY_M_S2)))
     ep = {"file": row["file"], "release_s": 0.0, "marker_distance_m": length,
           "amplitude0_x_m": length * math.sin(theta), "window_s": WINDOW_S}
-    return validate.episode_config(ep, settings, mass_kg)
+    return as_flown.episode_config(ep, settings, mass_kg)
 
 
 def simulated_swing(trace: dict, imu_hz: float) -> dict:
     """The log's figures on a simulated flight: the first free decay after the release, the tracking."""
-    from swingjax.flightdata import validate
     release = float(trace["release_s"][-1])
     if not (np.isfinite(trace["vehicle_ned"]).all() and np.nanmax(trace["tilt_rad"]) < math.radians(60.0)) \
             or not np.isfinite(release):
@@ -85,7 +83,7 @@ def simulated_swing(trace: dict, imu_hz: float) -> dict:
     k = slice(3, None, max(1, int(round(100.0 / imu_hz))))
     decays = logfigures.swing_decays(t[k], trace["accel_frd"][k, 0], start_s=release - 1.0)
     out = {f"pitch_{k2}": v for k2, v in
-           ((k.removeprefix("sim_pitch_"), v) for k, v in validate.simulated_tracking(trace, release, WINDOW_S).items())}
+           ((k.removeprefix("sim_pitch_"), v) for k, v in as_flown.simulated_tracking(trace, release, WINDOW_S).items())}
     if decays:
         out.update(tau_s=decays[0]["tau_s"], freq_hz=decays[0]["freq_hz"])
     else:   # no free decay: the swing was kept up or grew
@@ -100,21 +98,21 @@ def candidates() -> list[dict]:
 
 def fit_swing(paths, settings: dict, mass_kg: float, progress=None, rows=None) -> dict:
     """Every candidate x every swinging log in one batch; the candidate nearest the logs."""
-    from swingjax.flightdata import identify, simulate, validate
+    from swingjax.flightdata import simulate
     say = progress or (lambda s: None)
     rows = real_swings(paths, say) if rows is None else rows
     cands = candidates()
     configs = [flight_config(r, settings, c, mass_kg) for c in cands for r in rows]
-    say(f"swing: {len(cands)} candidates x {len(rows)} logs = {len(configs)} rollouts of {validate.DURATION_S:g} s "
+    say(f"swing: {len(cands)} candidates x {len(rows)} logs = {len(configs)} rollouts of {as_flown.DURATION_S:g} s "
         f"in one batch ...")
-    traces = simulate.run(configs, validate.DURATION_S)
+    traces = simulate.run(configs, as_flown.DURATION_S)
     sims, dist = [], []
     for c in range(len(cands)):
         outs = [simulated_swing(tr, r["imu_hz"]) for tr, r in zip(traces[c * len(rows):(c + 1) * len(rows)], rows)]
         sims.append(outs)
-        per_log = np.array([[identify.figure_distance(r[f], o.get(f, float("nan")), how, tol)
+        per_log = np.array([[figure_distance(r[f], o.get(f, float("nan")), how, tol)
                              for f, how, tol in TARGETS + CHECKS] for r, o in zip(rows, outs)])
         dist.append(np.median(per_log, axis=0))
     dist = np.array(dist)          # (candidates, TARGETS + CHECKS): medians over the logs
-    choice = identify.pick_candidate(dist[:, :len(TARGETS)])
+    choice = pick_candidate(dist[:, :len(TARGETS)])
     return dict(candidates=cands, rows=rows, sims=sims, distances=dist, choice=choice)

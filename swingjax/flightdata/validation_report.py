@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from swingjax.flightdata import episodes, validate
+from swingjax.flightdata import as_flown, episodes
 
 # What counts as "close" in the gap list: within these of the flight (issue 15 sets per-figure
 # targets; this report only sorts the gaps by size).
@@ -168,7 +168,7 @@ def _render_passive(result: dict) -> list[str]:
     lines = [
         "Every real episode and hover is simulated as it was flown and both go through the same figure "
         "functions (`flightdata.episodes.swing_figures`, `flightdata.logfigures`); see "
-        "`swingjax/flightdata/validate.py` for how each is set up. "
+        "`swingjax/flightdata/as_flown.py` for how each is set up. "
         + (f"The airframe is the profile `{result['airframe']}` (`airframes/`): the files its profile names "
            "were its fit set, the others validate it." if result.get("airframe") else
            "Nothing here is fitted to these files: the model's only fitted numbers are the two calibrations "
@@ -177,9 +177,9 @@ def _render_passive(result: dict) -> list[str]:
         f"- MoCap: {sum(f['episodes'] for f in result['files'])} swing episodes found in "
         f"{len(result['files'])} records, {sum(f['measured'] for f in result['files'])} measured (a decay window "
         f"of at least {episodes.MIN_WINDOW_S:g} s); each simulated with its cable length (marker distance - "
-        f"{episodes.HOOK_BELOW_CG_M:g} m hook), the nominal {validate.NOMINAL_PAYLOAD_KG:g} kg payload, and pumped "
-        f"to the flown release amplitude by the vehicle (the pilot's way), and by a {validate.PUMP_FORCE_N:g} N "
-        f"push on the payload where the vehicle has not got there after {validate.PUMP_VEHICLE_S:g} s "
+        f"{episodes.HOOK_BELOW_CG_M:g} m hook), the nominal {as_flown.NOMINAL_PAYLOAD_KG:g} kg payload, and pumped "
+        f"to the flown release amplitude by the vehicle (the pilot's way), and by a {as_flown.PUMP_FORCE_N:g} N "
+        f"push on the payload where the vehicle has not got there after {as_flown.PUMP_VEHICLE_S:g} s "
         "(`sim_pump_s`, `sim_amplitude0_x_deg` in episodes.csv say how it went).",
     ]
     for f in result["files"]:
@@ -187,10 +187,10 @@ def _render_passive(result: dict) -> list[str]:
             lines.append(f"  - {f['file']}: {f['note']}")
     lines += [
         f"- DataFlash: {len(lg) // max(1, len(names))} logs with a hover, each simulated hovering "
-        f"{validate.DURATION_S - validate.SETTLE_S:g} s with the log's MOT_THST_EXPO / MOT_SPIN_* and its payload "
-        f"state (on: hover throttle >= {validate.PAYLOAD_ON_RATIO:g} x the lightest hover at the same expo; "
-        f"off: a {validate.PAYLOAD_OFF_KG * 1000:g} g mass). The accelerometer is sampled at "
-        f"{validate.IMU_LOG_HZ:g} Hz and the attitude at {validate.ATT_LOG_HZ:g} Hz, as the logs sample them; "
+        f"{as_flown.DURATION_S - as_flown.SETTLE_S:g} s with the log's MOT_THST_EXPO / MOT_SPIN_* and its payload "
+        f"state (on: hover throttle >= {as_flown.PAYLOAD_ON_RATIO:g} x the lightest hover at the same expo; "
+        f"off: a {as_flown.PAYLOAD_OFF_KG * 1000:g} g mass). The accelerometer is sampled at "
+        f"{as_flown.IMU_LOG_HZ:g} Hz and the attitude at {as_flown.ATT_LOG_HZ:g} Hz, as the logs sample them; "
         "attitude tracking of the payload-on logs is compared with the simulated swinging episodes. "
         "A swinging log with a free decay and the older damper off (`swing_fit.real_swings`) is flown as "
         "logged instead: its own PARM on the airframe, the cable from its swing frequency, released at the "
@@ -286,7 +286,7 @@ def _render_damped(result: dict) -> list[str]:
         + (f"the airframe `{result['airframe']}`, " if result.get("airframe") else "today's default airframe, ")
         + f"its cable from the marker distance, the file's k_c with the damper on from the start (the January "
         "firmware had no switch), pumped by the vehicle to the flown release amplitude (a "
-        f"{validate.PUMP_FORCE_N:g} N push on the payload after {validate.PUMP_VEHICLE_S:g} s if it is not there), "
+        f"{as_flown.PUMP_FORCE_N:g} N push on the payload after {as_flown.PUMP_VEHICLE_S:g} s if it is not there), "
         f"payload {', '.join(f'{m:g}' for m in setup.masses_kg)} kg (the first the nominal; the days' mass is not "
         f"known), {setup.seeds} seeds (each rollout its own noise) per record and mass: {len(dm)} rollouts.",
         f"- Observer: `{settings}`, {damped.OBSERVER_TEXT.get(settings, '')}; the settings it flies: "
