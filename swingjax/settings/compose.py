@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from swingjax.settings import names
+import swingjax.settings.names as names   # not through the package face, which imports this file (issue 26)
 from swingjax.settings.members import check_all_members
 from swingjax.settings.names import SettingsError
 from swingjax.settings.paths import PATH_SETTINGS

@@ -4,7 +4,7 @@ the path, because a k_c tuned on one path means something else on another (docs/
 
 from __future__ import annotations
 
-from swingjax.settings import names
+import swingjax.settings.names as names   # not through the package face, which imports this file (issue 26)
 from swingjax.sim.params import SimParams
 
 PATHS = {
