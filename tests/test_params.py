@@ -70,3 +70,15 @@ def test_observer_dt_must_be_the_control_period():
     msg = str(e.value)
     assert "observer.dt_s = 0.02 s" in msg and f"1/{CONTROL_HZ} Hz" in msg and "(--set)" in msg
     assert "\n" not in msg
+
+
+@pytest.mark.parametrize("value, why", [
+    (1.4, ""), (50.0, ""),                                      # the upper end is inside
+    (0.0, "below the model's range (> 0 kg)"),                  # airframe.mass_kg's lower end is open
+    (50.5, "above the model's range (<= 50 kg)"),
+    (float("nan"), "not a finite number"),
+])
+def test_out_of_range_says_why_for_one_value(value, why):
+    # The readers of foreign values (a log's PARM, a profile's ArduPilot table) note it, not raise.
+    from swingjax.sim.params import field_meta, out_of_range
+    assert out_of_range(value, field_meta("airframe", "mass_kg")) == why

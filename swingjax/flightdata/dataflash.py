@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 
 from swingjax.flightdata import FlightDataError
-from swingjax.sim.params import PHYSICS_HZ, SimParams, field_meta, with_values
+from swingjax.sim.params import PHYSICS_HZ, SimParams, field_meta, out_of_range, with_values
 
 # Every binary DataFlash log starts with the FMT message that defines FMT (type 128):
 # header bytes 0xA3 0x95, then the type id (pymavlink DFReader_binary HEAD1, HEAD2, 0x80).
@@ -385,19 +385,6 @@ AP_PARAMS = {p.name: p for p in AP_TABLE}
 NAMED_PREFIXES = ("ATC_", "PSC_", "MOT_", "OBS_", "WPNAV_", "LOIT_")
 
 
-def _in_range(value: float, meta: dict) -> str:
-    """'' if inside the leaf's documented range, else why not."""
-    lo, hi = meta.get("lo"), meta.get("hi")
-    unit = meta.get("unit", "")
-    if not math.isfinite(value):
-        return "not a finite number"
-    if lo is not None and (value <= lo if meta.get("lo_open") else value < lo):
-        return f"below the model's range ({'>' if meta.get('lo_open') else '>='} {lo:g} {unit})"
-    if hi is not None and value > hi:
-        return f"above the model's range (<= {hi:g} {unit})"
-    return ""
-
-
 def to_model(p: ApParam, value: float) -> float:
     """An ArduPilot value in the model's unit. Centidegrees go through degrees, so ArduPilot's
     defaults land on the model's defaults exactly (110000 cdeg/s/s -> radians(1100.0))."""
@@ -439,7 +426,7 @@ def sim_settings(params: dict, where: str) -> tuple[dict, list]:
         group, _, leaf = p.dotted.partition(".")
         meta = field_meta(group, leaf)
         value = to_model(p, v)
-        why = _in_range(value, meta)
+        why = out_of_range(value, meta)
         if why:
             notes.append(f"{shown}: {p.dotted} = {value:g} {meta.get('unit', '')} is {why}; kept the model's value")
             continue

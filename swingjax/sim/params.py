@@ -437,6 +437,21 @@ def field_meta(group: str, name: str) -> dict:
     raise KeyError(f"{group}.{name}")
 
 
+def out_of_range(value: float, meta: dict) -> str:
+    """'' if one number is inside a field's range (`field_meta`), else why not, worded to follow
+    the value in a note or message. For readers of foreign values (a log's PARM, a profile's
+    ArduPilot table) that report rather than raise; `validate` raises on whole pytrees."""
+    lo, hi = meta.get("lo"), meta.get("hi")
+    unit = meta.get("unit", "")
+    if not math.isfinite(value):
+        return "not a finite number"
+    if lo is not None and (value <= lo if meta.get("lo_open") else value < lo):
+        return f"below the model's range ({'>' if meta.get('lo_open') else '>='} {lo:g} {unit})"
+    if hi is not None and value > hi:
+        return f"above the model's range (<= {hi:g} {unit})"
+    return ""
+
+
 def iter_leaves(params: SimParams):
     """Yield (group, name, value, metadata) for every leaf."""
     for group in GROUPS:

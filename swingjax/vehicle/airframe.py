@@ -14,7 +14,7 @@ from pathlib import Path
 
 from swingjax.engine import files
 from swingjax.settings import check
-from swingjax.sim.params import FlightStack, ParamError, SimParams, field_meta, with_values
+from swingjax.sim.params import FlightStack, ParamError, SimParams, field_meta, out_of_range, with_values
 
 SOURCES = ("log", "fit", "estimate", "paper", "fork", "ardupilot", "calibrated")
 PLANT_GROUPS = ("airframe", "payload", "sensors", "observer", "flight")
@@ -240,7 +240,7 @@ def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
         p = dataflash.AP_PARAMS[name]
         if p.dotted is not None and not (p.zero_off and value == 0.0):
             group, _, leaf = p.dotted.partition(".")
-            why = dataflash._in_range(dataflash.to_model(p, value), field_meta(group, leaf))
+            why = out_of_range(dataflash.to_model(p, value), field_meta(group, leaf))
             if why:
                 raise _err(path, key, f"{value:g} {p.unit} -> {p.dotted} = {dataflash.to_model(p, value):g} is {why}")
         values[name] = value
