@@ -142,3 +142,21 @@ def test_warp_lang_is_asked_for_only_by_warp(monkeypatch):
     versions.require("jax")
     with pytest.raises(versions.MissingPackage, match="needs warp-lang"):
         versions.require("warp")
+
+
+@pytest.mark.slow
+def test_warp_and_jax_give_the_same_figures_where_warp_lang_is_installed():
+    """Issue 27's agreement (1e-3 relative) on the same rollouts; skipped without warp-lang
+    (the lock files leave it out; on the CPU the largest difference measured was 3.4e-5)."""
+    pytest.importorskip("warp")
+    p = SimParams()
+    params = replace(p, damper=replace(p.damper, kc=np.array([0.0, 0.2], np.float32)))
+    seeds = np.arange(2, dtype=np.uint32)
+    jax_figs, warp_figs = (sweep.chunk_function(("damper.kc",), 6.0, 1.0, impl)(params, seeds)
+                           for impl in ("jax", "warp"))
+    for name, a in jax_figs.items():
+        a, b = np.asarray(a, np.float64), np.asarray(warp_figs[name], np.float64)
+        assert (np.isfinite(a) == np.isfinite(b)).all(), name
+        ok = np.isfinite(a)
+        scale = np.max(np.abs(a[ok]), initial=0.0)
+        assert np.max(np.abs(a[ok] - b[ok]), initial=0.0) <= 1e-3 * scale, name
