@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 from enum import Enum
 from pathlib import Path
@@ -15,6 +14,7 @@ from swingjax.sim import versions              # MJX's implementations (stdlib o
 from swingjax.study.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
 from swingjax.engine.spec import SweepSpec
 from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
+from swingjax.vehicle import airframe as _airframe, param_file, parameters   # profiles, formats, targets (no JAX)
 
 # rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
 app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
@@ -43,6 +43,25 @@ Inject = _choice("Inject", grid.MODES["inject"][1])
 CorrMode = _choice("CorrMode", grid.MODES["corr_mode"][1])
 Scenario = _choice("Scenario", grid.SCENARIOS)
 Sample = _choice("Sample", grid.SAMPLES)
+ParamFormat = _choice("ParamFormat", param_file.FORMATS)
+Target = _choice("Target", parameters.TARGETS)
+Device = _choice("Device", devices.KINDS)
+Impl = _choice("Impl", versions.IMPLS)
+
+# The help of flags that several commands share (or that are too long to read inline).
+AIRFRAME_HELP = (f"airframe profile: a .toml file or a shipped name (airframes/: {', '.join(_airframe.shipped())}); "
+                 "default today's model")
+INJECT_HELP = ("where the correction enters: accel = the Lua applet's acceleration offset (the default; "
+               "what --target applet flies), attitude = the attitude target (see --corr-mode)")
+CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multiplied into the target every "
+                  "400 Hz loop, the authors' fork (what --target obs-fork flies); shaped = after input shaping; "
+                  "desired = before input shaping")
+LEAN_FEEDBACK_HELP = ("a lean_feedback study's results folder (its summary.csv: swingjax run "
+                      "studies/lean_feedback.toml) that gives the |G| up to which the model damps; "
+                      "default the committed results/lean_feedback")
+WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
+               + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
+DEVICE_HELP = "where the rollouts run (default: JAX's default device, the GPU where JAX has one)"
 
 
 def _call(stage: str, command: str, flags: dict) -> None:
@@ -51,26 +70,6 @@ def _call(stage: str, command: str, flags: dict) -> None:
     import importlib
     run = getattr(importlib.import_module(f"swingjax.{stage}.commands"), command)
     run(**{k: v.value if isinstance(v, Enum) else v for k, v in flags.items()})
-
-
-INJECT_HELP = ("where the correction enters: accel = the Lua applet's acceleration offset (the default; "
-               "what --target applet flies), attitude = the attitude target (see --corr-mode)")
-CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multiplied into the target every "
-                  "400 Hz loop, the authors' fork (what --target obs-fork flies); shaped = after input shaping; "
-                  "desired = before input shaping")
-
-
-LEAN_FEEDBACK_HELP = ("a lean_feedback study's results folder (its summary.csv: swingjax run "
-                      "studies/lean_feedback.toml) that gives the |G| up to which the model damps; "
-                      "default the committed results/lean_feedback")
-
-
-def _airframe_help() -> str:
-    from swingjax.vehicle.airframe import shipped
-    return f"airframe profile: a .toml file or a shipped name (airframes/: {', '.join(shipped())}); default today's model"
-
-
-AIRFRAME_HELP = _airframe_help()
 
 
 @app.command()
@@ -130,10 +129,6 @@ def track(
     steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
     and the fastest decay it can follow."""
     _call("analysis", "track", locals())
-
-
-WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
-               + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
 
 
 @app.command()
@@ -222,15 +217,6 @@ def tune(
     _call("study", "tune", locals())
 
 
-def _export_choices():
-    from swingjax.vehicle.param_file import FORMATS
-    from swingjax.vehicle.parameters import TARGETS
-    return _choice("ParamFormat", FORMATS), _choice("Target", TARGETS)
-
-
-ParamFormat, Target = _export_choices()
-
-
 @app.command()
 def export(
     out: Path = typer.Option(..., help="the .param file to write"),
@@ -256,11 +242,6 @@ def export(
     than the one simulated, or when a --set moves k_c out of the safe region or changes a simulated
     setting. From --kc: refused (unless --force) past the model's lean-feedback boundary."""
     _call("vehicle", "export", locals())
-
-
-Device = _choice("Device", devices.KINDS)
-Impl = _choice("Impl", versions.IMPLS)
-DEVICE_HELP = "where the rollouts run (default: JAX's default device, the GPU where JAX has one)"
 
 
 @app.command()
@@ -334,13 +315,6 @@ def validate(
     _call("flightdata", "validate", locals())
 
 
-def _version(value: bool) -> None:
-    if value:
-        import swingjax
-        typer.echo(f"swingjax {swingjax.__version__}")
-        raise typer.Exit(0)
-
-
 @app.command()
 def identify(
     logs: list[Path] = typer.Argument(..., help="DataFlash .BIN logs with hovers, payload on and off (or folders of them)"),
@@ -365,21 +339,17 @@ def identify(
     _call("flightdata", "identify", locals())
 
 
+def _version(value: bool) -> None:
+    if value:
+        import swingjax
+        typer.echo(f"swingjax {swingjax.__version__}")
+        raise typer.Exit(0)
+
+
 @app.callback()
 def _root(version: bool = typer.Option(False, "--version", is_eager=True, callback=_version,
                                        help="print the version and exit")) -> None:
     """swingjax: batched MuJoCo-MJX studies of an EKF payload-swing damper."""
-
-
-def _exit(code: int, hard: bool) -> None:
-    if code == EXIT_INTERRUPTED and hard:
-        # After Ctrl-C, XLA's threads may still run a dispatched chunk; an interpreter teardown
-        # under them can crash (BLAS "Bad memory unallocation"). Every finished chunk is on disk
-        # (written atomically), so leave without the teardown.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
 
 
 def main(argv: Optional[list] = None) -> None:
@@ -389,14 +359,12 @@ def main(argv: Optional[list] = None) -> None:
         from typer._click import exceptions as click_exc
     except ImportError:
         from click import exceptions as click_exc
-    from swingjax.console import BadInput, Interrupted
+    from swingjax.console import BadInput, Interrupted, leave
     from swingjax.engine import compile_cache
     from swingjax.engine.files import OutputError
-    from swingjax.sim import versions
-    from swingjax.sim.versions import VersionMismatch
 
     compile_cache.configure()
-    hard = argv is None   # the real command (not a test calling main in-process)
+    hard = argv is None   # the real command (not a test calling main in-process): leave() may skip the teardown
     args = sys.argv[1:] if argv is None else list(argv)
     try:
         if SIMULATES.intersection(args[:1]) and not {"--help", "-h"}.intersection(args):
@@ -405,26 +373,23 @@ def main(argv: Optional[list] = None) -> None:
     except click_exc.UsageError as e:
         hint = f" (see 'swingjax {e.ctx.info_name} --help')" if e.ctx is not None and e.ctx.parent else ""
         typer.echo(f"swingjax: error: {e.format_message()}{hint}", err=True)
-        _exit(EXIT_BAD_INPUT, hard)
+        leave(EXIT_BAD_INPUT, hard)
     except typer.Exit as e:
-        _exit(e.exit_code, hard)
+        leave(e.exit_code, hard)
     except Interrupted as e:   # Ctrl-C in a sweep, after its finished chunks were counted
         typer.echo(str(e), err=True)
-        _exit(EXIT_INTERRUPTED, hard)
-    except (BadInput, OutputError) as e:
+        leave(EXIT_INTERRUPTED, hard)
+    except (BadInput, OutputError, versions.VersionMismatch) as e:   # a mismatched install is to mend, not bad input
         typer.echo(f"swingjax: error: {e}", err=True)
-        _exit(EXIT_BAD_INPUT, hard)
-    except VersionMismatch as e:   # an install to mend, not bad input
-        typer.echo(f"swingjax: error: {e}", err=True)
-        _exit(EXIT_IO, hard)
+        leave(EXIT_IO if isinstance(e, versions.VersionMismatch) else EXIT_BAD_INPUT, hard)
     except OSError as e:
         where = f"{e.filename}: " if getattr(e, "filename", None) else ""
         typer.echo(f"swingjax: error: {where}{e.strerror or e}", err=True)
-        _exit(EXIT_IO, hard)
+        leave(EXIT_IO, hard)
     except (KeyboardInterrupt, getattr(click_exc, "Abort", KeyboardInterrupt)):
         typer.echo("swingjax: interrupted", err=True)
-        _exit(EXIT_INTERRUPTED, hard)
-    _exit(code if isinstance(code, int) else 0, hard)
+        leave(EXIT_INTERRUPTED, hard)
+    leave(code if isinstance(code, int) else 0, hard)
 
 
 if __name__ == "__main__":

@@ -4,13 +4,15 @@ A stage's command function (engine/commands.py, study/commands.py, ...) refuses 
 `fail` (a BadInput: cli.main prints 'swingjax: error: ...' and exits 2), says what it does on stderr
 (`say`, `note`), prints its answer on stdout (`echo`, standard JSON from `dumps`), and on Ctrl-C in a
 sweep raises Interrupted (cli.main prints its line and exits 130). cli.py keeps the flags and the
-exit codes. Belongs to no stage, so every stage may use it.
+exit codes; `leave` is how it exits (after Ctrl-C without the teardown that can crash under XLA's
+threads). Belongs to no stage, so every stage may use it.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 
 
@@ -58,3 +60,15 @@ def finite(value):
 def dumps(value, **kwargs) -> str:
     """Standard JSON: non-finite numbers become null (Python's json would write NaN/Infinity)."""
     return json.dumps(finite(value), allow_nan=False, **kwargs)
+
+
+def leave(code: int, hard: bool) -> None:
+    """Exit with `code`; `hard` (the real command, not a test calling cli.main in-process) after
+    Ctrl-C leaves without the interpreter's teardown. XLA's threads may still run a dispatched
+    chunk, and a teardown under them can crash (BLAS "Bad memory unallocation"); every finished
+    chunk is on disk already (written atomically)."""
+    if code == 130 and hard:   # 128 + SIGINT: cli.EXIT_INTERRUPTED, the shell's code for Ctrl-C
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
