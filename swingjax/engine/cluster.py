@@ -89,6 +89,9 @@ class ChunkWorker:
 
     def compute(self, spec: SweepSpec, c: int, size: int) -> pd.DataFrame:
         _crash_if_asked()
+        from swingjax.sim import versions
+        # The driver checked its own install; a worker's image may lack warp-lang: one line, not a trace.
+        versions.require(spec.impl, "a Ray worker's --impl")
         import jax
         # One device per task, whatever XLA_FLAGS the worker inherited: the chunk's numerics are
         # those of a one-device local run with the same chunk size.
@@ -310,7 +313,7 @@ def _drive(ray, pool: _Pool, spec, out_dir: Path, size: int, todo: list, progres
             if current:
                 load[slot] -= 1
             if c not in written:   # a chunk is written once, whichever attempt brought it
-                store.write_chunk(out_dir, c, result)
+                store.write_chunk(out_dir, c, result, impl=spec.impl)
                 written.add(c)
                 progress.update(len(result))
                 if on_chunk is not None:

@@ -8,16 +8,13 @@ from __future__ import annotations
 
 import math
 
-from swingjax.engine.console import dumps, echo, fail, say
+from swingjax.engine.console import check_impl, dumps, echo, fail, say
 
 
 def bench(*, batch: str, device: str, duration: float, repeats: int, serial_rollouts: int, as_json: bool,
           impl: str = "jax") -> None:
     """Closed-loop rollout-steps/s against the serial mj_step baseline and raw batched mjx.step."""
-    from swingjax.sim import versions   # stdlib only: no JAX yet
-    if impl not in versions.IMPLS:
-        fail(f"--impl {impl!r}: expected one of {', '.join(versions.IMPLS)}")
-    versions.require(impl)   # a missing warp-lang is an install to mend: exit code 1
+    check_impl(impl)
     try:
         batches = [int(b) for b in batch.split(",")]
     except ValueError:

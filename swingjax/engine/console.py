@@ -1,5 +1,5 @@
 """The checks the commands of engine/, study/, flightdata/ and vehicle/ share (no JAX at import):
-outputs writable before any compute, the seed's range, the --yes size gate, the Ctrl-C line of a
+outputs writable before any compute, the seed's range, MJX's implementation, the --yes size gate, the Ctrl-C line of a
 sweep, a sweep folder's provenance, the mode flags. The screen contract itself is swingjax/console.py.
 """
 
@@ -30,6 +30,15 @@ SEED_MAX = 2 ** 32 - 1   # the seed of a rollout is a uint32 (sweep.py, jax.rand
 def check_seed(seed: int) -> None:
     if not 0 <= seed <= SEED_MAX:
         fail(f"--seed {seed}: must be an integer from 0 to {SEED_MAX}")
+
+
+def check_impl(impl: str) -> None:
+    """Refuse an --impl this swingjax does not run (exit 2) or whose package is missing (exit 1:
+    an install to mend), before any compile; stdlib only, so before any JAX import."""
+    from swingjax.sim import versions
+    if impl not in versions.IMPLS:
+        fail(f"--impl {impl!r}: expected one of {', '.join(versions.IMPLS)}")
+    versions.require(impl)
 
 
 def confirm_size(n_rollouts: int, duration_s: float, yes: bool) -> None:

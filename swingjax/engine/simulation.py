@@ -13,14 +13,15 @@ from swingjax.analysis import evaluate
 from swingjax.engine.store import write_atomic
 from swingjax.engine.grid import WINDOW_S
 from swingjax.sim import rollout
+from swingjax.sim._mjx import IMPL
 from swingjax.sim.params import SimParams
 
 
 @functools.lru_cache(maxsize=8)
-def _compiled(duration_s: float, window_s: float):
-    """One jitted function per (duration, window): every parameter value is traced."""
+def _compiled(duration_s: float, window_s: float, impl: str = IMPL):
+    """One jitted function per (duration, window, MJX implementation): every parameter value is traced."""
     def run(params, key):
-        trace = rollout.simulate(params, key, duration_s=duration_s)
+        trace = rollout.simulate(params, key, duration_s=duration_s, impl=impl)
         return trace, evaluate.figures(trace, params, duration_s, window_s)
     return jax.jit(run)
 
@@ -31,10 +32,10 @@ def evaluation_window_s(params: SimParams) -> float:
     return float(min(WINDOW_S, float(sc.duration_s) - float(sc.control_on_s)))
 
 
-def run_one(params: SimParams, seed: int = 0):
+def run_one(params: SimParams, seed: int = 0, impl: str = IMPL):
     """Simulate one rollout; returns (trace as numpy arrays, figures as Python scalars)."""
     duration = float(params.scenario.duration_s)
-    fn = _compiled(duration, evaluation_window_s(params))
+    fn = _compiled(duration, evaluation_window_s(params), impl)
     trace, figs = fn(params, jax.random.PRNGKey(seed))
     trace = {k: np.asarray(v) for k, v in trace.items()}
     figs = {k: _py(v) for k, v in figs.items()}
@@ -80,6 +81,8 @@ def format_figures(f: dict, lean_damps_up_to: float, lean_source: str) -> str:
         f"swing frequency (FFT of d_rel,x)   {num('swing_freq_hz', unit=' Hz')}",
         f"simple pendulum sqrt(g/L)/2pi      {num('pendulum_freq_hz', unit=' Hz')}",
         f"free-vehicle bound                 {num('free_vehicle_freq_hz', unit=' Hz')}",
+        f"evaluation window opens at         {num('window_open_s', '{:.2f}', ' s')}  (control ON, or the let-go "
+        f"of a pumped swing)",
         f"decay time constant tau            "
         f"{num('tau_s', '{:.2f}', ' s') if f['tau_s'] is not None else 'n/a (no decay in the window)'}"
         f"  (R^2 {num('tau_r2', '{:.2f}')})",

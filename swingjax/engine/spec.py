@@ -20,8 +20,13 @@ from swingjax.settings.paths import (  # noqa: F401  (re-exported: the paths' on
     DEFAULT_PATH_SETTINGS, PATH_SETTINGS, PATHS, TARGET_PATH, injection_path, path_text, scenario_name,
     with_default_path)
 from swingjax.sim.params import PHYSICS_HZ, SimParams, with_values
+from swingjax.sim.versions import IMPLS
 
 SCHEMA = 1
+# MJX's implementation of every sweep before sweep.json recorded one (issue 27): a manifest without
+# "impl" reads as it, and spec_hash leaves it out, so the hashes those sweeps' tuned.toml and .param
+# files name still hold.
+OLD_IMPL = "jax"
 
 
 class SweepError(ValueError):
@@ -37,6 +42,7 @@ class SweepSpec:
     duration_s: float = 30.0
     window_s: float = grid.WINDOW_S
     sample: str = "grid"
+    impl: str = OLD_IMPL           # MJX's implementation (versions.IMPLS); a part of one never joins the other's
 
     @property
     def names(self) -> tuple:
@@ -58,7 +64,7 @@ class SweepSpec:
                         for a in self.axes],
                "points": [list(p) for p in self.points], "seeds": self.seeds,
                "fixed": [[k, v] for k, v in self.fixed], "duration_s": self.duration_s,
-               "window_s": self.window_s, "sample": self.sample}
+               "window_s": self.window_s, "sample": self.sample, "impl": self.impl}
         if self.sample == "grid":
             del out["points"]
         return out
@@ -66,9 +72,11 @@ class SweepSpec:
 
 def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s: float = 30.0,
               window_s: float | None = None, sample: str = "grid", n: int = 0, sample_seed: int = 0,
-              where: str = "sweep", points=None) -> SweepSpec:
+              where: str = "sweep", points=None, impl: str = OLD_IMPL) -> SweepSpec:
     """Validate everything a sweep needs, before any compile. `points` (n, len(axes)) replaces the
     grid with explicit conditions (a study's variants)."""
+    if impl not in IMPLS:
+        raise SweepError(f"{where}: --impl {impl!r}: expected one of {', '.join(IMPLS)}")
     if seeds < 1:
         raise SweepError(f"{where}: --seeds {seeds}: must be a positive integer")
     names = [a.name for a in axes]
@@ -98,7 +106,7 @@ def make_spec(axes: list, seeds: int = 8, fixed: dict | None = None, duration_s:
     else:
         pts = grid.full_grid(axes) if sample == "grid" else grid.sampled(axes, sample, n, sample_seed)
     return SweepSpec(tuple(axes), tuple(tuple(float(v) for v in p) for p in pts), int(seeds),
-                     tuple(sorted(fixed.items())), float(duration_s), float(window_s), sample)
+                     tuple(sorted(fixed.items())), float(duration_s), float(window_s), sample, impl)
 
 
 @functools.lru_cache(maxsize=16)
@@ -141,26 +149,47 @@ def spec_from_manifest(manifest: dict, where: str = "sweep.json") -> SweepSpec:
             pts = grid.full_grid(list(axes)).tolist()
         else:
             raise KeyError("points")
-        return SweepSpec(axes, tuple(tuple(float(v) for v in p) for p in pts), int(manifest["seeds"]),
+        spec = SweepSpec(axes, tuple(tuple(float(v) for v in p) for p in pts), int(manifest["seeds"]),
                          tuple((str(k), float(v)) for k, v in manifest["fixed"]), float(manifest["duration_s"]),
-                         float(manifest["window_s"]), sample)
+                         float(manifest["window_s"]), sample, manifest_impl(manifest))
     except (KeyError, TypeError, ValueError) as e:
         raise SweepError(f"{where}: not a sweep manifest of this swingjax ({e!r} missing or malformed)") from None
+    if spec.impl not in IMPLS:
+        raise SweepError(f"{where}: impl {spec.impl!r}: expected one of {', '.join(IMPLS)}")
+    return spec
+
+
+def manifest_impl(manifest: dict) -> str:
+    """MJX's implementation a sweep.json (or a part's metadata) records; OLD_IMPL where it predates the key."""
+    return manifest.get("impl", OLD_IMPL)
+
+
+def manifest_value(manifest: dict, key: str):
+    """What a manifest records for a spec key, reading a key newer than the manifest as its old value."""
+    return manifest_impl(manifest) if key == "impl" else manifest.get(key)
+
+
+# Why rows of the two implementations never share a table: the figures agree only to 3.4e-5
+# (docs/reference.md, issue 27), and a map of mixed rows could not say which one it shows.
+NO_MIX = "one table never mixes MJX's implementations"
 
 
 def same_spec(manifest: dict, spec_json: dict) -> bool:
     """A run's manifest records this spec; compared as JSON, so a profile's NaN ("fit the curve") equals itself."""
-    return all(json.dumps(manifest.get(k), sort_keys=True) == json.dumps(v, sort_keys=True)
+    return all(json.dumps(manifest_value(manifest, k), sort_keys=True) == json.dumps(v, sort_keys=True)
                for k, v in spec_json.items())
 
 
 def spec_hash(manifest: dict) -> str:
     """A short SHA-256 of a sweep's spec as its manifest (DIR/sweep.json) holds it, so a tuned.toml
     and a .param file name the exact sweep they came from. Chunking and a grid's written-out
-    points (older manifests) do not change it."""
+    points (older manifests) do not change it, nor does OLD_IMPL, so a jax sweep hashes as it did
+    before sweep.json named the implementation."""
     spec = {k: v for k, v in manifest.items() if k not in ("chunk_size", "spec_sha256")}
     if spec.get("sample") == "grid":
         spec.pop("points", None)
+    if spec.get("impl") == OLD_IMPL:
+        spec.pop("impl")
     text = json.dumps(spec, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

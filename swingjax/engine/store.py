@@ -5,8 +5,8 @@
 
 Every file is written through `write_atomic`, so a file is whole or absent (what --resume relies
 on). Provenance: the manifest records the hash of its spec, and every part the hash of the spec it
-was computed for and of its own rows, so `verify` / `load_verified` tell an incomplete, mixed or
-edited sweep folder from the one the sweep wrote. Imports neither JAX nor pandas at module level;
+was computed for, of its own rows and MJX's implementation that computed them, so `verify` /
+`load_verified` tell an incomplete, mixed or edited sweep folder from the one the sweep wrote. Imports neither JAX nor pandas at module level;
 the row schema of runs.parquet is in docs/engine.md.
 """
 
@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from swingjax.engine.files import FileAccessError
-from swingjax.engine.spec import SweepError, spec_from_manifest, spec_hash
+from swingjax.engine.spec import NO_MIX, SweepError, manifest_impl, spec_from_manifest, spec_hash
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 MANIFEST = "sweep.json"   # DIR/sweep.json: the spec and chunk size of the sweep in DIR
 TABLE = "runs.parquet"    # DIR/runs.parquet/part-NNNNN.parquet: one row per rollout
 HASH_KEY = "spec_sha256"  # the manifest's record of its spec's hash (spec.spec_hash leaves it out)
-PART_META = b"swingjax"   # a part's key-value metadata: {"spec_sha256": ..., "content_sha256": ..., "chunk": c}
+PART_META = b"swingjax"   # a part's key-value metadata: spec_sha256, content_sha256, chunk, impl
 
 
 def _umask() -> int:
@@ -102,14 +102,20 @@ def content_hash(frame: pd.DataFrame) -> str:
     return h.hexdigest()[:16]
 
 
-def write_chunk(out_dir, c: int, frame: pd.DataFrame, spec_sha256: str | None = None) -> None:
-    """Part c, carrying the hash of the spec it was computed for (default: DIR/sweep.json's) and of its rows."""
+def write_chunk(out_dir, c: int, frame: pd.DataFrame, spec_sha256: str | None = None,
+                impl: str | None = None) -> None:
+    """Part c, carrying the hash of the spec it was computed for (default: DIR/sweep.json's), of its
+    rows, and MJX's implementation that computed them (default: DIR/sweep.json's)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
-    if spec_sha256 is None and (Path(out_dir) / MANIFEST).exists():
-        spec_sha256 = spec_hash(read_manifest(out_dir))
+    if (spec_sha256 is None or impl is None) and (Path(out_dir) / MANIFEST).exists():
+        manifest = read_manifest(out_dir)
+        spec_sha256 = spec_sha256 or spec_hash(manifest)
+        impl = impl or manifest_impl(manifest)
     table = pa.Table.from_pandas(frame, preserve_index=False)
     meta = {"content_sha256": content_hash(frame), "chunk": int(c)}
+    if impl is not None:
+        meta["impl"] = impl
     if spec_sha256 is not None:   # a part outside a sweep folder (a test's) has no spec to name
         meta[HASH_KEY] = spec_sha256
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), PART_META: json.dumps(meta).encode()})
@@ -161,10 +167,20 @@ def clear_table(out_dir) -> None:
 
 # ---------------------------------------------------------------- provenance
 
-def _problem_of_part(path: Path, rows: int, sha: str, frame=None) -> str:
+def impl_problem(path: Path, impl: str, where) -> str:
+    """Why part `path` cannot join a table of MJX's implementation `impl` (what `where` records; '' when it can)."""
+    part = manifest_impl(part_provenance(path))
+    if part == impl:
+        return ""
+    return f"{path} was computed with --impl {part}, but {where} records --impl {impl}; {NO_MIX}"
+
+
+def _problem_of_part(path: Path, rows: int, sha: str, frame=None, impl: str | None = None, where="") -> str:
     why = part_problem(path, rows)
     if why:
         return f"{path} {why}"
+    if impl is not None and (why := impl_problem(path, impl, where)):
+        return why   # before the hash: the hashes differ too, but this names what differs
     prov = part_provenance(path)
     if HASH_KEY not in prov:
         return f"{path} carries no spec hash (written by hand or by a swingjax before provenance); it cannot be traced to this sweep"
@@ -205,7 +221,8 @@ def verify(out_dir, frames: dict | None = None) -> tuple[dict, list]:
     done = [c for c in sorted(have) if c < n_chunks]
     for c in done:
         rows = min(size, n - c * size)
-        why = _problem_of_part(part_path(out_dir, c), rows, recorded or sha, (frames or {}).get(c))
+        why = _problem_of_part(part_path(out_dir, c), rows, recorded or sha, (frames or {}).get(c),
+                               spec.impl, where)
         if why:
             problems.append(why)
     if len(done) < n_chunks:

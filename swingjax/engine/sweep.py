@@ -23,7 +23,7 @@ import pandas as pd
 
 from swingjax.analysis import evaluate
 from swingjax.engine import grid, store
-from swingjax.engine.spec import SweepError, SweepSpec, base_params, spec_hash
+from swingjax.engine.spec import NO_MIX, SweepError, SweepSpec, base_params, manifest_impl, manifest_value, spec_hash
 from swingjax.sim import rollout
 from swingjax.sim._mjx import IMPL
 from swingjax.sim.params import SimParams, replace
@@ -229,7 +229,7 @@ def settled(out_dir: Path, spec: SweepSpec, resume: bool, force: bool) -> bool:
         return out_dir.exists()
     if manifest and (resume or not has_runs):
         old = store.read_manifest(out_dir)
-        same = all(old.get(k) == v for k, v in spec.to_json().items())
+        same = all(manifest_value(old, k) == v for k, v in spec.to_json().items())
         return (same and has_runs) or (not same and not force)
     return (manifest or (out_dir / store.TABLE).exists()) and not force
 
@@ -245,7 +245,11 @@ def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_siz
     if manifest.exists() and (resume or not has_runs):
         old = store.read_manifest(out_dir)
         mine = spec.to_json()
-        differs = next((key for key in mine if old.get(key) != mine[key]), None)
+        if has_runs and manifest_impl(old) != spec.impl and not force:
+            raise SweepError(f"--resume: --out {out_dir} holds a sweep computed with --impl "
+                             f"{manifest_impl(old)} (its {store.MANIFEST}), this run asks for --impl {spec.impl}; "
+                             f"{NO_MIX}: give --impl {manifest_impl(old)}, another --out, or --force to start over")
+        differs = next((key for key in mine if manifest_value(old, key) != mine[key]), None)
         if differs is None and has_runs:
             pinned = int(old["chunk_size"])
             if chunk_size is not None and chunk_size != pinned:
@@ -280,7 +284,7 @@ def launch_chunk(spec: SweepSpec, c: int, size: int, devices=None):
     """Dispatch chunk c (asynchronously); returns (rows kept, device figures)."""
     devices = list(devices or jax.local_devices())
     n = spec.n_rollouts
-    fn = chunk_function(swept_leaves(spec), spec.duration_s, spec.window_s)
+    fn = chunk_function(swept_leaves(spec), spec.duration_s, spec.window_s, spec.impl)
     rows = np.minimum(np.arange(c * size, (c + 1) * size), n - 1)  # pad by repeating the last rollout
     _, seeds = rollout_index(spec)
     placed, keys = _place(batch_params(spec, rows), seeds[rows].astype(np.uint32), in_axes(spec),
@@ -308,6 +312,9 @@ def pending_chunks(out_dir: Path, spec: SweepSpec, size: int, progress: Progress
     sha = spec_hash(store.read_manifest(out_dir))
     for c in sorted(have):
         why = store.part_problem(store.part_path(out_dir, c), min(size, n - c * size) if c < n_chunks else 0)
+        # A whole part of the other implementation is somebody's computed work, not damage: refused, not redone.
+        if not why and (mixed := store.impl_problem(store.part_path(out_dir, c), spec.impl, out_dir / store.MANIFEST)):
+            raise SweepError(mixed)
         if not why and store.part_provenance(store.part_path(out_dir, c)).get(store.HASH_KEY) != sha:
             why = "was not computed for this sweep (its spec hash differs or is missing)"
         if why:  # parts are written atomically, so this is damage from outside: recompute the chunk
@@ -340,7 +347,7 @@ def run(spec: SweepSpec, out_dir: Path, resume: bool = False, force: bool = Fals
         keep, figs = pending
         # Dispatch the next chunk before waiting on this one: the device never idles on the host.
         pending = launch_chunk(spec, todo[i + 1], size, devices) if i + 1 < len(todo) else None
-        store.write_chunk(out_dir, c, finish_chunk(spec, keep, figs), sha)
+        store.write_chunk(out_dir, c, finish_chunk(spec, keep, figs), sha, spec.impl)
         progress.update(len(keep))
         if on_chunk is not None:
             on_chunk(c)

@@ -181,12 +181,13 @@ def write(run_dir, df: pd.DataFrame | None = None, force: bool = False, warnings
 
 
 def _path_line(run_dir: Path) -> str:
-    """Where the correction entered (from DIR/sweep.json): a k_c means something else on another path."""
+    """Where the correction entered and which of MJX's implementations computed the runs (from
+    DIR/sweep.json): a k_c means something else on another path."""
     try:
-        paths = spec_paths(spec_from_manifest(read_manifest(run_dir)))
+        sp = spec_from_manifest(read_manifest(run_dir))
     except SweepError:
         return "Injection path: unknown (no readable sweep.json beside the runs)."
-    return "Injection path: " + "; ".join(path_text(p) for p in paths) + "."
+    return "Injection path: " + "; ".join(path_text(p) for p in spec_paths(sp)) + f"; MJX implementation: {sp.impl}."
 
 
 # Files `write` produces only for some sweeps.

@@ -86,7 +86,7 @@ def _trace_plots(st: Study, out: Path) -> list:
     runs, change = [], []
     for values in st.report["representative"]:
         p = condition_params(st, values)
-        tr, figs = simulation.run_one(p, seed=0)
+        tr, figs = simulation.run_one(p, seed=0, impl=st.spec.impl)
         runs.append((_label(values) + ", seed 0", tr, figs))
         change.append(float(p.scenario.payload_change) > 0.5)
     on = float(with_values(SimParams(), dict(st.spec.fixed)).scenario.control_on_s)

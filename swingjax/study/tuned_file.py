@@ -201,7 +201,7 @@ def _configuration(path, conf) -> list:
 
 
 _SPEC_KEYS = {"schema", "names", "axes", "points", "seeds", "fixed", "duration_s", "window_s", "sample",
-              "chunk_size"}
+              "impl", "chunk_size"}
 
 
 def configuration(run_dir) -> dict:
@@ -219,7 +219,7 @@ def configuration(run_dir) -> dict:
            "paths": paths,
            "scenario": scenario_name(fixed),
            "duration_s": spec.duration_s, "window_s": spec.window_s, "seeds": spec.seeds,
-           "sample": spec.sample, "n_rollouts": spec.n_rollouts,
+           "sample": spec.sample, "impl": spec.impl, "n_rollouts": spec.n_rollouts,
            "defaults": "every setting not in [configuration.fixed] or swept: params.py's default",
            "fixed": {k: v for k, v in sorted(fixed.items())},
            "swept": {a.name: list(a.values) for a in spec.axes}}
