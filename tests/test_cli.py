@@ -14,7 +14,7 @@ import pytest
 
 import cli
 from swingjax.engine import grid
-from swingjax.engine.spec import PATH_SETTINGS, make_spec, same_spec, spec_from_manifest, spec_hash
+from swingjax.engine.spec import PATH_SETTINGS, differing_key, make_spec, same_spec, spec_from_manifest, spec_hash
 from swingjax.engine import store
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -331,6 +331,8 @@ def test_sweep_tune_export_round_trips_every_fixed_setting(tmp_path):
     exported = [k for k in fixed if k in by_key]
     assert {"observer.r_meas", "observer.q_d", "observer.q_dd", "damper.fade_th_n", "damper.pred_time_s"} <= set(exported)
     for key in exported:        # every fixed setting the vehicle has a parameter for, as simulated
+        if math.isnan(fixed[key]):
+            continue   # the thrust line "fitted to the plant's true curve": the vehicle keeps its own
         row = by_key[key]
         assert math.isclose(loaded[row.full_name("applet")], row.to_target(fixed[key], "applet"), rel_tol=1e-6), key
     tuned = tomllib_load(sw / "tuned.toml")
@@ -395,3 +397,5 @@ def test_report_only_matches_a_spec_whose_profile_has_nan():
     assert same_spec(manifest, spec)
     assert not same_spec({**manifest, "seeds": 2}, spec)
     assert not same_spec({**manifest, "fixed": [["observer.k_scale_kg", 1.0], ["airframe.ixx_kgm2", 0.0045]]}, spec)
+    # The resume check (sweep.prepare) names the differing key with the same comparison.
+    assert differing_key(manifest, spec) is None and differing_key({**manifest, "seeds": 2}, spec) == "seeds"

@@ -174,10 +174,16 @@ def manifest_value(manifest: dict, key: str):
 NO_MIX = "one table never mixes MJX's implementations"
 
 
+def differing_key(manifest: dict, spec_json: dict) -> str | None:
+    """The first spec key a run's manifest records otherwise (None: the same spec); compared as
+    JSON, so a profile's NaN ("fit the curve") equals itself."""
+    return next((k for k, v in spec_json.items()
+                 if json.dumps(manifest_value(manifest, k), sort_keys=True) != json.dumps(v, sort_keys=True)), None)
+
+
 def same_spec(manifest: dict, spec_json: dict) -> bool:
-    """A run's manifest records this spec; compared as JSON, so a profile's NaN ("fit the curve") equals itself."""
-    return all(json.dumps(manifest_value(manifest, k), sort_keys=True) == json.dumps(v, sort_keys=True)
-               for k, v in spec_json.items())
+    """A run's manifest records this spec."""
+    return differing_key(manifest, spec_json) is None
 
 
 def spec_hash(manifest: dict) -> str:

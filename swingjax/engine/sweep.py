@@ -23,7 +23,8 @@ import pandas as pd
 
 from swingjax.analysis import evaluate
 from swingjax.engine import grid, store
-from swingjax.engine.spec import NO_MIX, SweepError, SweepSpec, base_params, manifest_impl, manifest_value, spec_hash
+from swingjax.engine.spec import (NO_MIX, SweepError, SweepSpec, base_params, differing_key, manifest_impl,
+                                  same_spec, spec_hash)
 from swingjax.sim import rollout
 from swingjax.sim._mjx import IMPL
 from swingjax.sim.params import SimParams, replace
@@ -229,7 +230,7 @@ def settled(out_dir: Path, spec: SweepSpec, resume: bool, force: bool) -> bool:
         return out_dir.exists()
     if manifest and (resume or not has_runs):
         old = store.read_manifest(out_dir)
-        same = all(manifest_value(old, k) == v for k, v in spec.to_json().items())
+        same = same_spec(old, spec.to_json())
         return (same and has_runs) or (not same and not force)
     return (manifest or (out_dir / store.TABLE).exists()) and not force
 
@@ -249,7 +250,7 @@ def prepare(out_dir: Path, spec: SweepSpec, resume: bool, force: bool, chunk_siz
             raise SweepError(f"--resume: --out {out_dir} holds a sweep computed with --impl "
                              f"{manifest_impl(old)} (its {store.MANIFEST}), this run asks for --impl {spec.impl}; "
                              f"{NO_MIX}: give --impl {manifest_impl(old)}, another --out, or --force to start over")
-        differs = next((key for key in mine if manifest_value(old, key) != mine[key]), None)
+        differs = differing_key(old, mine)
         if differs is None and has_runs:
             pinned = int(old["chunk_size"])
             if chunk_size is not None and chunk_size != pinned:
