@@ -89,8 +89,9 @@ def runs(compiled_rollout):
 @pytest.mark.slow
 def test_trace_keys_and_shapes_match_the_jax_rollout(runs):
     ref, _, base, _ = runs["passive"]
-    # The hover-thrust mass estimate is not ported (it has its own parity tests, with the applet).
-    assert set(base) == set(ref) - {"mass_est_kg"}
+    # The hover-thrust mass estimate is not ported (it has its own parity tests, with the applet),
+    # nor the pump's let-go time (the reference flies hover-kick and zigzag only).
+    assert set(base) == set(ref) - {"mass_est_kg", "release_s"}
     np.testing.assert_array_equal(base["kc"], ref["kc"])
     for k in base:
         assert base[k].shape == ref[k].shape, k

@@ -2,13 +2,16 @@
 
 Windows: the decay time constant tau and the RMS/max swing are measured over a window of
 static length `window_s` that starts at the scenario's "control ON" time (the paper measures
-every gain, 0 included, from control ON). The swing frequency is the FFT peak of d_rel,x from
+every gain, 0 included, from control ON); on the pump-release path at the let-go where that
+comes later (before it the pilot drives the swing; a window the run ends inside is fitted on what
+the run holds), and a swing never let go has no tau (NaN). The swing frequency is the FFT peak of d_rel,x from
 the end of the excitation to the end of the run; the EKF convergence time is measured from the
 start of the run (the EKF runs from t = 0, as onboard) against that FFT peak.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from swingjax.sim import flight, plant, rollout
@@ -69,6 +72,15 @@ def lean_feedback_gain(params: SimParams):
     return (params.damper.kc * params.payload.mass_kg * GRAVITY_M_S2 / params.observer.mass_kg) * amplification
 
 
+def window_open_s(trace: dict, params: SimParams):
+    """When the evaluation window opens [s]: control ON, or the let-go of a pumped swing if later
+    (inf for a pumped swing never let go)."""
+    sc = params.scenario
+    pumped = sc.path >= 1.5
+    release = trace["release_s"][-1] if "release_s" in trace else jnp.inf
+    return jnp.where(pumped, jnp.maximum(sc.control_on_s, release), sc.control_on_s)
+
+
 def figures(trace: dict, params: SimParams, duration_s: float, window_s: float = 20.0) -> dict:
     """Scalar figures of one rollout. `duration_s` and `window_s` are static."""
     n = rollout.n_ticks(duration_s)
@@ -77,8 +89,18 @@ def figures(trace: dict, params: SimParams, duration_s: float, window_s: float =
     rel = metrics.relative_displacement(trace["vehicle_ned"], trace["payload_ned"])
     dx, norm = rel["dx_m"], rel["norm_m"]
 
-    start_on = jnp.clip(jnp.round(sc.control_on_s / DT_CTRL).astype(jnp.int32), 0, n - n_win)
+    opens = window_open_s(trace, params)
+    k_open = jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32)
+    start_on = jnp.clip(k_open, 0, n - n_win)
     decay = metrics.decay_fit(dx, DT_CTRL, start_on, n_win)
+    # A pumped swing is fitted from its let-go on, also where the run ends inside the window: the
+    # samples past the end are left out (a let-go at 5.5 s in a 15 s run is not "no decay").
+    inside = jnp.arange(n + n_win) < n
+    from_let_go = metrics.decay_fit(jnp.concatenate([dx, jnp.zeros(n_win, dx.dtype)]), DT_CTRL,
+                                    jnp.clip(k_open, 0, n), n_win, valid=inside)
+    pumped = sc.path >= 1.5
+    decay = jax.tree_util.tree_map(lambda a, b: jnp.where(pumped, a, b), from_let_go, decay)
+    decay["tau_s"] = jnp.where(pumped & ~jnp.isfinite(opens), jnp.nan, decay["tau_s"])   # never let go
     swing = metrics.rms_max(norm, start_on, n_win)
 
     # FFT of the free swing: from the end of the kick on, the rest of the run zeroed.
@@ -104,6 +126,7 @@ def figures(trace: dict, params: SimParams, duration_s: float, window_s: float =
         "pendulum_freq_hz": pendulum_freq_hz(L),
         "free_vehicle_freq_hz": coupled_freq_hz(L, params.airframe.hook_below_cg_m,
                                                 params.airframe.mass_kg, params.payload.mass_kg),
+        "window_open_s": opens,
         "tau_s": decay["tau_s"],
         "tau_r2": decay["r2"],
         "tau_end_to_start": decay["end_to_start"],
@@ -141,7 +164,9 @@ def energy_figures(trace: dict, params: SimParams, duration_s: float, window_s: 
     n_win = min(rollout.n_ticks(window_s), n)
     sc = params.scenario
     L = params.payload.cable_length_m + params.airframe.hook_below_cg_m
-    start = jnp.clip(jnp.round(sc.control_on_s / DT_CTRL).astype(jnp.int32), 1, n - n_win)
+    opens = window_open_s(trace, params)
+    start = jnp.clip(jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32),
+                     1, n - n_win)
     idx = jnp.arange(n)
     window = (idx >= start) & (idx < start + n_win - 1)
     e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT_CTRL, L, window,

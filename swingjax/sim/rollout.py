@@ -182,10 +182,11 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
         out = _record(d, fs, obs, rls, use_rls, params.observer, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
         out["kc"] = damper.gain(dmp, params.damper)
         out["mass_est_kg"] = mest.m_est_kg
+        # Every output mode: a pump-release rollout's figures are measured from the let-go on.
+        out["release_s"] = path.release_s
         if outputs == "trace":
             out["payload_kg"] = payload_kg(params, _payload_change(step - 1, params)[1])
             out["target_ned"] = target
-            out["release_s"] = path.release_s
         return (d, fs, imu, obs, rls, dmp, mest, path, step, key, acc, thr), out
 
     carry0 = (d0, fs0, imu0, obs0, rls0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0,
