@@ -13,6 +13,7 @@ from swingjax.engine import devices, grid   # the device kinds; the sweep names,
 from swingjax.sim import versions              # MJX's implementations (stdlib only)
 from swingjax.study.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
 from swingjax.engine.spec import SweepSpec
+from swingjax.settings import ground as _ground   # the grounds a run stands on (no JAX)
 from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
 from swingjax.vehicle import airframe as _airframe, param_file, parameters   # profiles, formats, targets (no JAX)
 
@@ -47,10 +48,15 @@ ParamFormat = _choice("ParamFormat", param_file.FORMATS)
 Target = _choice("Target", parameters.TARGETS)
 Device = _choice("Device", devices.KINDS)
 Impl = _choice("Impl", versions.IMPLS)
+Ground = _choice("Ground", _ground.GROUNDS)
 
 # The help of flags that several commands share (or that are too long to read inline).
 AIRFRAME_HELP = (f"airframe profile: a .toml file or a shipped name (airframes/: {', '.join(_airframe.shipped())}); "
-                 "default today's model")
+                 "default the ground's")
+GROUND_HELP = ("what the run stands on where no flag says otherwise (airframe, observer tuning, scenario): "
+               + "; ".join(f"{k} = {g.title}" for k, g in _ground.GROUNDS.items()) + f" (default {_ground.DEFAULT})")
+SCENARIO_HELP = ("pump-release (the motion-capture flights' pumped swing, measured from the let-go; the default "
+                 "ground's), hover-kick (a kick on the payload), or the paper's zigzag path")
 INJECT_HELP = ("where the correction enters: accel = the Lua applet's acceleration offset (the default; "
                "what --target applet flies), attitude = the attitude target (see --corr-mode)")
 CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multiplied into the target every "
@@ -62,6 +68,8 @@ LEAN_FEEDBACK_HELP = ("a lean_feedback study's results folder (its summary.csv: 
 WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
                + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
 DEVICE_HELP = "where the rollouts run (default: JAX's default device, the GPU where JAX has one)"
+IMPL_HELP = ("MJX's implementation: jax (the default everywhere) or warp (NVIDIA Warp kernels; needs warp-lang: "
+             "pip install 'mujoco-mjx[warp]')")
 
 
 def _call(stage: str, command: str, flags: dict) -> None:
@@ -93,8 +101,11 @@ def simulate(
     corr_mode: Optional[CorrMode] = typer.Option(None, help=CORR_MODE_HELP),
     control_on: float = typer.Option(_default("scenario.control_on_s"),
                                      help=f"time the correction is switched on [{_unit('scenario.control_on_s')}]"),
-    kick: float = typer.Option(_default("scenario.kick_force_n"),
-                               help=f"excitation force pulse on the payload [{_unit('scenario.kick_force_n')}]"),
+    kick: Optional[float] = typer.Option(None, help=f"excitation force pulse on the payload "
+                                         f"[{_unit('scenario.kick_force_n')}] (default: the scenario's; "
+                                         f"hover-kick {_default('scenario.kick_force_n'):g})"),
+    scenario: Optional[Scenario] = typer.Option(None, help=SCENARIO_HELP),
+    ground: Optional[Ground] = typer.Option(None, help=GROUND_HELP),
     vibration: float = typer.Option(None, help=f"vibration level [{_unit('vibration')} RMS]; default calibrated "
                                     f"({_default('vibration'):g})"),
     seed: int = typer.Option(0, help="random seed (noise, tone phases)"),
@@ -103,8 +114,10 @@ def simulate(
     force: bool = typer.Option(False, help="overwrite existing output files"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
     lean_feedback: Optional[Path] = typer.Option(None, help=LEAN_FEEDBACK_HELP),
+    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP),
 ):
-    """Simulate one hover-and-kick rollout; print swing frequency, decay and EKF figures.
+    """Simulate one rollout (the ground's scenario: a pumped swing let go); print swing frequency,
+    decay and EKF figures.
 
     The correction enters as the Lua applet's acceleration offset unless --inject attitude or
     --corr-mode choose the fork's (or another) attitude injection."""
@@ -136,8 +149,8 @@ def sweep(
     param: list[str] = typer.Option([], "--param", help="NAME, NAME=START:STOP:COUNT, NAME=log:START:STOP:COUNT "
                                     "or NAME=V1,V2,...; several form a full grid"),
     seeds: int = typer.Option(SweepSpec.seeds, help="random seeds per condition (noise, tone phases)"),
-    scenario: Optional[Scenario] = typer.Option(None, help="hover-kick (the default), the paper's zigzag path, or "
-                                                "pump-release (the motion-capture flights' pumped swing)"),
+    scenario: Optional[Scenario] = typer.Option(None, help=SCENARIO_HELP),
+    ground: Optional[Ground] = typer.Option(None, help=GROUND_HELP),
     out: Path = typer.Option(Path("runs/sweep"), help="output folder (runs.parquet dataset, sweep.json); "
                                                       "runs/ is git-ignored, results/ is the studies'"),
     resume: bool = typer.Option(False, help="finish an interrupted sweep in --out without recomputing"),
@@ -163,6 +176,7 @@ def sweep(
     as_json: bool = typer.Option(False, "--json", help="print the per-condition summary as JSON lines"),
     yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
     airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; --set and the swept names win"),
+    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP + "; sweep.json records it, so --resume must give the same"),
 ):
     """Sweep parameters over a grid x seeds as one batched jit-once run; resumable.
 
@@ -183,6 +197,7 @@ def run_study(
                                      "the runs already in --out (same study spec), computing nothing"),
     yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
     airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; replaces the study's [study] airframe"),
+    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP + "; sweep.json records it, so --resume must give the same"),
 ):
     """Run a study file as one batched sweep; write runs.parquet, summary.csv, plots and report.md.
 
@@ -248,8 +263,7 @@ def export(
 def bench(
     batch: str = typer.Option("64,256", help="comma-separated batch sizes (rollouts per call)"),
     device: Device = typer.Option(Device.cpu, help="where the batched runs go"),
-    impl: Impl = typer.Option(Impl.jax, help="MJX's implementation: jax (the default everywhere) or warp "
-                              "(NVIDIA Warp kernels; needs warp-lang: pip install 'mujoco-mjx[warp]')"),
+    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP),
     duration: float = typer.Option(10.0, help="simulated time per rollout [s]"),
     repeats: int = typer.Option(3, help="timed runs per measurement (medians are reported)"),
     serial_rollouts: int = typer.Option(2, help="rollouts per timing of the serial baseline"),

@@ -285,7 +285,8 @@ def test_resume_refuses_another_chunk_size(capsys, tmp_path):
     from test_regions import KC, LENGTHS, MASSES
     args = ["sweep", "--param", "kc=" + ",".join(repr(float(v)) for v in KC), "--param",
             "mass=" + ",".join(map(repr, MASSES)), "--param", "length=" + ",".join(map(repr, LENGTHS)),
-            "--seeds", "3", "--set", "rmeas=1", "--inject", "accel", "--out", sw, "--resume", "--chunk", "4"]
+            "--seeds", "3", "--set", "rmeas=1", "--inject", "accel", "--ground", "estimated", "--out", sw, "--resume",
+            "--chunk", "4"]
     code, out, err = main(capsys, *args)
     assert code == 2 and err.splitlines()[-1].startswith("swingjax: error: --chunk 4: the sweep in --out"), err
     assert "runs in chunks of 156" in err and store.done_chunks(sw) == {0}

@@ -16,7 +16,8 @@ refused or honoured alike wherever it is typed. The rules:
 - the injection path is one choice: an acceleration injection (inject_accel 1) with a corr_mode
   given (fixed or swept) is refused in every form, and so is a grid that runs the same
   acceleration-injection rollout once per corr_mode;
-- the airframe profile lies beneath everything else, less what is swept.
+- the airframe profile lies beneath everything else, less what is swept, and the ground
+  (ground.py: the observer's tuning, the scenario when none is named) beneath the profile.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import math
 import numpy as np
 
 import swingjax.settings.names as names   # not through the package face, which imports this file (issue 26)
+from swingjax.settings.ground import DEFAULT, GROUNDS, Ground
 from swingjax.settings.members import check_all_members
 from swingjax.settings.names import SettingsError
 from swingjax.settings.paths import PATH_SETTINGS
@@ -102,7 +104,7 @@ def _mode(layers: _Layers, mode: str, choice: str, where: str, path_rules: bool)
         layers.imply(INJECT, 0.0, where)
 
 
-def _scenario(layers: _Layers, scenario, control_on_s: float) -> str:
+def _scenario(layers: _Layers, scenario, control_on_s: float, base: Ground) -> str:
     if scenario is not None:
         name, where = scenario
         if name not in names.SCENARIOS:
@@ -112,7 +114,7 @@ def _scenario(layers: _Layers, scenario, control_on_s: float) -> str:
         by_path = {v[PATH]: k for k, v in names.SCENARIOS.items()}
         name, where = by_path[layers.explicit[PATH]], layers.sources[PATH]
     else:
-        name, where = "hover-kick", "the default scenario (hover-kick)"
+        name, where = base.scenario, f"the ground's scenario ({base.scenario})"
     for dotted, value in names.scenario_settings(name, control_on_s, where).items():
         if dotted != PATH:
             layers.imply(dotted, value, where)
@@ -177,7 +179,8 @@ def check_points(axis_names, points, fixed: dict, where: str) -> None:
 
 
 def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=None,
-            path_rules: bool = True, swept_where: dict | None = None, varied=()) -> Composed:
+            path_rules: bool = True, swept_where: dict | None = None, varied=(),
+            ground: tuple[Ground, str] | None = None) -> Composed:
     """The fixed settings of a run (module docstring). `given`: Given items; `modes`: (mode, choice,
     where) with mode in names.MODES; `scenario`: (name, where) or None (hover-kick, or the one an
     explicit scenario.path names); `duration`: (seconds, where) or None (an explicit
@@ -186,7 +189,10 @@ def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=
     (an unchosen path is the applet's; --inject attitude implies the fork's corr_mode; --corr-mode
     an attitude injection); study files set only what they name. `swept_where`: {name: source}.
     `varied`: (name, values) set per condition by explicit points (a study's variants) instead of
-    a grid; like `swept` but for the grid's path rule (check_points checks those points)."""
+    a grid; like `swept` but for the grid's path rule (check_points checks those points).
+    `ground`: (Ground, where), the default ground if None; its airframe is the caller's to load
+    (as `profile`), its observer tuning and scenario are laid here."""
+    base, base_where = ground if ground is not None else (GROUNDS[DEFAULT], f"the ground {DEFAULT}")
     layers = _Layers()
     grid_names = {n for n, _ in swept}
     swept = [(n, tuple(v)) for n, v in list(swept) + list(varied)]
@@ -202,7 +208,7 @@ def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=
             layers.put(dotted, v, g.where)
     duration_s = _duration(layers, duration)
     control_on = layers.explicit.get(CONTROL_ON)
-    scenario_name = _scenario(layers, scenario, control_on)
+    scenario_name = _scenario(layers, scenario, control_on, base)
     swept_leaves = _swept_leaves(swept)
     for dotted, (name, _) in swept_leaves.items():
         if dotted in layers.explicit:
@@ -220,6 +226,9 @@ def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=
         beneath = {k: v for k, v in settings.items() if k not in swept_leaves and k not in fixed}
         sources.update({k: where for k in beneath})
         fixed = {**beneath, **fixed}
+    tuning = {k: v for k, v in base.observer.items() if k not in swept_leaves and k not in fixed}
+    sources.update({k: base_where for k in tuning})
+    fixed = {**tuning, **fixed}
     check(fixed, sources)
     return Composed(fixed, duration_s, scenario_name, sources, tuple(layers.notes))
 

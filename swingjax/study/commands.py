@@ -28,11 +28,22 @@ def airframe_settings(airframe: str) -> dict:
         fail(f"--airframe {e}")
 
 
-def compose(airframe: Optional[str] = None, **kwargs):
-    """settings.compose with the --airframe profile beneath; notes go to stderr."""
-    from swingjax.settings import compose as compose_settings
-    profile = None if airframe is None else (airframe_settings(airframe), f"--airframe {airframe}")
-    composed = compose_settings(profile=profile, **kwargs)
+def compose(airframe: Optional[str] = None, ground: Optional[str] = None, **kwargs):
+    """settings.compose on the --ground (default: settings/ground.py's), with the --airframe profile,
+    else the ground's, beneath; notes go to stderr."""
+    from swingjax.settings import SettingsError, compose as compose_settings
+    from swingjax.settings.ground import DEFAULT, ground as find_ground
+    try:
+        base = find_ground(ground, "--ground")
+    except SettingsError as e:
+        fail(str(e))
+    base_name = DEFAULT if ground is None else ground
+    if airframe is not None:
+        name, where = airframe, f"--airframe {airframe}"
+    else:
+        name, where = base.airframe, f"the ground {base_name}'s airframe ({base.airframe})"
+    profile = None if name is None else (airframe_settings(name), where)
+    composed = compose_settings(profile=profile, ground=(base, f"the ground {base_name}"), **kwargs)
     for n in composed.notes:
         note(n)
     return composed
@@ -48,15 +59,18 @@ def lean_boundary(folder: Optional[Path]):
 
 
 def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc: float, qw: float, w_init_hz,
-             freq_mode: str, inject, corr_mode, control_on: float, kick: float, vibration, seed: int,
-             out: Optional[Path], plot: Optional[Path], force: bool, as_json: bool, lean_feedback) -> None:
-    """One hover-and-kick rollout: its swing frequency, decay and EKF figures."""
+             freq_mode: str, inject, corr_mode, control_on: float, kick, scenario, ground, vibration, seed: int,
+             out: Optional[Path], plot: Optional[Path], force: bool, as_json: bool, lean_feedback,
+             impl: str = "jax") -> None:
+    """One rollout on the ground's scenario (or --scenario): its swing frequency, decay and EKF figures."""
     from swingjax.engine.spec import injection_path, path_text
     from swingjax.settings import Given, SettingsError, check
 
     check_out(out, force, "--out", suffix=".parquet")
     check_out(plot, force, "--plot", suffix=".png")
     check_seed(seed)
+    from swingjax.engine.console import check_impl
+    check_impl(impl)
     boundary = lean_boundary(lean_feedback)
     flags = [("length", length, "--length"), ("mass", mass, "--mass"), ("vehicle_mass", vehicle_mass, "--vehicle-mass"),
              ("scenario.control_on_s", control_on, "--control-on"), ("scenario.kick_force_n", kick, "--kick"),
@@ -64,7 +78,8 @@ def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc
              ("vibration", vibration, "--vibration")]
     try:
         composed = compose(given=[Given(*f) for f in flags if f[1] is not None], duration=(duration, "--duration"),
-                           modes=modes(freq_mode=freq_mode, inject=inject, corr_mode=corr_mode), airframe=airframe)
+                           modes=modes(freq_mode=freq_mode, inject=inject, corr_mode=corr_mode), airframe=airframe,
+                           scenario=None if scenario is None else (scenario, f"--scenario {scenario}"), ground=ground)
         if not (0.0 <= control_on < composed.duration_s):
             fail(f"--control-on {control_on:g} s must lie inside the run (0..{duration:g})")
         params = check(composed.fixed, composed.sources)
@@ -76,16 +91,17 @@ def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc
             f"on the {path} path (a first run compiles, ~20-60 s on a CPU; later ones load "
             f"it from the compile cache) ...")
     from swingjax.engine import simulation
-    trace, figures = simulation.run_one(params, seed)
+    trace, figures = simulation.run_one(params, seed, impl)
     if out is not None:
         simulation.write_trace(trace, out)
     if plot is not None:
         from swingjax.study import plots
         plots.rollout(trace, figures, params, plot)
     if as_json:
-        echo(dumps({**figures, "injection_path": path}))
+        echo(dumps({**figures, "injection_path": path, "impl": impl}))
     else:
         echo(f"injection path                     {path_text(path)}")
+        echo(f"MJX implementation                 {impl}")
         echo(simulation.format_figures(figures, boundary.damps_up_to, boundary.source))
         for path in (out, plot):
             if path is not None:
@@ -94,7 +110,7 @@ def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc
 
 def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: bool, sample: str, n, duration,
           window, freq_mode, inject, corr_mode, set_: list, chunk, cluster, workers, cpus_per_task, gpus_per_task,
-          as_json: bool, yes: bool, airframe) -> None:
+          as_json: bool, yes: bool, airframe, ground, impl: str = "jax") -> None:
     """A grid x seeds as one batched jit-once run, resumable; prints the per-condition summary."""
     from swingjax.engine.spec import make_spec, path_text, spec_paths
     from swingjax.settings import Given
@@ -112,6 +128,8 @@ def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: 
         fail(f"--n {n} draws points for --sample random|sobol; a grid runs every point (--sample grid)")
     if cluster is None and (workers is not None or cpus_per_task is not None or gpus_per_task is not None):
         fail("--workers, --cpus-per-task and --gpus-per-task need --cluster ray[://ADDRESS]")
+    from swingjax.engine.console import check_impl
+    check_impl(impl)
     check_out(out, True, "--out", folder=True)
     try:
         axes = [grid.parse_axis(t) for t in param]
@@ -121,11 +139,11 @@ def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: 
             scenario=None if scenario is None else (scenario, f"--scenario {scenario}"),
             duration=None if duration is None else (duration, "--duration"),
             swept=[(a.name, a.values) for a in axes], swept_where={a.name: f"--param {a.spec}" for a in axes},
-            airframe=airframe)
+            airframe=airframe, ground=ground)
         if window is None:
             window = grid.SCENARIO_WINDOW_S.get(composed.scenario)
         spec = make_spec(axes, seeds=seeds, fixed=composed.fixed, duration_s=composed.duration_s, window_s=window,
-                         sample=sample, n=SAMPLE_N if n is None else n, where="sweep")
+                         sample=sample, n=SAMPLE_N if n is None else n, where="sweep", impl=impl)
     except ValueError as e:
         fail(str(e))
     paths = spec_paths(spec)
@@ -161,9 +179,9 @@ def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: 
 
 
 def run(*, study_file: Path, seeds: Optional[int], out: Optional[Path], force: bool, resume: bool, no_traces: bool,
-        report_only: bool, yes: bool, airframe: Optional[str]) -> None:
+        report_only: bool, yes: bool, airframe: Optional[str], impl: str = "jax") -> None:
     """A study file as one batched sweep: runs.parquet, summary.csv, plots, report.md; prints its checks."""
-    from swingjax.engine.spec import SweepError, same_spec, spec_paths
+    from swingjax.engine.spec import NO_MIX, SweepError, manifest_impl, same_spec, spec_paths
     from swingjax.study.study import StudyError, load as load_study
 
     if seeds is not None and seeds < 1:
@@ -172,10 +190,14 @@ def run(*, study_file: Path, seeds: Optional[int], out: Optional[Path], force: b
         fail("--force starts over and --resume finishes what is in --out; give one of them")
     if report_only and (force or resume):
         fail("--report-only computes nothing; it excludes --force and --resume")
+    from swingjax.engine.console import check_impl
+    check_impl(impl)
     try:
         st = load_study(study_file, seeds=seeds, airframe=airframe)
     except StudyError as e:
         fail(str(e))
+    import dataclasses
+    st = dataclasses.replace(st, spec=dataclasses.replace(st.spec, impl=impl))   # the command's, as --seeds is
     dest = out if out is not None else Path("results") / st.name
     check_out(dest, True, "--out", folder=True)
     if report_only:
@@ -191,6 +213,9 @@ def run(*, study_file: Path, seeds: Optional[int], out: Optional[Path], force: b
     try:
         if report_only:
             manifest = store.read_manifest(dest)
+            if manifest_impl(manifest) != st.spec.impl:
+                fail(f"--report-only: {dest} holds runs computed with --impl {manifest_impl(manifest)}, this run "
+                     f"asks for --impl {st.spec.impl}; {NO_MIX}")
             if not same_spec(manifest, st.spec.to_json()):
                 fail(f"--report-only: {dest} holds runs of a different spec than {study_file}")
             flags = "".join(f" {k} {v}" for k, v in (("--airframe", airframe), ("--seeds", seeds),

@@ -12,11 +12,12 @@ from pathlib import Path
 from swingjax.engine import files, grid
 from swingjax.engine.spec import SweepError, SweepSpec, base_params, make_spec
 from swingjax.settings import Given, SettingsError, compose
+from swingjax.settings.ground import DEFAULT, ground as find_ground
 from swingjax.sim.params import ParamError, field_meta
 
 TOP_KEYS = {"study", "grid", "fixed", "reference", "report", "check", "variant"}
 STUDY_KEYS = {"name", "title", "paper", "scenario", "seeds", "duration_s", "window_s", "notes", "findings",
-              "airframe"}
+              "airframe", "ground"}
 REFERENCE_KEYS = {"source", "columns", "rows", "n", "notes", "rel_tol"}
 REPORT_KEYS = {"x", "x_plot", "metrics", "representative"}
 # Figures that are fixed by a condition's parameters, so a plot can use them as its axis
@@ -61,8 +62,9 @@ class Study:
     notes: str = ""
     variants: tuple = ()          # ((name, {swept name: value}), ...)
     findings: str = ""            # what a person concluded from the committed run
-    airframe: str = ""            # the airframe profile the rollouts start from ("" = today's model)
+    airframe: str = ""            # the airframe profile the rollouts start from ("" = params.py's own)
     findings_airframe: str = ""   # the one the findings were written on (the file's own study.airframe)
+    ground: str = DEFAULT         # settings/ground.py's ground beneath the file (study.ground)
 
     @property
     def group_names(self) -> list:
@@ -131,7 +133,12 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     axes = _axes(path, _expect(path, "grid", raw.get("grid", {}), dict, "a table"))
     given, modes = _fixed(path, _expect(path, "fixed", raw.get("fixed", {}), dict, "a table"))
     variants = _variants(path, raw.get("variant", []), axes)
-    af = airframe if airframe is not None else st.get("airframe")
+    ground_name = _expect(path, "study.ground", st.get("ground", DEFAULT), str, "a string")
+    try:
+        base = find_ground(ground_name, f"{path}: study.ground")
+    except SettingsError as e:
+        raise StudyError(str(e)) from None
+    af = airframe if airframe is not None else st.get("airframe", base.airframe)
     profile = None if af is None else _airframe(path, af, given=airframe is not None)
     vnames = sorted({k for _, v in variants for k in v})
     varied = [(k, [v[k] for _, v in variants if k in v]) for k in vnames]
@@ -139,7 +146,7 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     try:
         composed = compose(given=given, modes=modes, scenario=scenario, duration=duration,
                            swept=[(a.name, a.values) for a in axes], varied=varied, profile=profile,
-                           path_rules=False, swept_where=where)
+                           path_rules=False, swept_where=where, ground=(base, f"{path}: study.ground {ground_name}"))
     except SettingsError as e:
         raise StudyError(str(e) if str(path) in str(e) else f"{path}: {e}") from None
     if window is None:
@@ -160,7 +167,7 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
     checks = _checks(path, raw.get("check", []), names)
     return Study(path, name, st.get("title", name), st.get("paper", ""), composed.scenario, spec,
                  reference, report, checks, st.get("notes", ""), variants, st.get("findings", ""),
-                 "" if af is None else str(af), str(st.get("airframe", "")))
+                 "" if af is None else str(af), str(st.get("airframe", base.airframe or "")), ground_name)
 
 
 def _airframe(path, name, given) -> tuple[dict, str]:
