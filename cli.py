@@ -14,6 +14,7 @@ from swingjax.sim import versions              # MJX's implementations (stdlib o
 from swingjax.study.commands import SAMPLE_N   # the stages' commands: cli.py only declares the flags
 from swingjax.engine.spec import SweepSpec
 from swingjax.settings import ground as _ground   # the grounds a run stands on (no JAX)
+from swingjax.settings.ground import tuning_default as _tuning
 from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
 from swingjax.vehicle import airframe as _airframe, param_file, parameters   # profiles, formats, targets (no JAX)
 
@@ -130,9 +131,9 @@ def track(
                                            f"{_default('length'):g}); sets the swing frequency sqrt(g/L)/2pi"),
     freq_hz: Optional[float] = typer.Option(None, help="swing frequency [Hz] instead of the one of --length"),
     tau: str = typer.Option("inf,4,2,1.6,1", help="decay time constants of the swing to check [s], comma separated"),
-    rmeas: float = typer.Option(_default("rmeas"), help=f"observer measurement noise R_MEAS [{_unit('rmeas')}]"),
-    q_d: float = typer.Option(_default("q_d"), help=f"observer process noise Q_D [{_unit('q_d')}]"),
-    q_dd: float = typer.Option(_default("q_dd"), help=f"observer process noise Q_DD [{_unit('q_dd')}]"),
+    rmeas: float = typer.Option(_tuning("rmeas"), help=f"observer measurement noise R_MEAS [{_unit('rmeas')}]"),
+    q_d: float = typer.Option(_tuning("q_d"), help=f"observer process noise Q_D [{_unit('q_d')}]"),
+    q_dd: float = typer.Option(_tuning("q_dd"), help=f"observer process noise Q_DD [{_unit('q_dd')}]"),
     q_c: float = typer.Option(_default("q_c"), help=f"observer process noise Q_C [{_unit('q_c')}]"),
     pred_time: float = typer.Option(_default("pred_time"), help=f"damper PRED_TIME [{_unit('pred_time')}] "
                                     "(force d + PRED_TIME d_dot + c)"),
@@ -140,7 +141,7 @@ def track(
 ):
     """How closely the observer's estimate follows a swing that decays (no simulation: its
     steady state, frequency frozen at the swing's own): gain and phase per decay time constant,
-    and the fastest decay it can follow."""
+    and the fastest decay it can follow. Defaults: the default ground's tuning."""
     _call("analysis", "track", locals())
 
 

@@ -218,7 +218,8 @@ def test_help_keeps_the_units_and_version(capsys):
 
 
 def test_track_json_is_standard(capsys):
-    code, out, _ = main(capsys, "track", "--json")     # tau = inf and a settle time never reached
+    # tau = inf, and the fork's default tuning, whose steady state is never reached (settle_s inf)
+    code, out, _ = main(capsys, "track", "--json", "--rmeas", "46", "--q-d", "9.5367432e-12", "--q-dd", "2.3841858e-11")
     assert code == 0
     doc = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-standard JSON constant {c}"))
     assert doc["rows"][0]["tau_s"] is None and doc["settle_s"] is None

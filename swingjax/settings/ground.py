@@ -45,3 +45,13 @@ def ground(name: str | None, where: str = "study.ground") -> Ground:
     if name not in GROUNDS:
         raise SettingsError(f"{where} {name!r}: expected one of {', '.join(GROUNDS)}")
     return GROUNDS[name]
+
+
+def tuning_default(name: str) -> float:
+    """A sweep name's value on the default ground, in the unit the user types: its tuning where the
+    ground sets it, else params.py's (the defaults of commands that compose nothing, e.g. track)."""
+    from swingjax.settings.names import SWEEPABLE, default_value
+    dotted = SWEEPABLE[name].dotted
+    if dotted in GROUNDS[DEFAULT].observer:
+        return GROUNDS[DEFAULT].observer[dotted] / SWEEPABLE[name].scale
+    return default_value(name)
