@@ -3,10 +3,10 @@
 Windows: the decay time constant tau and the RMS/max swing are measured over a window of
 static length `window_s` that starts at the scenario's "control ON" time (the paper measures
 every gain, 0 included, from control ON); on the pump-release path at the let-go where that
-comes later (before it the pilot drives the swing; a window the run ends inside is fitted on what
-the run holds), and a swing never let go has no tau (NaN). The swing frequency is the FFT peak of d_rel,x from
-the end of the excitation to the end of the run; the EKF convergence time is measured from the
-start of the run (the EKF runs from t = 0, as onboard) against that FFT peak.
+comes later (before it the pilot drives the swing; a window the run ends inside is fitted on
+what the run holds), and a swing never let go has no tau (NaN). The swing frequency is the FFT
+peak of d_rel,x from the end of the excitation to the end of the run; the EKF convergence time
+is measured from the start of the run (the EKF runs from t = 0, as onboard) against that peak.
 """
 
 from __future__ import annotations
@@ -162,7 +162,6 @@ def energy_figures(trace: dict, params: SimParams, duration_s: float, window_s: 
     """
     n = rollout.n_ticks(duration_s)
     n_win = min(rollout.n_ticks(window_s), n)
-    sc = params.scenario
     L = params.payload.cable_length_m + params.airframe.hook_below_cg_m
     opens = window_open_s(trace, params)
     start = jnp.clip(jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32),

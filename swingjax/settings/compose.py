@@ -182,8 +182,8 @@ def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=
             path_rules: bool = True, swept_where: dict | None = None, varied=(),
             ground: tuple[Ground, str] | None = None) -> Composed:
     """The fixed settings of a run (module docstring). `given`: Given items; `modes`: (mode, choice,
-    where) with mode in names.MODES; `scenario`: (name, where) or None (hover-kick, or the one an
-    explicit scenario.path names); `duration`: (seconds, where) or None (an explicit
+    where) with mode in names.MODES; `scenario`: (name, where) or None (the one an explicit
+    scenario.path names, else the ground's); `duration`: (seconds, where) or None (an explicit
     scenario.duration_s, or params.py's); `swept`: (name, values) of every swept name; `profile`:
     ({dotted: value}, where) of an airframe profile. `path_rules`: the command line's path words
     (an unchosen path is the applet's; --inject attitude implies the fork's corr_mode; --corr-mode

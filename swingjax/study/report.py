@@ -442,7 +442,9 @@ def markdown(st: Study, summary: pd.DataFrame, checks: list, ref: pd.DataFrame |
     lines = [f"# {st.title}", "",
              f"Study `{st.name}` ({st.path.name}); paper: {st.paper or '-'}. "
              f"{n_rows} rollouts: {sp.n_points} conditions x {sp.seeds} seeds, {sp.duration_s:g} s each, "
-             f"evaluation window {sp.window_s:g} s after control ON; scenario {st.scenario}; injection "
+             f"evaluation window {sp.window_s:g} s after "
+             f"{'the let-go (or control ON, if later)' if st.scenario == 'pump-release' else 'control ON'}; "
+             f"ground {st.ground}; airframe {st.airframe or 'params.py'}; scenario {st.scenario}; injection "
              f"path{'s' if len(spec.spec_paths(sp)) > 1 else ''}: {', '.join(spec.path_text(p) for p in spec.spec_paths(sp))}; "
              f"MJX implementation: {sp.impl}.", "",
              f"Made by: `{command}`", ""]
