@@ -66,7 +66,7 @@ CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multip
 LEAN_FEEDBACK_HELP = ("a lean_feedback study's results folder (its summary.csv: swingjax run "
                       "studies/lean_feedback.toml) that gives the |G| up to which the model damps; "
                       "default the committed results/lean_feedback")
-WINDOW_HELP = (f"evaluation window after control ON [s]; default {grid.WINDOW_S:g} ("
+WINDOW_HELP = (f"evaluation window after control ON (pump-release: the let-go) [s]; default {grid.WINDOW_S:g} ("
                + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
 DEVICE_HELP = "where the rollouts run (default: JAX's default device, the GPU where JAX has one)"
 IMPL_HELP = ("MJX's implementation: jax (the default everywhere) or warp (NVIDIA Warp kernels; needs warp-lang: "
