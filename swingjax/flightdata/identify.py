@@ -412,7 +412,7 @@ class Result:
 
 def identify(log_paths, base_profile=None, params_from=None, payload_kg: float | None = None,
              parts=PARTS, progress=None, mocap_paths=()) -> Result:
-    """Fit `parts` from the logs on top of `base_profile` (an airframe.Profile or None = today's model);
+    """Fit `parts` from the logs on top of `base_profile` (an airframe.Profile or None = params.py's estimated model);
     with `mocap_paths`, then the roll/pitch inertia and motor lag from their swing episodes (`fit_mocap`)."""
     say = progress or (lambda s: None)
     log_paths = [Path(p) for p in log_paths]
