@@ -28,9 +28,9 @@ LOG_FIGURES = (("hover_throttle", "ratio"), ("band_rms_x", "ratio"), ("band_rms_
 def gain_sets(params_log: Path | None, airframe: dict | None = None) -> tuple[dict, list[str]]:
     """{name: settings} for the gain sets to simulate, and the notes of the PARM mapping.
 
-    Without an airframe profile the first set is `default` (params.py's estimated model, ArduPilot's default
-    gains); with one (its settings) it is `profile`, the profile as it is (its own flown gains, if
-    it has them). `flown` is that base under the log's PARM."""
+    Without an airframe profile the first set is `default` (params.py's estimated model,
+    ArduPilot's default gains); with one (its settings) it is `profile`, the profile as it is (its
+    own flown gains, if it has them). `flown` is that base under the log's PARM."""
     sets, notes = ({"profile": dict(airframe)} if airframe else {"default": {}}), []
     airframe = dict(airframe or {})
     if params_log is not None:
