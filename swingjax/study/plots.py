@@ -27,9 +27,11 @@ def rollout(trace: dict, figs: dict, params: SimParams, path: Path) -> None:
     t = trace["t_s"]
     dx = trace["vehicle_ned"][:, 0] - trace["payload_ned"][:, 0]
     on = float(params.scenario.control_on_s)
+    opens = figs.get("window_open_s")   # the let-go of a pumped swing, where later than control ON
+    start = float(opens) if opens is not None and np.isfinite(opens) else on
     fig, ax = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
     ax[0].plot(t, dx, lw=0.8, label="d_rel,x (vehicle - payload)")
-    win = (t >= on) & (t < on + 20.0)
+    win = (t >= start) & (t < start + 20.0)
     if win.sum() > 10:
         w = dx[win] - np.median(dx[win][-max(1, win.sum() // 5):])
         env = np.abs(hilbert(w))
@@ -42,6 +44,8 @@ def rollout(trace: dict, figs: dict, params: SimParams, path: Path) -> None:
             ax[0].plot(t[win], c + (a0 - c) * np.exp(-(tt - tt[min(20, tt.size - 1)]) / tau), "k--", lw=1.0,
                        label=f"fit, tau = {tau:.2f} s")
     ax[0].axvline(on, color="gray", ls=":", lw=1)
+    if start != on:
+        ax[0].axvline(start, color="C1", ls=":", lw=1, label=f"let-go {start:.2f} s")
     ax[0].set_ylabel("m")
     ax[0].legend(loc="upper right", fontsize=8)
     ax[0].set_title(f"{regions.label('length', float(params.payload.cable_length_m))}, "
