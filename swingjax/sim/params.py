@@ -171,6 +171,9 @@ class FlightStack:
     vel_imax_m_s2: float = field(10.0, "m/s^2", "[AP] PSC_VELXY_IMAX 1000 cm/s^2", lo=0.0)
     vel_filt_e_hz: float = field(5.0, "Hz", "[AP] PSC_VELXY_FLTE", lo=0.0, lo_open=True)
     vel_filt_d_hz: float = field(5.0, "Hz", "[AP] PSC_VELXY_FLTD", lo=0.0, lo_open=True)
+    # How far the position and velocity the loops read lag the truth (MoCap -> companion -> EKF3);
+    # 0 = truth. Not identified: an experiment's knob (results/damped_mechanism).
+    nav_delay_s: float = field(0.0, "s", "[est] navigation latency, 0 = the true state", lo=0.0, hi=0.4)
     # Horizontal acceleration limit of the position-target shaping (PSC_ACC_XY? / WPNAV_ACCEL
     # 250 cm/s^2) and jerk limit (PSC_JERK_XY 5 m/s^3).
     shape_accel_xy_m_s2: float = field(2.5, "m/s^2", "[AP] WPNAV_ACCEL 250 cm/s^2", lo=0.0, lo_open=True)

@@ -35,10 +35,27 @@ def _initial_data(model, params: SimParams, hover_thr):
     return plant.forward(model, d)
 
 
-def _measure(d, imu_accel, imu_gyro) -> flight.Measurement:
+# The navigation estimate the position loop reads may lag the truth (flight.nav_delay_s): a ring
+# of the last NAV_SLOTS physics steps' position and velocity, so the delay stays traced.
+NAV_DELAY_MAX_S = 0.4
+NAV_SLOTS = int(round(NAV_DELAY_MAX_S * PHYSICS_HZ)) + 1
+
+
+def _nav_now(d):
+    return jnp.concatenate([frames.nwu_to_ned(d.qpos[0:3]), frames.nwu_to_ned(d.qvel[0:3])])
+
+
+def nav_step(nav, now, step, delay_s):
+    """Store this step's true position and velocity `now` (NED, (6,)) in the ring; return the ring
+    and those of delay_s ago (the oldest held, the start's, until the ring has filled)."""
+    nav = nav.at[step % NAV_SLOTS].set(now)
+    lag = jnp.clip(jnp.round(delay_s * PHYSICS_HZ).astype(jnp.int32), 0, NAV_SLOTS - 1)
+    return nav, nav[(step - lag) % NAV_SLOTS]
+
+
+def _measure(d, imu_accel, imu_gyro, pos_vel_ned) -> flight.Measurement:
     return flight.Measurement(
-        pos_ned=frames.nwu_to_ned(d.qpos[0:3]),
-        vel_ned=frames.nwu_to_ned(d.qvel[0:3]),
+        pos_ned=pos_vel_ned[:3], vel_ned=pos_vel_ned[3:],
         quat=frames.quat_mujoco_to_ardupilot(d.qpos[3:7]),
         gyro_frd=imu_gyro, accel_frd=imu_accel)
 
@@ -93,7 +110,7 @@ def _external_forces(d, step, params: SimParams, pump_nwu):
 
 
 def _physics_step(carry, substep, model, params: SimParams, command, hover_thr, pump_nwu=0.0):
-    d, fs, imu, step, key = carry
+    d, fs, imu, nav, step, key = carry
     # The applet sets its offset once per 100 Hz tick, i.e. before the first of the four loops.
     command = replace(command, offset_set=(substep == 0).astype(jnp.float32))
     key, k_noise = jax.random.split(key)
@@ -101,12 +118,13 @@ def _physics_step(carry, substep, model, params: SimParams, command, hover_thr, 
     gyro_flu = d.sensordata[plant.SENSOR_GYRO]
     imu, acc, gyr = sensors.imu_step(imu, k_noise, step * DT, frames.flu_to_frd(accel_flu),
                                      frames.flu_to_frd(gyro_flu), params.sensors, PHYSICS_HZ)
-    fs, actuator, throttle = flight.step(fs, _measure(d, acc, gyr), command, params.flight, hover_thr, DT)
+    nav, pos_vel = nav_step(nav, _nav_now(d), step, params.flight.nav_delay_s)
+    fs, actuator, throttle = flight.step(fs, _measure(d, acc, gyr, pos_vel), command, params.flight, hover_thr, DT)
     thrust = plant.rotor_thrust_n(actuator, params.airframe, params.flight)
     d = d.replace(ctrl=thrust, xfrc_applied=_external_forces(d, step, params, pump_nwu))
     changed, hangs = _payload_change(step, params)
     d = plant.step(plant.with_payload_mass(model, payload_kg(params, hangs), changed), d)
-    return (d, fs, imu, step + 1, key), (acc, throttle)
+    return (d, fs, imu, nav, step + 1, key), (acc, throttle)
 
 
 def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "trace", impl: str = IMPL):
@@ -143,7 +161,7 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
     use_rls = params.observer.kind > 0.5
 
     def tick(carry, _):
-        d, fs, imu, obs, rls, dmp, mest, path, step, key, acc, thr = carry
+        d, fs, imu, nav, obs, rls, dmp, mest, path, step, key, acc, thr = carry
         rel = frames.nwu_to_ned(d.xpos[plant.PAYLOAD] - d.xpos[plant.VEHICLE])
         rel_vel = frames.nwu_to_ned(_point_velocity(d, plant.PAYLOAD) - _point_velocity(d, plant.VEHICLE))
         path, target, pump_ned = scenario.step(path, step * DT, frames.nwu_to_ned(d.qpos[0:3]), params.scenario,
@@ -177,7 +195,8 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
             corr_mode=params.flight.corr_mode,
             accel_offset_ne=inject_accel * accel_off)
         body = lambda c, x: _physics_step(c, x, model, params, command, hover_thr, frames.ned_to_nwu(pump_ned))
-        (d, fs, imu, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, step, key), jnp.arange(SUBSTEPS))
+        (d, fs, imu, nav, step, key), (accs, thrs) = jax.lax.scan(body, (d, fs, imu, nav, step, key),
+                                                                   jnp.arange(SUBSTEPS))
         acc, thr = accs[-1], thrs[-1]
         out = _record(d, fs, obs, rls, use_rls, params.observer, f_dist, dphi, dtheta, acc, thr, enabled, outputs)
         out["kc"] = damper.gain(dmp, params.damper)
@@ -187,9 +206,10 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
         if outputs == "trace":
             out["payload_kg"] = payload_kg(params, _payload_change(step - 1, params)[1])
             out["target_ned"] = target
-        return (d, fs, imu, obs, rls, dmp, mest, path, step, key, acc, thr), out
+        return (d, fs, imu, nav, obs, rls, dmp, mest, path, step, key, acc, thr), out
 
-    carry0 = (d0, fs0, imu0, obs0, rls0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0,
+    nav0 = jnp.tile(_nav_now(d0), (NAV_SLOTS, 1))
+    carry0 = (d0, fs0, imu0, nav0, obs0, rls0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0,
               hover_thr)
     _, trace = jax.lax.scan(tick, carry0, None, length=ticks)
     trace["t_s"] = (jnp.arange(ticks) + 1) * DT_CTRL
