@@ -23,4 +23,4 @@ def start(p: SimParams):
     imu0 = sensors.imu_init(key, frames.flu_to_frd(d0.sensordata[plant.SENSOR_ACCEL]), jnp.zeros(3),
                             p.sensors, PHYSICS_HZ)
     target = frames.nwu_to_ned(d0.qpos[0:3])
-    return model, hover, (d0, flight.init(target), imu0, jnp.zeros((), jnp.int32), key), target
+    return model, hover, (d0, flight.init(target), imu0, rollout.nav_init(d0), jnp.zeros((), jnp.int32), key), target

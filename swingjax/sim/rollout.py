@@ -45,6 +45,11 @@ def _nav_now(d):
     return jnp.concatenate([frames.nwu_to_ned(d.qpos[0:3]), frames.nwu_to_ned(d.qvel[0:3])])
 
 
+def nav_init(d):
+    """The ring at the start: every slot holds the initial state."""
+    return jnp.tile(_nav_now(d), (NAV_SLOTS, 1))
+
+
 def nav_step(nav, now, step, delay_s):
     """Store this step's true position and velocity `now` (NED, (6,)) in the ring; return the ring
     and those of delay_s ago (the oldest held, the start's, until the ring has filled)."""
@@ -208,7 +213,7 @@ def simulate(params: SimParams, key, duration_s: float = None, outputs: str = "t
             out["target_ned"] = target
         return (d, fs, imu, nav, obs, rls, dmp, mest, path, step, key, acc, thr), out
 
-    nav0 = jnp.tile(_nav_now(d0), (NAV_SLOTS, 1))
+    nav0 = nav_init(d0)
     carry0 = (d0, fs0, imu0, nav0, obs0, rls0, dmp0, mest0, scenario.init(), jnp.zeros((), jnp.int32), k_run, acc0,
               hover_thr)
     _, trace = jax.lax.scan(tick, carry0, None, length=ticks)
