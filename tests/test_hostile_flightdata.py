@@ -231,3 +231,23 @@ def test_staged_outputs_are_all_or_nothing(tmp_path):
     with inputs.staged(out) as tmp:
         (tmp / "report.md").write_text("whole")
     assert (out / "report.md").read_text() == "whole" and _left(tmp_path) == ["out", "out/keep.txt", "out/report.md"]
+
+
+@pytest.mark.parametrize("command, fragment", [
+    (["validate", "{missing}"], "{missing}: no such file or folder"),
+    (["validate", "{empty}"], "{empty}: no MoCap .csv record or DataFlash .BIN log in it"),
+    (["validate", "{txt}"], "{txt}: expected a MoCap .csv record or a DataFlash .BIN log"),
+    (["identify", "{txt}", "--out", "{out}"], "{txt}: expected a DataFlash .BIN log"),
+    (["identify", "{empty}", "--out", "{out}"], "{empty}: no DataFlash .BIN log in it"),
+    (["identify", str(S2_53), "--mocap", "{txt}", "--out", "{out}"],
+     "--mocap {txt}: expected a MoCap .csv record"),
+])
+def test_the_files_a_flight_command_is_given(capsys, tmp_path, command, fragment):
+    """flightdata.commands.flight_files: what validate and identify (and --mocap) read, one line each."""
+    names = {"missing": tmp_path / "nope.csv", "empty": tmp_path / "empty", "txt": tmp_path / "x.txt",
+             "out": tmp_path / "p.toml"}
+    names["empty"].mkdir()
+    names["txt"].write_text("x")
+    args = [a.format(**names) for a in command]
+    one_line(*main(capsys, *args), 2, fragment.format(**names))
+    assert not names["out"].exists()

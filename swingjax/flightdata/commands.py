@@ -24,6 +24,35 @@ def bin_logs(folder: Path) -> list:
     return sorted(q for q in folder.iterdir() if q.suffix.lower() == ".bin")
 
 
+KINDS = {"csv": ("record", "a MoCap .csv record", csv_records), "bin": ("log", "a DataFlash .BIN log", bin_logs)}
+
+
+def flight_files(given: list, kinds: tuple, flag: str = "") -> dict:
+    """{kind: paths} of the MoCap records ("csv") and DataFlash logs ("bin") that `given` names or
+    its folders hold, each once (a duplicate is said); a missing path, a file of another kind or
+    nothing at all is a one-line refusal naming `flag` and the path."""
+    from swingjax.flightdata.inputs import distinct
+    where = f"{flag} " if flag else ""
+    found = {k: [] for k in kinds}
+    for p in given:
+        if p.is_dir():
+            for k in kinds:
+                found[k] += KINDS[k][2](p)
+        elif not p.is_file():
+            fail(f"{where}{p}: no such file or folder")
+        elif p.suffix.lower().lstrip(".") in kinds:
+            found[p.suffix.lower().lstrip(".")].append(p)
+        else:
+            fail(f"{where}{p}: expected {' or '.join(KINDS[k][1] for k in kinds)}")
+    if given and not any(found.values()):
+        fail(f"{where}{given[0]}: no {' or '.join(KINDS[k][1].split(' ', 1)[1] for k in kinds)} in it")
+    for k in kinds:
+        found[k], notes = distinct(found[k], KINDS[k][0])
+        for n in notes:
+            note(n)
+    return found
+
+
 def payload_ok(mass_kg: float) -> bool:
     """Inside params.py's range of payload.mass_kg (open below)."""
     meta = field_meta("payload", "mass_kg")
@@ -140,26 +169,9 @@ def validate(*, records: list, params_from: Optional[Path], mass: float, out: Pa
 
     from swingjax.study.commands import airframe_settings
 
-    mocap, dataflash = [], []
-    for p in records:
-        if p.is_dir():
-            mocap += csv_records(p)
-            dataflash += bin_logs(p)
-        elif not p.is_file():
-            fail(f"{p}: no such file or folder")
-        elif p.suffix.lower() == ".csv":
-            mocap.append(p)
-        elif p.suffix.lower() == ".bin":
-            dataflash.append(p)
-        else:
-            fail(f"{p}: expected a MoCap .csv record or a DataFlash .BIN log")
-    if not mocap and not dataflash:
-        fail(f"{records[0]}: no .csv record or .BIN log in it")
-    from swingjax.flightdata.inputs import distinct, moved, staged
-    mocap, notes = distinct(mocap, "record")
-    dataflash, more = distinct(dataflash, "log")
-    for n in notes + more:
-        note(n)
+    files = flight_files(records, ("csv", "bin"))
+    mocap, dataflash = files["csv"], files["bin"]
+    from swingjax.flightdata.inputs import moved, staged
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     if not payload_ok(mass):
@@ -229,35 +241,10 @@ def identify(*, logs: list, out: Path, base: str, params_from: Optional[Path], p
              mocap: list, name: Optional[str], force: bool, device: Optional[str] = None) -> None:
     """An airframe profile from flight logs; prints the fit quality per figure."""
     check_out(out, force, "--out", suffix=".toml")
-    mocap_paths = []
-    for p in mocap:
-        if p.is_dir():
-            mocap_paths += csv_records(p)
-        elif not p.is_file():
-            fail(f"--mocap {p}: no such file or folder")
-        else:
-            mocap_paths.append(p)
-    if mocap and not mocap_paths:
-        fail(f"--mocap {mocap[0]}: no MoCap .csv record in it")
+    mocap_paths = flight_files(mocap, ("csv",), "--mocap")["csv"]
     if payload_kg is not None and not payload_ok(payload_kg):
         fail(f"--payload-kg {payload_kg:g} must be in {payload_range()}")
-    paths = []
-    for p in logs:
-        if p.is_dir():
-            paths += bin_logs(p)
-        elif not p.is_file():
-            fail(f"{p}: no such file or folder")
-        elif p.suffix.lower() != ".bin":
-            fail(f"{p}: expected a DataFlash .BIN log")
-        else:
-            paths.append(p)
-    if not paths:
-        fail(f"{logs[0]}: no .BIN log in it")
-    from swingjax.flightdata.inputs import distinct
-    paths, notes = distinct(paths, "log")
-    mocap_paths, more = distinct(mocap_paths, "record")
-    for n in notes + more:
-        note(n)
+    paths = flight_files(logs, ("bin",))["bin"]
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     parts = [s.strip() for s in fit.split(",") if s.strip()]
