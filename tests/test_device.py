@@ -7,16 +7,9 @@ before the stage runs, and the spies stop the stage at its first line."""
 import jax
 import pytest
 
-import cli
 from swingjax.engine import bench, devices
 from swingjax.flightdata import FlightDataError
-
-
-def main(capsys, *args):
-    with pytest.raises(SystemExit) as e:
-        cli.main([str(a) for a in args])
-    got = capsys.readouterr()
-    return e.value.code, got.out, got.err
+from test_hostile import main   # the command in this process: (exit code, stdout, stderr)
 
 
 @pytest.fixture

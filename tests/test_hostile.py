@@ -14,6 +14,7 @@ import cli
 from swingjax.engine import grid, store
 from swingjax.engine.spec import make_spec
 from swingjax.settings import Given, SettingsError, compose
+from test_study import GOOD   # a valid study file's text
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -91,16 +92,6 @@ def test_an_explicit_setting_that_replaces_a_scenario_s_wins_and_says_so():
     assert compose(given=[Given("scenario.duration_s", 60, "--set scenario.duration_s=60")]).duration_s == 60.0
 
 
-GOOD = """
-[study]
-name = "t"
-seeds = 2
-duration_s = 10.0
-[grid]
-kc = [0.0, 0.3]
-[fixed]
-freq_mode = "frozen"
-"""
 
 STUDY_CASES = [
     (GOOD.replace("kc = [0.0, 0.3]", "corr_mode = [0, 1]") + 'inject = "accel"\n',

@@ -7,22 +7,15 @@ import jax
 import numpy as np
 import pytest
 
-import cli
 from swingjax.engine import bench, sweep
 from swingjax.sim import plant, rollout, versions
 from swingjax.sim._mjx import IMPL, mjx
 from swingjax.sim.params import SimParams, replace
+from test_hostile import main   # the command in this process: (exit code, stdout, stderr)
 
 
 class Stop(Exception):
     """Raised by a spy once it has seen what it was looking for."""
-
-
-def main(capsys, *args):
-    with pytest.raises(SystemExit) as e:
-        cli.main([str(a) for a in args])
-    got = capsys.readouterr()
-    return e.value.code, got.out, got.err
 
 
 def spy_base_model(monkeypatch):

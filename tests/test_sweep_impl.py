@@ -17,6 +17,7 @@ import cli
 from swingjax.engine import cluster, grid, store, sweep
 from swingjax.engine.spec import OLD_IMPL, SweepError, make_spec, same_spec, spec_from_manifest, spec_hash
 from swingjax.sim import versions
+from test_hostile import main   # the command in this process: (exit code, stdout, stderr)
 
 REPO = Path(__file__).resolve().parents[1]
 SMOKE = REPO / "studies" / "smoke.toml"
@@ -33,13 +34,6 @@ def stop(seen):
         seen.append(first)
         raise Stop
     return spy
-
-
-def main(capsys, *args):
-    with pytest.raises(SystemExit) as e:
-        cli.main([str(a) for a in args])
-    got = capsys.readouterr()
-    return e.value.code, got.out, got.err
 
 
 def one_line(err: str) -> str:
