@@ -24,7 +24,7 @@ import numpy as np
 import pandas as pd
 
 HERE = Path(__file__).resolve().parent
-RECORDS = Path("/work/shared/flightdata/mocap_damped")
+RECORDS = Path(__file__).resolve().parents[3] / "shared" / "flightdata" / "mocap_damped"   # ../shared beside the checkout
 PROFILE = "umemoto-pixhawk6c-ekf-script"
 DURATION_S = 45.0
 CHUNK = 32

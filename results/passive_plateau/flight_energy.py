@@ -1,18 +1,13 @@
 """Pivot share of the flights' decay: episodes.analyse's pivot_damping_1_s / energy_damping_1_s
 (metrics.pivot_energy over the 20 s after each release) for the k_c 0 records of ~1.0 m.
     python results/passive_plateau/flight_energy.py > results/passive_plateau/flight_energy.txt"""
-from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
 from swingjax.flightdata import episodes, mocap
+from flights import passive_records   # the records every script here reads
 
-D = Path("/work/shared/flightdata")
-man = pd.read_csv(D / "mocap_damped" / "MANIFEST.csv")
-early = pd.read_csv(D / "mocap" / "MANIFEST.csv")
-files = [D / "mocap_damped" / f for f, kc in zip(man.file, man.k_c) if kc == 0.0]
-files += [D / f for f, m in zip(early.file, early.marker_distance_m_median_airborne) if 0.95 <= m <= 1.1]
+files = passive_records()
 keys = ("release_s", "amplitude0_x_m", "freq_x_hz", "tau_s", "tau_cyc_s", "pivot_ratio_x", "pivot_phase_x_deg",
         "pivot_damping_1_s", "energy_damping_1_s", "pivot_share", "residual_rms_m")
 print("file | " + " | ".join(keys))

@@ -3,7 +3,6 @@
 loss: drag, hook) against the window's amplitude. Linear damping: the rest is flat in amplitude;
 quadratic drag: it grows in proportion to the amplitude.
     python results/passive_plateau/flight_windows.py > results/passive_plateau/flight_windows.txt"""
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -11,12 +10,9 @@ from scipy.signal import hilbert
 
 from swingjax.analysis import metrics
 from swingjax.flightdata import episodes, mocap
+from flights import passive_records   # the records every script here reads
 
-D = Path("/work/shared/flightdata")
-man = pd.read_csv(D / "mocap_damped" / "MANIFEST.csv")
-early = pd.read_csv(D / "mocap" / "MANIFEST.csv")
-files = [D / "mocap_damped" / f for f, kc in zip(man.file, man.k_c) if kc == 0.0]
-files += [D / f for f, m in zip(early.file, early.marker_distance_m_median_airborne) if 0.95 <= m <= 1.1]
+files = passive_records()
 WIN = ((0, 5), (5, 10), (10, 15), (15, 20))
 rows = []
 for path in files:

@@ -15,8 +15,8 @@ from scipy.signal import hilbert
 
 from swingjax.flightdata import episodes, mocap
 
-RECORDS = Path("/work/shared/flightdata/mocap_damped")
-EARLY = Path("/work/shared/flightdata/mocap")
+DATA = Path(__file__).resolve().parents[3] / "shared" / "flightdata"   # ../shared beside the checkout
+RECORDS, EARLY = DATA / "mocap_damped", DATA / "mocap"
 WINDOWS = ((0, 5), (5, 10), (10, 15), (15, 20))
 
 
@@ -25,14 +25,18 @@ def fill(x, ok):
     return np.interp(i, i[ok], x[ok])
 
 
-def main():
+def passive_records() -> list:
+    """The k_c 0 records of 2026-01-13/14, then the 2026-05/06 ones (damper off) of a ~1.0 m marker distance."""
     import pandas as pd
     man = pd.read_csv(RECORDS / "MANIFEST.csv")
     early = pd.read_csv(EARLY / "MANIFEST.csv")
     files = [RECORDS / f for f, kc in zip(man.file, man.k_c) if kc == 0.0]
-    # the 2026-05/06 records (damper off) with a ~1.0 m marker distance
-    files += [EARLY.parent / f for f, m in zip(early.file, early.marker_distance_m_median_airborne)
-              if 0.95 <= m <= 1.1]
+    return files + [EARLY.parent / f for f, m in zip(early.file, early.marker_distance_m_median_airborne)
+                    if 0.95 <= m <= 1.1]
+
+
+def main():
+    files = passive_records()
     print("file | window [s] | amp [m] | ratio | phase [deg] | quadrature | decay rate to next [1/s]")
     for path in files:
         f = path.name
