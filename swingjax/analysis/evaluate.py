@@ -11,7 +11,6 @@ is measured from the start of the run (the EKF runs from t = 0, as onboard) agai
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 
 from swingjax.sim import flight, plant, rollout
@@ -92,14 +91,13 @@ def figures(trace: dict, params: SimParams, duration_s: float, window_s: float =
     opens = window_open_s(trace, params)
     k_open = jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32)
     start_on = jnp.clip(k_open, 0, n - n_win)
-    decay = metrics.decay_fit(dx, DT_CTRL, start_on, n_win)
     # A pumped swing is fitted from its let-go on, also where the run ends inside the window: the
     # samples past the end are left out (a let-go at 5.5 s in a 15 s run is not "no decay").
-    inside = jnp.arange(n + n_win) < n
-    from_let_go = metrics.decay_fit(jnp.concatenate([dx, jnp.zeros(n_win, dx.dtype)]), DT_CTRL,
-                                    jnp.clip(k_open, 0, n), n_win, valid=inside)
+    # Every other window lies inside the run, where the mask leaves every sample in.
     pumped = sc.path >= 1.5
-    decay = jax.tree_util.tree_map(lambda a, b: jnp.where(pumped, a, b), from_let_go, decay)
+    decay = metrics.decay_fit(jnp.concatenate([dx, jnp.zeros(n_win, dx.dtype)]), DT_CTRL,
+                              jnp.where(pumped, jnp.clip(k_open, 0, n), start_on), n_win,
+                              valid=jnp.arange(n + n_win) < n)
     decay["tau_s"] = jnp.where(pumped & ~jnp.isfinite(opens), jnp.nan, decay["tau_s"])   # never let go
     swing = metrics.rms_max(norm, start_on, n_win)
 
