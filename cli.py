@@ -16,7 +16,9 @@ from swingjax.engine.spec import SweepSpec
 from swingjax.settings import ground as _ground   # the grounds a run stands on (no JAX)
 from swingjax.settings.ground import tuning_default as _tuning
 from swingjax.settings.names import default_value as _default, mode_default as _mode_default, unit as _unit  # no JAX
-from swingjax.vehicle import airframe as _airframe, param_file, parameters   # profiles, formats, targets (no JAX)
+from swingjax.study.flags import (AIRFRAME_HELP, CORR_MODE_HELP, DEVICE_HELP, GROUND_HELP, IMPL_HELP,  # shared help
+                                  INJECT_HELP, LEAN_FEEDBACK_HELP, SCENARIO_HELP, WINDOW_HELP)
+from swingjax.vehicle import param_file, parameters   # formats, targets (no JAX)
 
 # rich_markup_mode=None: plain help text; rich markup would eat the units ("[m]", "[kg]", "[s]").
 app = typer.Typer(add_completion=False, no_args_is_help=False, pretty_exceptions_enable=False,
@@ -50,27 +52,6 @@ Target = _choice("Target", parameters.TARGETS)
 Device = _choice("Device", devices.KINDS)
 Impl = _choice("Impl", versions.IMPLS)
 Ground = _choice("Ground", _ground.GROUNDS)
-
-# The help of flags that several commands share (or that are too long to read inline).
-AIRFRAME_HELP = (f"airframe profile: a .toml file or a shipped name (airframes/: {', '.join(_airframe.shipped())}); "
-                 "default the ground's")
-GROUND_HELP = ("what the run stands on where no flag says otherwise (airframe, observer tuning, scenario): "
-               + "; ".join(f"{k} = {g.title}" for k, g in _ground.GROUNDS.items()) + f" (default {_ground.DEFAULT})")
-SCENARIO_HELP = ("pump-release (the motion-capture flights' pumped swing, measured from the let-go; the default "
-                 "ground's), hover-kick (a kick on the payload), or the paper's zigzag path")
-INJECT_HELP = ("where the correction enters: accel = the Lua applet's acceleration offset (the default; "
-               "what --target applet flies), attitude = the attitude target (see --corr-mode)")
-CORR_MODE_HELP = ("attitude injection (implies --inject attitude): fork = multiplied into the target every "
-                  "400 Hz loop, the authors' fork (what --target obs-fork flies); shaped = after input shaping; "
-                  "desired = before input shaping")
-LEAN_FEEDBACK_HELP = ("a lean_feedback study's results folder (its summary.csv: swingjax run "
-                      "studies/lean_feedback.toml) that gives the |G| up to which the model damps; "
-                      "default the committed results/lean_feedback")
-WINDOW_HELP = (f"evaluation window after control ON (pump-release: the let-go) [s]; default {grid.WINDOW_S:g} ("
-               + ", ".join(f"{k} {v:g}" for k, v in grid.SCENARIO_WINDOW_S.items()) + ") or what the run leaves")
-DEVICE_HELP = "where the rollouts run (default: JAX's default device, the GPU where JAX has one)"
-IMPL_HELP = ("MJX's implementation: jax (the default everywhere) or warp (NVIDIA Warp kernels; needs warp-lang: "
-             "pip install 'mujoco-mjx[warp]')")
 
 
 def _call(stage: str, command: str, flags: dict) -> None:
@@ -376,7 +357,7 @@ def main(argv: Optional[list] = None) -> None:
         from click import exceptions as click_exc
     from swingjax.console import BadInput, Interrupted, leave
     from swingjax.engine import compile_cache
-    from swingjax.engine.files import OutputError
+    from swingjax.files import OutputError
 
     compile_cache.configure()
     hard = argv is None   # the real command (not a test calling main in-process): leave() may skip the teardown

@@ -7,7 +7,7 @@ loads no JAX; the simulating ones load it when called for):
     compose, check, Given, Composed, SettingsError
                                      the one composer: airframe profile + scenario + overrides
                                      -> validated parameters (settings/)
-    load_airframe                    an airframe profile, a .toml file or a shipped name (vehicle/airframe.py)
+    load_airframe                    an airframe profile, a .toml file or a shipped name (settings/airframe.py)
     run_one                          one closed-loop rollout -> (100 Hz trace, figures) (engine/simulation.py)
     make_spec, run_sweep             a sweep spec, and its chunked resumable run -> runs table (engine/)
     load_study, run_study            a study file, and its run with summary and report (study/)
@@ -33,7 +33,7 @@ _API = {
     "Given": ("swingjax.settings", "Given"),
     "Composed": ("swingjax.settings", "Composed"),
     "SettingsError": ("swingjax.settings", "SettingsError"),
-    "load_airframe": ("swingjax.vehicle.airframe", "load"),
+    "load_airframe": ("swingjax.settings.airframe", "load"),
     "run_one": ("swingjax.engine.simulation", "run_one"),
     "make_spec": ("swingjax.engine.spec", "make_spec"),
     "run_sweep": ("swingjax.engine.sweep", "run"),

@@ -1,4 +1,4 @@
-"""Airframe profiles (swingjax/vehicle/airframe.py): the shipped ones load and validate, bad files are refused."""
+"""Airframe profiles (swingjax/settings/airframe.py): the shipped ones load and validate, bad files are refused."""
 
 import math
 from pathlib import Path
@@ -7,7 +7,7 @@ import pytest
 
 from swingjax.sim import params
 from swingjax.study import study
-from swingjax.vehicle import airframe
+from swingjax.settings import airframe
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -166,22 +166,24 @@ def test_bad_input_battery(capsys, place, args, needle):
 
 
 def test_export_checks_against_the_boundary_of_the_study_it_is_pointed_at(capsys, tmp_path):
-    """--kc 0.1 at 0.378 kg is G 0.26: inside the committed study's boundary, past one at 0.2; the
+    """--kc 0.05 at 0.378 kg is G 0.13: inside the committed study's boundary, past one at 0.1; the
     header and the refusal name the summary they read."""
+    from swingjax.study.boundary import VARIANT, read_boundary
     study = tmp_path / "lf"
     study.mkdir()
     (study / "summary.csv").write_text(
         "mass,kc,variant,n,diverged.n,tau_s.median,tau_s.no_decay,lean_feedback_gain.mean\n"
-        "0.2,0,measured,8,0,5,0,0\n0.2,0.1,measured,8,0,4,0,0.2\n0.2,0.2,measured,8,8,,0,0.4\n")
-    code, out, err = main(capsys, "export", "--kc", "0.1", "--out", tmp_path / "a.param")
+        f'0.2,0,"{VARIANT}",8,0,5,0,0\n0.2,0.1,"{VARIANT}",8,0,4,0,0.1\n0.2,0.2,"{VARIANT}",8,8,,0,0.2\n')
+    committed = read_boundary()
+    code, out, err = main(capsys, "export", "--kc", "0.05", "--out", tmp_path / "a.param")
     assert code == 0, err
-    assert "damps up to |G| ~ 0.42 with ArduPilot's default attitude loop and pumps from ~0.53 " \
-           "(results/lean_feedback/summary.csv)" in (tmp_path / "a.param").read_text()
-    code, out, err = main(capsys, "export", "--kc", "0.1", "--lean-feedback", study, "--out", tmp_path / "b.param")
-    assert code == 2 and f"past the |G| ~ 0.2 up to which swingjax's model damps ({study / 'summary.csv'};" in err
-    code, out, err = main(capsys, "export", "--kc", "0.1", "--lean-feedback", study, "--out", tmp_path / "b.param",
+    assert (f"damps up to |G| ~ {committed.damps_up_to:.2g} and pumps from ~{committed.pumps_from:.2g} on the "
+            "vehicle of results/lean_feedback/summary.csv") in (tmp_path / "a.param").read_text()
+    code, out, err = main(capsys, "export", "--kc", "0.05", "--lean-feedback", study, "--out", tmp_path / "b.param")
+    assert code == 2 and f"past the |G| ~ 0.1 up to which swingjax's model damps ({study / 'summary.csv'};" in err
+    code, out, err = main(capsys, "export", "--kc", "0.05", "--lean-feedback", study, "--out", tmp_path / "b.param",
                           "--force")
-    assert code == 0 and f"pumps from ~0.4 ({study / 'summary.csv'})" in (tmp_path / "b.param").read_text()
+    assert code == 0 and f"pumps from ~0.2 on the vehicle of {study / 'summary.csv'}" in (tmp_path / "b.param").read_text()
 
 
 def test_arguments_are_checked_before_jax_loads():

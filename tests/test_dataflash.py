@@ -9,7 +9,8 @@ import pytest
 import dataflash_writer
 from swingjax.sim.params import SimParams, field_meta, with_values
 from swingjax.flightdata import FlightDataError
-from swingjax.flightdata.dataflash import AP_PARAMS, read_dataflash, sim_settings
+from swingjax.flightdata.dataflash import read_dataflash
+from swingjax.settings.ardupilot import AP_PARAMS, sim_settings
 
 T0 = 100.0  # s since boot of the first sample
 

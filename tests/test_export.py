@@ -1,6 +1,7 @@
 """The vehicle stage: the parameter table, .param files (writer, reader), the applet's generated docs, the export."""
 
 import dataclasses
+import json
 import math
 import re
 
@@ -9,11 +10,12 @@ import pytest
 from pymavlink import mavparm
 
 from swingjax.sim import params
-from swingjax.vehicle import applet_docs, export, lean_feedback, param_file, parameters
+from swingjax.study import boundary
+from swingjax.vehicle import applet_docs, export, param_file, parameters
 from swingjax.study.tuned_file import seal
 
 # A boundary given by hand, so that these tests do not follow the committed study's numbers.
-BOUNDARY = lean_feedback.LeanBoundary(damps_up_to=0.4, pumps_from=0.5, source="test boundary")
+BOUNDARY = boundary.LeanBoundary(damps_up_to=0.4, pumps_from=0.5, source="test boundary")
 
 # The fork's OBS_ names as DESIGN.md / docs/research-notes.md A.2 list them (independent of the table).
 FORK_NAMES = {
@@ -352,7 +354,7 @@ def test_the_header_says_up_to_which_payload_the_gain_stays_inside_the_simulated
     # -20.2 per kg, |G| 0.4 at 0.0198 kg.
     text = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, boundary=BOUNDARY)
     assert "0.7 per kg" in text and "up to 0.571 kg" in text
-    assert "damps up to |G| ~ 0.4 with ArduPilot's default attitude loop and pumps from ~0.5 (test boundary)" in text
+    assert "damps up to |G| ~ 0.4 and pumps from ~0.5 on the vehicle of test boundary" in text
     fork = param_file.render_param_file({"damper.kc": 0.1, "observer.mass_kg": 1.4}, target="obs-fork",
                                         boundary=BOUNDARY)
     assert "-20.2 per kg" in fork and "x-28.9" in fork and "up to 0.0198 kg" in fork
@@ -449,7 +451,11 @@ SUMMARY_HEAD = "mass,kc,variant,n,diverged.n,tau_s.median,tau_s.no_decay,lean_fe
 
 def write_summary(folder, rows):
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.csv").write_text(SUMMARY_HEAD + "".join(",".join(map(str, r)) + "\n" for r in rows))
+    import csv
+    import io
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerows(rows)   # a variant's name may hold a comma
+    (folder / "summary.csv").write_text(SUMMARY_HEAD + text.getvalue())
     return folder
 
 
@@ -457,46 +463,101 @@ def test_the_boundary_is_the_last_gain_that_damps_before_the_first_that_does_not
     """Per mass, in order of k_c: a condition damps when no seed diverged, every swing decayed and
     its median tau is below k_c = 0's; the first that does not ends the mass (a damping point past
     it does not count); another variant's rows are not read."""
+    V = boundary.VARIANT
     folder = write_summary(tmp_path / "lf", [
-        (0.1, 0.0, "measured", 8, 0, 6.0, 0, 0.0),
-        (0.1, 0.2, "measured", 8, 0, 4.0, 0, 0.15),
-        (0.1, 0.4, "measured", 8, 0, 3.0, 0, 0.30),
-        (0.1, 0.6, "measured", 8, 0, 6.5, 0, 0.45),    # slower than passive: ends 0.1 kg
-        (0.1, 0.8, "measured", 8, 0, 2.0, 0, 0.60),    # damps again, past the end: not counted
-        (0.3, 0.0, "measured", 8, 0, 4.0, 0, 0.0),
-        (0.3, 0.2, "measured", 8, 0, 2.0, 0, 0.35),
-        (0.3, 0.4, "measured", 8, 1, 1.0, 0, 0.70),    # one diverged seed: ends 0.3 kg
-        (0.3, 0.2, "EKF", 8, 0, 1.0, 0, 0.90),
+        (0.1, 0.0, V, 8, 0, 6.0, 0, 0.0),
+        (0.1, 0.2, V, 8, 0, 4.0, 0, 0.15),
+        (0.1, 0.4, V, 8, 0, 3.0, 0, 0.30),
+        (0.1, 0.6, V, 8, 0, 6.5, 0, 0.45),    # slower than passive: ends 0.1 kg
+        (0.1, 0.8, V, 8, 0, 2.0, 0, 0.60),    # damps again, past the end: not counted
+        (0.3, 0.0, V, 8, 0, 4.0, 0, 0.0),
+        (0.3, 0.2, V, 8, 0, 2.0, 0, 0.35),
+        (0.3, 0.4, V, 8, 1, 1.0, 0, 0.70),    # one diverged seed: ends 0.3 kg
+        (0.3, 0.2, "measured", 8, 0, 1.0, 0, 0.90),
     ])
-    b = lean_feedback.read_boundary(folder)
+    b = boundary.read_boundary(folder)
     assert (b.damps_up_to, b.pumps_from) == (0.35, 0.45) and b.source == str(folder / "summary.csv")
     # a swing that did not decay, or a median tau missing, does not damp
-    folder = write_summary(tmp_path / "nd", [(0.2, 0.0, "measured", 8, 0, 5.0, 0, 0.0),
-                                             (0.2, 0.1, "measured", 8, 0, 4.0, 0, 0.2),
-                                             (0.2, 0.2, "measured", 8, 0, "", 8, 0.4)])
-    assert lean_feedback.read_boundary(folder) == lean_feedback.LeanBoundary(0.2, 0.4, str(folder / "summary.csv"))
+    folder = write_summary(tmp_path / "nd", [(0.2, 0.0, V, 8, 0, 5.0, 0, 0.0),
+                                             (0.2, 0.1, V, 8, 0, 4.0, 0, 0.2),
+                                             (0.2, 0.2, V, 8, 0, "", 8, 0.4)])
+    assert boundary.read_boundary(folder) == boundary.LeanBoundary(0.2, 0.4, str(folder / "summary.csv"))
+
+
+def test_where_the_masses_overlap_in_g_the_boundary_is_the_one_every_mass_keeps(tmp_path):
+    """A light payload may pump at a G a heavy one still damps at (on the identified vehicle: 0.134
+    kg pumps from G 0.28, 0.471 kg damps at 0.33): damps_up_to is then the largest damping G below
+    the smallest pumping one, so the check holds for every mass the study flew."""
+    V = boundary.VARIANT
+    folder = write_summary(tmp_path / "overlap", [(0.1, 0.0, V, 8, 0, 6.0, 0, 0.0), (0.1, 0.2, V, 8, 0, 4.0, 0, 0.19),
+                                                  (0.1, 0.3, V, 8, 3, "", 0, 0.28),
+                                                  (0.5, 0.0, V, 8, 0, 6.0, 0, 0.0), (0.5, 0.1, V, 8, 0, 3.0, 0, 0.33),
+                                                  (0.5, 0.2, V, 8, 8, "", 0, 0.66)])
+    b = boundary.read_boundary(folder)
+    assert (b.damps_up_to, b.pumps_from) == (0.19, 0.28)
+    folder = write_summary(tmp_path / "none", [(0.1, 0.0, V, 8, 0, 6.0, 0, 0.0), (0.1, 0.3, V, 8, 3, "", 0, 0.28),
+                                               (0.5, 0.0, V, 8, 0, 6.0, 0, 0.0), (0.5, 0.1, V, 8, 0, 3.0, 0, 0.33),
+                                               (0.5, 0.2, V, 8, 8, "", 0, 0.66)])
+    with pytest.raises(boundary.BoundaryError, match="no damping condition below G 0.28"):
+        boundary.read_boundary(folder)
+
+
+def test_a_passive_swing_that_never_decays_makes_any_decay_damping(tmp_path):
+    """A light payload's passive swing may not decay in the window at all (16 of 16 at 0.134 kg on
+    the identified ground): then a gain whose swing decays in every seed damps; a passive swing that
+    decays in some seeds only has no tau to compare against, and is refused in one line."""
+    V = boundary.VARIANT
+    folder = write_summary(tmp_path / "never", [(0.1, 0.0, V, 8, 0, "", 8, 0.0),
+                                                (0.1, 0.2, V, 8, 0, 9.0, 0, 0.2),
+                                                (0.1, 0.4, V, 8, 0, 3.0, 2, 0.4)])
+    b = boundary.read_boundary(folder)
+    assert (b.damps_up_to, b.pumps_from) == (0.2, 0.4)
+    folder = write_summary(tmp_path / "some", [(0.1, 0.0, V, 8, 0, 9.0, 3, 0.0), (0.1, 0.2, V, 8, 0, 5.0, 0, 0.2)])
+    with pytest.raises(boundary.BoundaryError, match=r"mass 0.1: no k_c = 0 condition .* decays in every seed or in none"):
+        boundary.read_boundary(folder)
+
+
+def test_export_quotes_a_boundary_only_for_the_vehicle_it_was_found_on(tmp_path):
+    """The boundary is the vehicle's own (its plant and loops, sweep.json beside the summary): a
+    tuned sweep of another vehicle gets a header line that says so instead of its figures."""
+    V = boundary.VARIANT
+    study = write_summary(tmp_path / "lf", [(0.3, 0.0, V, 8, 0, 4.0, 0, 0.0), (0.3, 0.1, V, 8, 0, 3.0, 0, 0.2),
+                                            (0.3, 0.2, V, 8, 8, "", 0, 0.4)])
+    (study / "sweep.json").write_text(json.dumps({"fixed": [["flight.vel_p", 6.0], ["damper.kc", 0.0]]}))
+    found = boundary.read_boundary(study)
+    assert found.vehicle == {"flight.vel_p": 6.0}
+    toml = tmp_path / "tuned.toml"
+    for vel_p, quoted in ((6.0, True), (2.5, False)):
+        toml.write_text(seal(SCHEDULE_TUNED.replace('"damper.inject_accel" = 1.0\n',
+                                                    f'"damper.inject_accel" = 1.0\n"flight.vel_p" = {vel_p}\n')))
+        text = (tmp_path / f"{vel_p}.param")
+        export.export(toml, text, boundary=found)
+        head = text.read_text()
+        assert ("no lean-feedback boundary of this vehicle" not in head) == quoted, vel_p
+        if not quoted:
+            assert f"{study / 'summary.csv'} was found on another (flight.vel_p 6 there, 2.5 here)" in head
 
 
 def test_a_summary_without_a_boundary_is_one_line(tmp_path):
-    with pytest.raises(lean_feedback.BoundaryError, match=r"summary.csv: no such file"):
-        lean_feedback.read_boundary(tmp_path / "missing")
-    folder = write_summary(tmp_path / "all", [(0.2, 0.0, "measured", 8, 0, 5.0, 0, 0.0),
-                                              (0.2, 0.1, "measured", 8, 0, 4.0, 0, 0.2)])
-    with pytest.raises(lean_feedback.BoundaryError, match="no condition that stops damping"):
-        lean_feedback.read_boundary(folder)
-    (folder / "summary.csv").write_text("mass,kc,variant\n0.2,0,measured\n")
-    with pytest.raises(lean_feedback.BoundaryError, match="not a lean_feedback summary") as err:
-        lean_feedback.read_boundary(folder)
+    with pytest.raises(boundary.BoundaryError, match=r"summary.csv: no such file"):
+        boundary.read_boundary(tmp_path / "missing")
+    folder = write_summary(tmp_path / "all", [(0.2, 0.0, boundary.VARIANT, 8, 0, 5.0, 0, 0.0),
+                                              (0.2, 0.1, boundary.VARIANT, 8, 0, 4.0, 0, 0.2)])
+    with pytest.raises(boundary.BoundaryError, match="no condition that stops damping"):
+        boundary.read_boundary(folder)
+    (folder / "summary.csv").write_text(f'mass,kc,variant\n0.2,0,"{boundary.VARIANT}"\n')
+    with pytest.raises(boundary.BoundaryError, match="not a lean_feedback summary") as err:
+        boundary.read_boundary(folder)
     assert "\n" not in str(err.value)
 
 
-def test_the_committed_study_damps_up_to_the_lightest_payloads_largest_gain():
-    """results/lean_feedback: the measured-force damper still damps at 0.134 kg, k_c 0.45 (G 0.42)
-    and stops at 0.25 kg, k_c 0.3 (G 0.53, no decay): the bracket of the study's finding."""
-    b = lean_feedback.read_boundary()
-    assert b.damps_up_to == pytest.approx(0.45 * 0.134 * 9.80665 / 1.4, rel=1e-3)
-    assert b.pumps_from == pytest.approx(0.3 * 0.25 * 9.80665 / 1.4, rel=1e-3)
-    assert b.source == "results/lean_feedback/summary.csv"
+def test_the_committed_study_gives_the_identified_vehicles_boundary():
+    """results/lean_feedback gives a boundary of the vehicle the default ground flies."""
+    from swingjax.settings.ground import GROUNDS, DEFAULT
+    from swingjax.settings.airframe import settings
+    b = boundary.read_boundary()
+    assert 0.0 < b.damps_up_to and 0.0 < b.pumps_from and b.source == "results/lean_feedback/summary.csv"
+    assert boundary.other_vehicle(b, settings(GROUNDS[DEFAULT].airframe)) is None
 
 
 def test_a_sweep_on_the_fitted_thrust_line_exports_the_default_thrust_model(tmp_path):

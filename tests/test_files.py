@@ -1,11 +1,12 @@
-"""swingjax/engine/files.py and compile_cache.py: output checks, standard JSON, the cache's folder."""
+"""swingjax/files.py and compile_cache.py: output checks, standard JSON, the cache's folder."""
 
 import json
 from pathlib import Path
 
 import pytest
 
-from swingjax.engine import compile_cache, files
+from swingjax import files
+from swingjax.engine import compile_cache
 
 
 def test_check_writable(tmp_path):

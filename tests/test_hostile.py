@@ -117,7 +117,7 @@ def test_study_files_are_refused_alike(capsys, tmp_path, text, fragment):
 
 
 def test_an_airframe_base_is_looked_up_beside_the_profile(tmp_path, monkeypatch):
-    from swingjax.vehicle import airframe
+    from swingjax.settings import airframe
     folder = tmp_path / "profiles"
     folder.mkdir()
     (folder / "base.toml").write_text('[profile]\nname = "base"\n[airframe]\n'
@@ -298,7 +298,7 @@ def deny_reading(monkeypatch, target: Path):
 
 
 def deny_writing(monkeypatch):
-    from swingjax.engine import files
+    from swingjax import files
 
     def refuse(*a, **k):
         raise PermissionError(13, "Permission denied")

@@ -92,7 +92,7 @@ def test_shaping_order_round_trip(flights):
 
 @pytest.mark.slow
 def test_identify_writes_a_profile_that_loads(flights, tmp_path):
-    from swingjax.vehicle import airframe
+    from swingjax.settings import airframe
     res = identify.identify(flights[:3], airframe.load("ardupilot-default"), parts=("thrust", "shaping"))
     text = identify.profile_text(res, "sim", "round trip", airframe.load("ardupilot-default"))
     (tmp_path / "sim.toml").write_text(text)

@@ -1,5 +1,6 @@
-"""No import circles between swingjax's files (DESIGN, module map; issue 26): a circle means two
-files each need the other, so one concern is split over both or a shared piece sits too high.
+"""No import circles between swingjax's files and no upward imports between its stages (DESIGN,
+module map; issue 26). A circle means two files each need the other, so one concern is split over
+both or a shared piece sits too high; an upward import means a stage reaches into a later one.
 
 The graph is read from the source with ast, lazy imports inside functions included (they are
 circles too, only deferred). `from swingjax.pkg import name` counts as importing the package's
@@ -106,3 +107,29 @@ def test_no_import_circles():
     graph = import_graph()
     found = [_circle(graph, comp) for comp in cycles(graph)]
     assert not found, "import circle(s) between swingjax's files: " + "; ".join(found)
+
+
+# The stages in the order data flows through them (README, Module map); the top-level console.py
+# and files.py belong to no stage and import none.
+STAGES = ("sim", "analysis", "settings", "engine", "study", "flightdata", "vehicle")
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Imports from a stage of a later stage, lazy ones included, as "a -> b"."""
+    def stage(module):
+        parts = module.split(".")
+        return STAGES.index(parts[1]) if len(parts) > 1 and parts[1] in STAGES else None
+    return sorted(f"{m} -> {d}" for m, deps in graph.items() for d in deps
+                  if stage(m) is not None and stage(d) is not None and stage(d) > stage(m))
+
+
+def test_the_stage_checker_finds_an_upward_import():
+    graph = {"swingjax.sim.plant": {"swingjax.study.report"}, "swingjax.study.report": {"swingjax.sim.plant"}}
+    assert upward_imports(graph) == ["swingjax.sim.plant -> swingjax.study.report"]
+
+
+def test_a_stage_imports_only_the_stages_above_it():
+    found = upward_imports(import_graph())
+    assert not found, "upward import(s) between stages: " + "; ".join(found)
+    top = [m for m in ("swingjax.console", "swingjax.files") if import_graph()[m] - {"swingjax.console"}]
+    assert not top, f"{top}: a file of no stage imports a stage"

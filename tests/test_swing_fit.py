@@ -70,11 +70,12 @@ def test_logs_without_a_free_swing_are_refused(tmp_path):
 def test_round_trip_recovers_the_hook_from_logs_the_simulator_writes(tmp_path, monkeypatch):
     """Simulate a pumped swing with a known hook and a payload-off hover, log them as ArduCopter
     does (IMU 25 Hz, ATT and CTUN 10 Hz, PARM), fit: the known hook wins among three."""
-    from swingjax.vehicle import airframe
-    from swingjax.flightdata import as_flown, dataflash, simulate
+    from swingjax.settings import airframe
+    from swingjax.flightdata import as_flown, simulate
+    from swingjax.settings import ardupilot
     base = airframe.settings("umemoto-pixhawk6c")
     parm = {"MOT_THST_EXPO": 0.0, "PSC_POSXY_P": 1.0, "PSC_VELXY_P": 2.0, "PSC_VELXY_D": 0.5, "LOIT_ACC_MAX": 50.0}
-    settings, _ = dataflash.sim_settings(parm, where="test")
+    settings, _ = ardupilot.sim_settings(parm, where="test")
     true = {"airframe.hook_below_cg_m": 0.02, "airframe.ixx_kgm2": 0.0063, "airframe.iyy_kgm2": 0.0063}
     row = {"file": "swing.BIN", "settings": settings, "freq_hz": 0.54, "amplitude_m_s2": 1.5}
     swing = swing_fit.flight_config(row, base, true, 0.378)

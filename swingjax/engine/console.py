@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Optional
 
 from swingjax.console import BadInput, Interrupted, dumps, echo, fail, note, say  # noqa: F401  (re-exported)
-from swingjax.engine.files import OutputError, check_writable
+from swingjax.files import OutputError, check_writable
 
 
 def check_out(path: Optional[Path], force: bool, what: str, suffix: Optional[str] = None,

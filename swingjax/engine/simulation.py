@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from swingjax.analysis import evaluate
-from swingjax.engine.store import write_atomic
+from swingjax.files import write_atomic
 from swingjax.engine.grid import WINDOW_S
 from swingjax.sim import rollout
 from swingjax.sim._mjx import IMPL

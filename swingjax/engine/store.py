@@ -14,13 +14,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from swingjax.engine.files import FileAccessError
+from swingjax.files import FileAccessError, write_atomic  # noqa: F401  (re-exported: the sweep's writes)
 from swingjax.engine.spec import NO_MIX, SweepError, manifest_impl, spec_from_manifest, spec_hash
 
 if TYPE_CHECKING:
@@ -30,32 +28,6 @@ MANIFEST = "sweep.json"   # DIR/sweep.json: the spec and chunk size of the sweep
 TABLE = "runs.parquet"    # DIR/runs.parquet/part-NNNNN.parquet: one row per rollout
 HASH_KEY = "spec_sha256"  # the manifest's record of its spec's hash (spec.spec_hash leaves it out)
 PART_META = b"swingjax"   # a part's key-value metadata: spec_sha256, content_sha256, chunk, impl
-
-
-def _umask() -> int:
-    mask = os.umask(0)  # the only way to read it; set back at once
-    os.umask(mask)
-    return mask
-
-
-def write_atomic(path, write) -> None:
-    """Write through a temporary file in the same folder, then rename: never a half file.
-
-    The file gets the mode a plain open() would give it (0666 less the umask), not the 0600
-    of a temporary file.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # ---------------------------------------------------------------- the manifest

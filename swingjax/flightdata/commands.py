@@ -1,7 +1,7 @@
 """The flight-data stage's commands: `validate` (model vs flight), `identify` (an airframe profile
 from logs), `episodes` (MoCap swing episodes) and `replay` (the observer on a log's accelerometer).
 Each refuses bad input before any JAX import, runs the stage and prints its answer; cli.py only
-declares the flags. Identify writes its profile with vehicle/airframe.py (imported lazily)."""
+declares the flags. Identify writes its profile with settings/airframe.py (imported lazily)."""
 
 from __future__ import annotations
 
@@ -248,7 +248,7 @@ def identify(*, logs: list, out: Path, base: str, params_from: Optional[Path], p
     if params_from is not None and not params_from.is_file():
         fail(f"--params-from {params_from}: no such file")
     parts = [s.strip() for s in fit.split(",") if s.strip()]
-    from swingjax.vehicle.airframe import AirframeError, load as load_profile, write_profile
+    from swingjax.settings.airframe import AirframeError, load as load_profile, write_profile
     from swingjax.sim.params import ParamError
     from swingjax.flightdata import FlightDataError
     from swingjax.flightdata.identify import PARTS, identify as identify_airframe, profile_text

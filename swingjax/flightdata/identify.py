@@ -17,6 +17,7 @@ import numpy as np
 
 from swingjax.sim.params import FlightStack, GRAVITY_M_S2, PHYSICS_HZ, Payload, SimParams, with_values
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
+from swingjax.settings.ardupilot import AP_PARAMS, AP_TABLE, sim_settings
 from swingjax.flightdata.fit_distance import figure_distance, pick_candidate
 
 LOG_TYPES = ("PARM", "CTUN", "IMU", "VIBE")
@@ -342,7 +343,7 @@ def gain_sets(hovers: list[Hover]) -> list[tuple[list, dict, bool]]:
     """Distinct (files, flight settings, payload on) flown in the logs."""
     out = {}
     for h in hovers:
-        s, _ = dataflash.sim_settings(h.params, where=h.file)
+        s, _ = sim_settings(h.params, where=h.file)
         flight_only = {k: v for k, v in s.items() if k.startswith("flight.") or k.startswith("sensors.")}
         key = (tuple(sorted(flight_only.items())), h.payload_on)
         out.setdefault(key, ([], flight_only, h.payload_on))[0].append(h.file)
@@ -434,8 +435,8 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
     source_log = Path(params_from) if params_from is not None else log_paths[0]
     flown = next((h for h in hovers if h.file == source_log.name), None)
     flown_params = flown.params if flown is not None else dataflash.read_dataflash(source_log, types=("PARM",)).params
-    ardupilot = {k: float(v) for k, v in flown_params.items() if k in dataflash.AP_PARAMS}
-    ap_settings, _ = dataflash.sim_settings(ardupilot, where=str(source_log))
+    ardupilot = {k: float(v) for k, v in flown_params.items() if k in AP_PARAMS}
+    ap_settings, _ = sim_settings(ardupilot, where=str(source_log))
     settings = {**base, **ap_settings}
     leaves, lines, results = {}, [], {}
     lines.append(f"logs: {len(hovers)}; payload off: {', '.join(h.file for h in hovers if not h.payload_on) or '-'}; "
@@ -596,12 +597,12 @@ def identify(log_paths, base_profile=None, params_from=None, payload_kg: float |
 
 def profile_text(result: Result, name: str, title: str, base_profile=None, notes: str = "") -> str:
     """The identified profile: the base profile's leaves, those identified replacing them."""
-    from swingjax.vehicle.airframe import PLANT_GROUPS, dumps
+    from swingjax.settings.airframe import PLANT_GROUPS, dumps
     leaves = {}
     if base_profile is not None:
         for dotted, value in base_profile.settings.items():
             if dotted in base_profile.sources and dotted.partition(".")[0] in PLANT_GROUPS:
-                if any(p.dotted == dotted for p in dataflash.AP_TABLE):
+                if any(p.dotted == dotted for p in AP_TABLE):
                     continue
                 leaves[dotted] = (value, *base_profile.sources[dotted])
     leaves.update(result.leaves)

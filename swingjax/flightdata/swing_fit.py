@@ -15,6 +15,7 @@ import numpy as np
 
 from swingjax.sim.params import GRAVITY_M_S2, SimParams, with_values
 from swingjax.flightdata import FlightDataError, as_flown, dataflash, logfigures
+from swingjax.settings import ardupilot
 from swingjax.flightdata.fit_distance import figure_distance, pick_candidate
 
 HOOK_BELOW_CG_M = (0.0, 0.01, 0.02, 0.035, 0.05)
@@ -48,7 +49,7 @@ def real_swings(paths, progress=None, log_rows=None, refuse: bool = True) -> lis
         if not decays:
             say(f"swing: {row['file']}: no free decay of a pumped swing; left out")
             continue
-        settings, _ = dataflash.sim_settings(log.params, where=str(path))
+        settings, _ = ardupilot.sim_settings(log.params, where=str(path))
         rows.append({"file": row["file"], "settings": settings, "imu_hz": row["imu_hz"],
                      "tau_s": float(np.median([d["tau_s"] for d in decays])),
                      "freq_hz": float(np.median([d["freq_hz"] for d in decays])),

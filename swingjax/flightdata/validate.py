@@ -2,7 +2,7 @@
 
 How one flight is flown and measured on both sides is `as_flown`'s; here every configuration runs
 once per gain set: `default` (ArduPilot's defaults, the model every study uses) and `flown` (the
-PARM set of a log, mapped by `dataflash.sim_settings`). All rollouts are one batch of one compiled
+PARM set of a log, mapped by `ardupilot.sim_settings`). All rollouts are one batch of one compiled
 function; the summary sets real and simulated figures side by side.
 """
 
@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from swingjax.flightdata import FlightDataError, as_flown, dataflash, episodes
+from swingjax.settings import ardupilot
 
 # Episode figures compared, with how to compare them (ratio of values, or difference of angles).
 EPISODE_FIGURES = (("freq_x_hz", "ratio"), ("freq_z_hz", "ratio"), ("amplitude0_x_deg", "ratio"),
@@ -37,7 +38,7 @@ def gain_sets(params_log: Path | None, airframe: dict | None = None) -> tuple[di
         log = dataflash.read_dataflash(params_log, types=("PARM",))
         if not log.params:
             raise FlightDataError(f"{params_log}: no PARM messages (the flown gains are read from them)")
-        settings, notes = dataflash.sim_settings(log.params, where=str(params_log))
+        settings, notes = ardupilot.sim_settings(log.params, where=str(params_log))
         sets["flown"] = {**airframe, **settings}
     return sets, notes
 

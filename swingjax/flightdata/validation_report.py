@@ -101,7 +101,7 @@ def _overlay_rows(ep: pd.DataFrame) -> list[dict]:
 def write(result: dict, out_dir: Path, command: str, wall_s: float) -> list[Path]:
     """Write FILES into out_dir (atomically each); returns their paths."""
     from swingjax.study import plots
-    from swingjax.engine.store import write_atomic
+    from swingjax.files import write_atomic
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -201,7 +201,7 @@ def _render_passive(result: dict) -> list[str]:
             f"`{n}` " + ("(ArduPilot's defaults, the model every study uses)" if n == "default" else
                          "(the profile's own flown gains)" if n == "profile" else
                          f"(the PARM set of `{Path(result['params_log']).name}`, {len(result['gain_sets'][n])} "
-                         "values mapped by `dataflash.sim_settings`)") for n in names) + ".",
+                         "values mapped by `ardupilot.sim_settings`)") for n in names) + ".",
         "",
         f"`model vs flight` is the ratio of the medians (angles: their difference); **gap** marks a ratio outside "
         f"x{RATIO_BAND[0]:.2f}-x{RATIO_BAND[1]:g} or an angle more than {ANGLE_BAND_DEG:g} deg off. Ranges are over "

@@ -2,8 +2,8 @@
 study file as one sweep and its report), `regions` (region maps of a sweep) and `tune` (k_c and Q_W
 for a band). Each takes the parsed flags (mode flags as their words, None = not given), refuses bad
 input before any JAX import (console.fail), composes the settings (settings/, the --airframe profile
-beneath), runs the engine and prints its answer; cli.py only declares the flags. The profile and the
-lean-feedback boundary are read by vehicle/ (airframe.py, lean_feedback.py), imported lazily where a
+beneath), runs the engine and prints its answer; cli.py only declares the flags. The profile
+(settings/airframe.py) and the lean-feedback boundary (study/boundary.py) are read lazily, where a
 flag names them."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ SAMPLE_N = 64   # points --sample random|sobol draws without --n
 
 def airframe_settings(airframe: str) -> dict:
     """The settings of an --airframe profile (a .toml file or a shipped name)."""
-    from swingjax.vehicle.airframe import AirframeError, settings
+    from swingjax.settings.airframe import AirframeError, settings
     try:
         return settings(airframe)
     except AirframeError as e:
@@ -51,7 +51,7 @@ def compose(airframe: Optional[str] = None, ground: Optional[str] = None, **kwar
 
 def lean_boundary(folder: Optional[Path]):
     """The |G| up to which the model damps, from a lean_feedback study's folder (default the committed one)."""
-    from swingjax.vehicle.lean_feedback import BoundaryError, read_boundary
+    from swingjax.study.boundary import BoundaryError, read_boundary
     try:
         return read_boundary(folder)
     except BoundaryError as e:

@@ -15,7 +15,8 @@ import numpy as np
 import pandas as pd
 
 from swingjax.engine.spec import SweepError, path_text, spec_from_manifest, spec_paths
-from swingjax.engine.store import read_manifest, write_atomic
+from swingjax.engine.store import read_manifest
+from swingjax.files import write_atomic
 from swingjax.study.regions import (CONVERGED_RATE_MIN, KC_ZERO_ATOL, NEUTRAL_BAND, PAPER_QW, RegionError,
                                     convergence, convergence_worst, kc_boundary, label, length_boundary, read_table,
                                     sweep_names, swept_columns, tau_ratio)

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from scipy.signal import hilbert  # noqa: E402
 
-from swingjax.engine.store import write_atomic  # noqa: E402
+from swingjax.files import write_atomic  # noqa: E402
 from swingjax.sim.params import SimParams  # noqa: E402
 from swingjax.study import regions  # noqa: E402
 

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from swingjax.engine import grid, simulation, sweep
-from swingjax.engine.store import write_atomic
+from swingjax.files import write_atomic
 from swingjax.sim.params import SimParams, with_values
 from swingjax.study import plots, report
 from swingjax.study.study import Study

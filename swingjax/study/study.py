@@ -9,7 +9,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from swingjax.engine import files, grid
+from swingjax import files
+from swingjax.engine import grid
 from swingjax.engine.spec import SweepError, SweepSpec, base_params, make_spec
 from swingjax.settings import Given, SettingsError, compose
 from swingjax.settings.ground import DEFAULT, ground as find_ground
@@ -172,7 +173,7 @@ def load(path: Path | str, seeds: int | None = None, airframe: str | None = None
 
 def _airframe(path, name, given) -> tuple[dict, str]:
     """(the profile's settings, where) for the composer, which lays them beneath the study's own."""
-    from swingjax.vehicle import airframe
+    from swingjax.settings import airframe
     key = "--airframe" if given else "study.airframe"
     if not isinstance(name, str) or not name:
         raise _err(path, key, f"expected a profile name or path, got {name!r}")

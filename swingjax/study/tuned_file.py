@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 import swingjax
-from swingjax.engine.files import OutputError
+from swingjax.files import OutputError
 from swingjax.engine.spec import scenario_name, spec_from_manifest, spec_hash, spec_paths
-from swingjax.engine.store import MANIFEST, read_manifest, write_atomic
+from swingjax.engine.store import MANIFEST, read_manifest
+from swingjax.files import write_atomic
 
 PROVENANCE = "provenance"
 TOP_KEYS = {"values", "kc", "g_target", "qw", "band", "source", "configuration", PROVENANCE}

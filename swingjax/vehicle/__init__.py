@@ -1,1 +1,1 @@
-"""Onto the vehicle: airframe profiles, .param export for the applet and the fork, the onboard Lua applet."""
+"""Onto the vehicle: .param export for the applet and the fork, the onboard Lua applet."""

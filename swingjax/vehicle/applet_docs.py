@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from swingjax.engine.store import write_atomic
+from swingjax.files import write_atomic
 from swingjax.vehicle.parameters import PARAMETERS, PREFIX, TABLE_KEY, ExportError, as_float32, format_value, target_range, target_unit
 
 APPLET_PATH = Path(__file__).resolve().parent / "onboard" / "swing_damper.lua"

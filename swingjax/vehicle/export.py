@@ -17,7 +17,8 @@ from swingjax.engine import grid
 from swingjax.engine.spec import TARGET_PATH, path_text
 from swingjax.settings import check_members
 from swingjax.sim.params import SimParams
-from swingjax.vehicle.lean_feedback import LeanBoundary, lean_feedback_per_kg
+from swingjax.study.boundary import LeanBoundary, other_vehicle
+from swingjax.vehicle.lean_feedback import lean_feedback_per_kg
 from swingjax.vehicle.param_file import write_param_file
 from swingjax.vehicle.parameters import BY_KEY, ExportError, defaults, fmt_si, target_values
 
@@ -53,7 +54,7 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
            payload_mass_kg: float | None = None, boundary: LeanBoundary | None = None) -> dict[str, float]:
     """Write `out` from a tuned TOML file (DIR/tuned.toml: `from_tuned`) or from a dict of SI values
     by dotted key (`given_values`). `overrides` (dotted key: SI value, the CLI's --set) go on top.
-    `boundary` (lean_feedback.read_boundary) is what given values are checked against, and what the
+    `boundary` (study.boundary.read_boundary) is what given values are checked against, and what the
     header's lean-feedback line compares with; given values need it.
 
     Both refuse (ExportError) what swingjax cannot vouch for: a target whose injection path the
@@ -65,6 +66,8 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
     overrides = dict(overrides or {})
     if isinstance(source, (str, os.PathLike)):
         values, prov, warnings, where = from_tuned(source, target, overrides)
+        boundary, note = _boundary_of_this_vehicle(source, boundary)
+        prov = prov + note
     else:
         values = {**dict(source), **overrides}
         target_values(values, target, "values")  # ranges first: the lean-feedback check loads JAX
@@ -74,6 +77,23 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
         raise ExportError(f"{warnings[0]}; pass --force to write it anyway (with the warning in the header)")
     prov = prov + [f"WARNING (written with --force): {w}" for w in warnings] + list(provenance)
     return write_param_file(values, out, fmt, target, prov, force, where, boundary)
+
+
+def _boundary_of_this_vehicle(path, boundary: LeanBoundary | None) -> tuple[LeanBoundary | None, list]:
+    """The boundary, if the lean_feedback study behind it flew the tuned sweep's vehicle; else None
+    and a header line saying whose it was: a boundary is the vehicle's own (its plant and loops)."""
+    if boundary is None:
+        return None, []
+    conf = _read_tuned(Path(path))[0].get("configuration")
+    fixed = conf.get("fixed") if isinstance(conf, dict) else None
+    if not isinstance(fixed, dict):
+        return boundary, []
+    differs = other_vehicle(boundary, {str(k): v for k, v in fixed.items() if isinstance(v, (int, float))})
+    if differs is None:
+        return boundary, []
+    return None, [f"no lean-feedback boundary of this vehicle: {boundary.source} was found on another "
+                  f"({differs}); run studies/lean_feedback.toml on this one (--airframe) and pass its folder "
+                  f"with --lean-feedback"]
 
 
 def _read_tuned(path: Path) -> tuple[dict, bytes, list]:

@@ -13,8 +13,9 @@ import re
 from pathlib import Path
 
 import swingjax
-from swingjax.engine.store import write_atomic
-from swingjax.vehicle.lean_feedback import LeanBoundary, header_note
+from swingjax.files import write_atomic
+from swingjax.study.boundary import LeanBoundary
+from swingjax.vehicle.lean_feedback import header_note
 from swingjax.vehicle.parameters import (FORK_GATED_ONLY, PARAMETERS, PREFIX, TABLE_KEY, ExportError,
                                          check_name, defaults, fmt_si, format_value, target_values)
 

@@ -12,8 +12,9 @@ import math
 import re
 from pathlib import Path
 
-from swingjax.engine import files
-from swingjax.settings import check
+from swingjax import files
+from swingjax.settings import ardupilot
+from swingjax.settings.compose import check
 from swingjax.sim.params import FlightStack, ParamError, SimParams, field_meta, out_of_range, with_values
 
 SOURCES = ("log", "fit", "estimate", "paper", "fork", "ardupilot", "calibrated")
@@ -132,7 +133,7 @@ def _base(path: Path, ref: str, children: tuple) -> Profile:
 
 def write_profile(path, text: str) -> Profile:
     """Write a profile's TOML text atomically; returns it loaded back (what was written must load)."""
-    from swingjax.engine.store import write_atomic
+    from swingjax.files import write_atomic
     write_atomic(Path(path), lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
     return load(path)
 
@@ -169,9 +170,8 @@ def _source(path, key, value) -> str:
 
 def _mapped_leaves() -> dict:
     """{dotted leaf: the ArduPilot name that sets it} for every leaf AP_TABLE maps."""
-    from swingjax.flightdata import dataflash
     out = {}
-    for p in dataflash.AP_TABLE:
+    for p in ardupilot.AP_TABLE:
         if p.dotted is not None and p.same_as is None:
             out.setdefault(p.dotted, p.name)
     return out
@@ -193,7 +193,7 @@ def _plant(path, raw) -> tuple[dict, dict]:
                                       f"{', '.join('observer.' + n for n in OBSERVER_LEAVES)}")
             if dotted in mapped:
                 raise _err(path, key, f"set by the ArduPilot parameter {mapped[dotted]}: give it in "
-                                      f"[ardupilot.params] (one mapping, dataflash.AP_TABLE)")
+                                      f"[ardupilot.params] (one mapping, ardupilot.AP_TABLE)")
             leaf = _table(path, key, leaf)
             bad = sorted(set(leaf) - LEAF_KEYS)
             if bad:
@@ -219,7 +219,6 @@ def _plant(path, raw) -> tuple[dict, dict]:
 
 def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
     """The flown parameters (a base's, replaced by this file's) through the one mapping."""
-    from swingjax.flightdata import dataflash
     if table is None:
         table = {"params": {}}
     table = _table(path, "ardupilot", table)
@@ -234,15 +233,15 @@ def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
         key = f"ardupilot.params.{name}"
         if not AP_NAME.match(name):
             raise _err(path, key, "not an ArduPilot parameter name (A-Z, 0-9, _; at most 16 characters)")
-        if name not in dataflash.AP_PARAMS:
-            raise _err(path, key, "not in dataflash.AP_TABLE, the parameters this model knows (a typo?)")
+        if name not in ardupilot.AP_PARAMS:
+            raise _err(path, key, "not in ardupilot.AP_TABLE, the parameters this model knows (a typo?)")
         value = _number(path, key, v)
-        p = dataflash.AP_PARAMS[name]
+        p = ardupilot.AP_PARAMS[name]
         if p.dotted is not None and not (p.zero_off and value == 0.0):
             group, _, leaf = p.dotted.partition(".")
-            why = out_of_range(dataflash.to_model(p, value), field_meta(group, leaf))
+            why = out_of_range(ardupilot.to_model(p, value), field_meta(group, leaf))
             if why:
-                raise _err(path, key, f"{value:g} {p.unit} -> {p.dotted} = {dataflash.to_model(p, value):g} is {why}")
+                raise _err(path, key, f"{value:g} {p.unit} -> {p.dotted} = {ardupilot.to_model(p, value):g} is {why}")
         values[name] = value
     own = set(values)
     values = {**inherited, **values}
@@ -252,7 +251,7 @@ def _ardupilot(path, table, inherited: dict) -> tuple[dict, dict, dict, list]:
     if lo >= hi:
         raise _err(path, "ardupilot.params.MOT_SPIN_MIN", f"{lo:g} must be below MOT_SPIN_MAX {hi:g}")
     try:
-        mapped, notes = dataflash.sim_settings(values, where=str(path))
+        mapped, notes = ardupilot.sim_settings(values, where=str(path))
     except ParamError as e:
         raise AirframeError(f"{path}: ardupilot.params: {e}") from None
     return mapped, values, {name: (src, note) for name in own}, notes
@@ -296,7 +295,6 @@ def dumps(name: str, title: str, leaves: dict, ardupilot: dict | None = None,
 
 def default_leaves() -> tuple[dict, dict]:
     """Today's model as profile leaves and ArduPilot parameters (ardupilot-default.toml)."""
-    from swingjax.flightdata import dataflash
     kinds = {"[paper]": "paper", "[est]": "estimate", "[AP]": "ardupilot", "[cal]": "calibrated", "[fork]": "fork"}
     mapped = _mapped_leaves()
     d = SimParams()
@@ -312,12 +310,12 @@ def default_leaves() -> tuple[dict, dict]:
             kind = next((k for pre, k in kinds.items() if src.startswith(pre)), "estimate")
             leaves[dotted] = (getattr(getattr(d, group), f.name), kind, src)
     ap = {}
-    for p in dataflash.AP_TABLE:
+    for p in ardupilot.AP_TABLE:
         if p.dotted is None or p.same_as is not None:
             continue
         group, _, leaf = p.dotted.partition(".")
         value = getattr(getattr(d, group), leaf)
-        back = math.degrees(value) * 100.0 if p.scale == dataflash._CDEG else value / p.scale
+        back = math.degrees(value) * 100.0 if p.scale == ardupilot._CDEG else value / p.scale
         ap[p.name] = float(f"{back:.6g}")
     return leaves, ap
 
@@ -325,8 +323,8 @@ def default_leaves() -> tuple[dict, dict]:
 def beneath(profile_settings: dict, given: dict, swept_names=()) -> dict:
     """A profile's settings under `given` (which win), less every leaf the named sweeps vary:
     the profile is the vehicle, a sweep or a flag the experiment."""
-    from swingjax.engine import grid
+    from swingjax.settings.names import leaf_values
     swept = set()
     for name in swept_names:
-        swept |= set(grid.leaf_values(name, [1.0]))
+        swept |= set(leaf_values(name, [1.0]))
     return {**{k: v for k, v in profile_settings.items() if k not in swept}, **given}

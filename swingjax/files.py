@@ -1,10 +1,11 @@
 """The command line's file contract: output paths checked before anything is computed
 (`check_writable`), standard JSON (`dumps`: no NaN or Infinity) and TOML read with one-line errors
 (`read_toml`). A path wrong as given is an OutputError (or the caller's error class: exit 2); a file
-the system refuses to read or write is a FileAccessError (exit 1). Writing files atomically is store.write_atomic. Imports no JAX."""
+the system refuses to read or write is a FileAccessError (exit 1). Writing files atomically: `write_atomic`. Imports no JAX."""
 
 from __future__ import annotations
 
+import os
 import tempfile
 import tomllib
 from pathlib import Path
@@ -75,3 +76,29 @@ def read_toml(path: Path, what: str, error) -> dict:
         raise FileAccessError(f"{path}: cannot read the {what} ({e.strerror or e})") from None
     except tomllib.TOMLDecodeError as e:
         raise error(f"{path}: not valid TOML ({e})") from None
+
+
+def _umask() -> int:
+    mask = os.umask(0)  # the only way to read it; set back at once
+    os.umask(mask)
+    return mask
+
+
+def write_atomic(path, write) -> None:
+    """Write through a temporary file in the same folder, then rename: never a half file.
+
+    The file gets the mode a plain open() would give it (0666 less the umask), not the 0600
+    of a temporary file.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
