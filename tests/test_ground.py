@@ -10,7 +10,7 @@ from swingjax.settings.ground import DEFAULT, GROUNDS
 from swingjax.sim.params import SimParams
 from swingjax.study import commands
 from swingjax.study.study import StudyError, load
-from swingjax.vehicle.airframe import settings as profile_settings
+from swingjax.settings.airframe import settings as profile_settings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,8 +51,7 @@ def test_every_committed_study_names_its_ground(tmp_path):
     for path in sorted((ROOT / "studies").glob("*.toml")):
         st = load(path)
         assert st.ground in GROUNDS, path
-        if path.stem != "smoke":   # the CI smoke study runs on the default
-            assert st.ground == "estimated", f"{path}: its committed results ran on the estimated ground"
+        assert st.ground == "identified", f"{path}: every committed study runs on the identified ground"
 
 
 def test_a_study_ground_that_does_not_exist_is_one_line(tmp_path):
@@ -73,21 +72,22 @@ def test_the_command_line_refuses_an_unknown_ground(capsys):
 
 
 def test_the_committed_studies_still_compose_the_spec_their_results_ran():
-    """Pinning `study.ground = "estimated"` keeps every committed results/<study>/sweep.json the spec
-    its study file composes today (results/identified/: the same file with --airframe)."""
+    """Every committed results/<study>/sweep.json is the spec its study file composes today, so no
+    committed figure is from a study file that has since changed (results/superseded/: history)."""
     import json
     from swingjax.engine.spec import differing_key
-    checked = 0
+    checked = set()
     for manifest_path in sorted((ROOT / "results").glob("**/sweep.json")):
         rel = manifest_path.parent.relative_to(ROOT / "results")
-        study = ROOT / "studies" / f"{rel.parts[-1]}.toml"
-        if not study.exists() or rel.parts[-1] == "engine":
+        if rel.parts[0] == "superseded":
             continue
-        identified = rel.parts[0] == "identified"
+        name = rel.parts[0]   # results/<study>/ or results/<study>/engine/
+        study = ROOT / "studies" / f"{name}.toml"
+        assert study.exists(), f"results/{rel}: no studies/{name}.toml made it"
         manifest = json.loads(manifest_path.read_text())
-        st = load(study, seeds=manifest["seeds"],   # a rerun may have given --seeds
-                  airframe="umemoto-pixhawk6c-ekf-script" if identified else None)
+        st = load(study)   # the study's own seeds: a committed run with --seeds would not trace to it
         mine = {k: v for k, v in st.spec.to_json().items() if k in manifest and k != "chunk_size"}
         assert differing_key(manifest, mine) is None, (rel, differing_key(manifest, mine))
-        checked += 1
-    assert checked >= 20
+        checked.add(name)
+    studies = {p.stem for p in (ROOT / "studies").glob("*.toml")} - {"smoke"}
+    assert checked == studies, f"studies without committed results: {sorted(studies - checked)}"
