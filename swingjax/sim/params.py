@@ -342,7 +342,7 @@ class Damper:
     inject_accel: float = field(0.0, "flag", "see flight.py", lo=0.0, hi=1.0)
     # Diagnostic, not the paper's method: 1 feeds the damper the measured body-frame disturbance
     # F_dist itself (no EKF, no PRED_TIME lead), to tell the estimator's part from the loop's.
-    measured_force: float = field(0.0, "flag", "diagnostic (README, Findings)", lo=0.0, hi=1.0)
+    measured_force: float = field(0.0, "flag", "diagnostic (docs/findings.md)", lo=0.0, hi=1.0)
     # Gain schedule (beyond the paper): hold the lean feedback G = k_c m_L g / m_Q at
     # g_target with m_L estimated from hover thrust (swingjax/sim/mass_estimate.py). 0 = fixed k_c
     # (the paper, bit for bit); 1 = k_c = clip(g_target m_Q / (m_L g), kc_min, kc_max), rate
