@@ -91,3 +91,13 @@ def test_the_committed_studies_still_compose_the_spec_their_results_ran():
         checked.add(name)
     studies = {p.stem for p in (ROOT / "studies").glob("*.toml")} - {"smoke"}
     assert checked == studies, f"studies without committed results: {sorted(studies - checked)}"
+
+
+def test_a_study_file_that_names_no_path_flies_the_applet_as_the_command_line_does(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text('[study]\nname = "s"\n[grid]\nkc = [0.0, 0.05]\n')
+    fixed = dict(load(study).spec.fixed)
+    assert fixed["damper.inject_accel"] == 1.0 == commands.compose(swept=[("kc", (0.0,))]).fixed["damper.inject_accel"]
+    study.write_text('[study]\nname = "s"\n[grid]\nkc = [0.0, 0.05]\n[fixed]\ncorr_mode = "shaped"\n')
+    fixed = dict(load(study).spec.fixed)
+    assert "damper.inject_accel" not in fixed and fixed["flight.corr_mode"] == 1.0

@@ -186,8 +186,9 @@ def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=
     scenario.path names, else the ground's); `duration`: (seconds, where) or None (an explicit
     scenario.duration_s, or params.py's); `swept`: (name, values) of every swept name; `profile`:
     ({dotted: value}, where) of an airframe profile. `path_rules`: the command line's path words
-    (an unchosen path is the applet's; --inject attitude implies the fork's corr_mode; --corr-mode
-    an attitude injection); study files set only what they name. `swept_where`: {name: source}.
+    (--inject attitude implies the fork's corr_mode; --corr-mode an attitude injection); study files
+    set only what they name. Where nothing names a path, command or study file, it is the applet's.
+    `swept_where`: {name: source}.
     `varied`: (name, values) set per condition by explicit points (a study's variants) instead of
     a grid; like `swept` but for the grid's path rule (check_points checks those points).
     `ground`: (Ground, where), the default ground if None; its airframe is the caller's to load
@@ -213,7 +214,7 @@ def compose(given=(), modes=(), scenario=None, duration=None, swept=(), profile=
     for dotted, (name, _) in swept_leaves.items():
         if dotted in layers.explicit:
             raise SettingsError(f"{layers.sources[dotted]}: {dotted} is both swept ({swept_where[name]}) and fixed")
-    if path_rules and not ({INJECT, CORR} & (set(layers.explicit) | set(layers.implied) | set(swept_leaves))):
+    if not ({INJECT, CORR} & (set(layers.explicit) | set(layers.implied) | set(swept_leaves))):
         for dotted, value in PATH_SETTINGS["applet"].items():
             layers.imply(dotted, value, "the default injection path (applet)")
     _check_path(layers, swept_leaves, swept_where, grid_names)
