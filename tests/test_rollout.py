@@ -137,8 +137,8 @@ def test_traces_carry_observer_and_correction(result):
 
 def test_the_loop_damps_when_fed_the_measured_disturbance(result):
     """The diagnostic path (no EKF): a follow correction from the measured body-frame force does
-    shorten tau, so the flight loop can damp; with the EKF at the authors' R_MEAS it does not
-    (README, Findings)."""
+    shorten tau, so the flight loop can damp (params.py's estimated airframe, which these tests
+    fly; results/superseded/findings.md)."""
     _, figs = result
     passive, fed = figs["tau_s"][7], figs["tau_s"][8]
     assert np.isfinite(passive) and np.isfinite(fed)
@@ -179,8 +179,8 @@ def test_the_body_frame_disturbance_holds_the_vehicles_own_lean(result):
 
 def test_the_papers_gain_with_the_ekf_in_the_loop_damps_a_light_payload(result):
     """The sign convention end to end: F_x > 0 -> nose-down correction -> a swing that decays
-    faster than passive, at the paper's k_c = 0.3, through the EKF. At 0.378 kg the same k_c is
-    G = 0.79 and pumps in this model (studies/lean_feedback, README)."""
+    faster than passive, at the paper's k_c = 0.3, through the EKF, on params.py's airframe (at
+    0.378 kg the same k_c is G = 0.79: past that airframe's boundary, results/superseded/)."""
     _, figs = result
     passive, damped = 9, 10
     assert figs["lean_feedback_gain"][damped] < 0.3
