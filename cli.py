@@ -96,7 +96,7 @@ def simulate(
     force: bool = typer.Option(False, help="overwrite existing output files"),
     as_json: bool = typer.Option(False, "--json", help="print the figures as one JSON object"),
     lean_feedback: Optional[Path] = typer.Option(None, help=LEAN_FEEDBACK_HELP),
-    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP),
+    impl: Impl = typer.Option(Impl(versions.DEFAULT_IMPL), help=IMPL_HELP),
 ):
     """Simulate one rollout (the ground's scenario: a pumped swing let go); print swing frequency,
     decay and EKF figures.
@@ -158,7 +158,7 @@ def sweep(
     as_json: bool = typer.Option(False, "--json", help="print the per-condition summary as JSON lines"),
     yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
     airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; --set and the swept names win"),
-    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP + "; sweep.json records it, so --resume must give the same"),
+    impl: Impl = typer.Option(Impl(versions.DEFAULT_IMPL), help=IMPL_HELP + "; sweep.json records it, so --resume must give the same"),
 ):
     """Sweep parameters over a grid x seeds as one batched jit-once run; resumable.
 
@@ -179,7 +179,7 @@ def run_study(
                                      "the runs already in --out (same study spec), computing nothing"),
     yes: bool = typer.Option(False, "--yes", help="run even when the estimate is over an hour"),
     airframe: Optional[str] = typer.Option(None, help=AIRFRAME_HELP + "; replaces the study's [study] airframe"),
-    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP + "; sweep.json records it, so --resume must give the same"),
+    impl: Impl = typer.Option(Impl(versions.DEFAULT_IMPL), help=IMPL_HELP + "; sweep.json records it, so --resume must give the same"),
 ):
     """Run a study file as one batched sweep; write runs.parquet, summary.csv, plots and report.md.
 
@@ -245,7 +245,7 @@ def export(
 def bench(
     batch: str = typer.Option("64,256", help="comma-separated batch sizes (rollouts per call)"),
     device: Device = typer.Option(Device.cpu, help="where the batched runs go"),
-    impl: Impl = typer.Option(Impl.jax, help=IMPL_HELP),
+    impl: Impl = typer.Option(Impl(versions.DEFAULT_IMPL), help=IMPL_HELP),
     duration: float = typer.Option(10.0, help="simulated time per rollout [s]"),
     repeats: int = typer.Option(3, help="timed runs per measurement (medians are reported)"),
     serial_rollouts: int = typer.Option(2, help="rollouts per timing of the serial baseline"),

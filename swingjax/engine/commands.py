@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import math
 
+from swingjax.sim.versions import DEFAULT_IMPL   # stdlib only
 from swingjax.engine.console import check_impl, dumps, echo, fail, say
 
 
 def bench(*, batch: str, device: str, duration: float, repeats: int, serial_rollouts: int, as_json: bool,
-          impl: str = "jax") -> None:
+          impl: str = DEFAULT_IMPL) -> None:
     """Closed-loop rollout-steps/s against the serial mj_step baseline and raw batched mjx.step."""
     check_impl(impl)
     try:

@@ -14,8 +14,7 @@ from swingjax.sim import versions
 # Named, never MJX's default: a release that changes its default ("jax", "warp" and "cpp" in
 # 4.2) must not change results silently. The one default of every caller (plant.base_model,
 # rollout.simulate, the sweep's chunk function, bench); "warp" only where a caller passes it.
-IMPL = "jax"
-assert IMPL in versions.IMPLS
+IMPL = versions.DEFAULT_IMPL
 
 versions.check()
 try:

@@ -11,10 +11,11 @@ from importlib import metadata
 FIX = "pip install -r requirements/py311.txt -e .  (py312.txt on Python 3.12)"
 
 
-# MJX's implementations the simulator runs; sim/_mjx.py names the default ("jax"). "warp" runs
-# NVIDIA Warp kernels (a CUDA GPU, or the CPU) and needs warp-lang, mujoco-mjx's `warp` extra,
-# which is not in the lock files (a 150 MB wheel; docs/reference.md, issue 27).
+# MJX's implementations the simulator runs, the default first. "warp" runs NVIDIA Warp kernels
+# (a CUDA GPU, or the CPU) and needs warp-lang, mujoco-mjx's `warp` extra, which is not in the
+# lock files (a 150 MB wheel; docs/reference.md, issue 27).
 IMPLS = ("jax", "warp")
+DEFAULT_IMPL = IMPLS[0]
 
 
 class VersionMismatch(ImportError):

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Optional
 
 from swingjax.engine import grid
+from swingjax.sim.versions import DEFAULT_IMPL   # stdlib only
 from swingjax.engine.console import (check_out, check_seed, confirm_size, dumps, echo, fail, interrupted, modes,
                                      note, say, verified_runs)
 
@@ -61,7 +62,7 @@ def lean_boundary(folder: Optional[Path]):
 def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc: float, qw: float, w_init_hz,
              freq_mode: str, inject, corr_mode, control_on: float, kick, scenario, ground, vibration, seed: int,
              out: Optional[Path], plot: Optional[Path], force: bool, as_json: bool, lean_feedback,
-             impl: str = "jax") -> None:
+             impl: str = DEFAULT_IMPL) -> None:
     """One rollout on the ground's scenario (or --scenario): its swing frequency, decay and EKF figures."""
     from swingjax.engine.spec import injection_path, path_text
     from swingjax.settings import Given, SettingsError, check
@@ -110,7 +111,7 @@ def simulate(*, length: float, mass, vehicle_mass, airframe, duration: float, kc
 
 def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: bool, sample: str, n, duration,
           window, freq_mode, inject, corr_mode, set_: list, chunk, cluster, workers, cpus_per_task, gpus_per_task,
-          as_json: bool, yes: bool, airframe, ground, impl: str = "jax") -> None:
+          as_json: bool, yes: bool, airframe, ground, impl: str = DEFAULT_IMPL) -> None:
     """A grid x seeds as one batched jit-once run, resumable; prints the per-condition summary."""
     from swingjax.engine.spec import make_spec, path_text, spec_paths
     from swingjax.settings import Given
@@ -179,7 +180,7 @@ def sweep(*, param: list, seeds: int, scenario, out: Path, resume: bool, force: 
 
 
 def run(*, study_file: Path, seeds: Optional[int], out: Optional[Path], force: bool, resume: bool, no_traces: bool,
-        report_only: bool, yes: bool, airframe: Optional[str], impl: str = "jax") -> None:
+        report_only: bool, yes: bool, airframe: Optional[str], impl: str = DEFAULT_IMPL) -> None:
     """A study file as one batched sweep: runs.parquet, summary.csv, plots, report.md; prints its checks."""
     from swingjax.engine.spec import NO_MIX, SweepError, manifest_impl, same_spec, spec_paths
     from swingjax.study.study import StudyError, load as load_study
