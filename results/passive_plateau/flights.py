@@ -14,15 +14,11 @@ import numpy as np
 from scipy.signal import hilbert
 
 from swingjax.flightdata import episodes, mocap
+from swingjax.flightdata.decay_cycles import bridge_gaps
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "flightdata"   # ../shared beside the checkout
 RECORDS, EARLY = DATA / "mocap_damped", DATA / "mocap"
 WINDOWS = ((0, 5), (5, 10), (10, 15), (15, 20))
-
-
-def fill(x, ok):
-    i = np.arange(len(x))
-    return np.interp(i, i[ok], x[ok])
 
 
 def passive_records() -> list:
@@ -52,8 +48,8 @@ def main():
             ok = rec.valid[sl] & np.all(np.isfinite(rec.payload[sl]), 1) & np.all(np.isfinite(rec.vehicle[sl]), 1)
             if ok.mean() < 0.9:
                 continue
-            veh = np.stack([fill(rec.vehicle[sl, k], ok) for k in range(3)], 1)
-            pay = np.stack([fill(rec.payload[sl, k], ok) for k in range(3)], 1)
+            veh = np.stack([bridge_gaps(rec.vehicle[sl, k], ok) for k in range(3)], 1)
+            pay = np.stack([bridge_gaps(rec.payload[sl, k], ok) for k in range(3)], 1)
             d = pay - veh
             ax = hilbert(d[:, 0] - d[:, 0].mean())
             az = hilbert(d[:, 2] - d[:, 2].mean())

@@ -47,7 +47,6 @@ OBSERVER_TEXT = {
     "ekf-frozen": "the EKF frozen at the records' swing frequency (freq_online 0)",
 }
 NOMINAL_KG = 0.378
-MASS_SWEEP_KG = (0.25, 0.31, 0.43, 0.47)    # around the nominal: the days' payload is not known
 SEEDS = 8
 BATCH = 32          # rollouts per compiled batch (a 2-core CPU runs ~30 45-s rollouts in ~45 s)
 CONTROL_ON_S = 0.0  # the damper on from the start, as flown

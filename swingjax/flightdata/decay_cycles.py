@@ -55,8 +55,8 @@ GUARD_PERIODS = 0.1      # an extremum this close (in periods) to an unmeasured 
 SMOOTH_PERIODS = 0.05    # half-width of the moving average the extrema are found on (not measured on)
 
 
-def _fill(x, ok):
-    """x with its unmeasured samples linearly bridged (for finding extrema only)."""
+def bridge_gaps(x, ok):
+    """x with its unmeasured samples (ok False) linearly bridged (for finding extrema, or a trace to difference)."""
     if ok.all():
         return x
     idx = np.arange(x.size)
@@ -71,7 +71,7 @@ def extrema(x, dt: float, freq_hz: float, valid=None):
     ok = np.isfinite(x) if valid is None else (np.asarray(valid, bool) & np.isfinite(x))
     if ok.sum() < 3:
         return np.zeros(0, int), np.zeros(0)
-    xf = _fill(x, ok)
+    xf = bridge_gaps(x, ok)
     per = 1.0 / (freq_hz * dt)                       # samples per period
     h = max(1, int(round(SMOOTH_PERIODS * per)))
     xs = np.convolve(np.pad(xf, h, mode="edge"), np.ones(2 * h + 1) / (2 * h + 1), mode="valid")

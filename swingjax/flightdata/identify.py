@@ -17,6 +17,7 @@ import numpy as np
 
 from swingjax.sim.params import FlightStack, GRAVITY_M_S2, PHYSICS_HZ, Payload, SimParams, with_values
 from swingjax.flightdata import FlightDataError, dataflash, logfigures
+from swingjax.flightdata.as_flown import PAYLOAD_OFF_KG, PAYLOAD_ON_RATIO   # one rule for logs and records
 from swingjax.settings.ardupilot import AP_PARAMS, AP_TABLE, sim_settings
 from swingjax.flightdata.fit_distance import figure_distance, pick_candidate
 
@@ -24,7 +25,6 @@ LOG_TYPES = ("PARM", "CTUN", "IMU", "VIBE")
 BANDS_HZ = {"band": (0.3, 1.0), "mid": (1.5, 4.0)}     # swing band (issue 15's target) and one above it
 FIGURES = ("band", "mid", "broadband")
 AXES = "xyz"
-PAYLOAD_ON_RATIO = 1.1       # as as_flown: on if the hover command is this far above the lightest
 SHAPING_BAND_HZ = (0.3, 1.0)
 SHAPING_MIN_COHERENCE = 0.9
 NOISE_HOVER_S = 60.0         # simulated hover per seed for the noise fit and its check
@@ -322,7 +322,6 @@ def simulated_hover_noise(settings: dict, log_hz: float, seeds: int = NOISE_SEED
 # ---------------------------------------------------------------------------------------------
 # Rate loop: what the flown gain sets prove
 
-PAYLOAD_OFF_KG = 0.001       # as_flown's payload-off hover: a 1 g mass on the cable
 CABLE_M = 1.0
 
 
