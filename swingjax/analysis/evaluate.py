@@ -80,6 +80,11 @@ def window_open_s(trace: dict, params: SimParams):
     return jnp.where(pumped, jnp.maximum(sc.control_on_s, release), sc.control_on_s)
 
 
+def _open_tick(opens):
+    """The 100 Hz sample at which the window opens (0 for a pumped swing never let go)."""
+    return jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32)
+
+
 def figures(trace: dict, params: SimParams, duration_s: float, window_s: float = 20.0) -> dict:
     """Scalar figures of one rollout. `duration_s` and `window_s` are static."""
     n = rollout.n_ticks(duration_s)
@@ -89,7 +94,7 @@ def figures(trace: dict, params: SimParams, duration_s: float, window_s: float =
     dx, norm = rel["dx_m"], rel["norm_m"]
 
     opens = window_open_s(trace, params)
-    k_open = jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32)
+    k_open = _open_tick(opens)
     start_on = jnp.clip(k_open, 0, n - n_win)
     # A pumped swing is fitted from its let-go on, also where the run ends inside the window: the
     # samples past the end are left out (a let-go at 5.5 s in a 15 s run is not "no decay").
@@ -161,9 +166,7 @@ def energy_figures(trace: dict, params: SimParams, duration_s: float, window_s: 
     n = rollout.n_ticks(duration_s)
     n_win = min(rollout.n_ticks(window_s), n)
     L = params.payload.cable_length_m + params.airframe.hook_below_cg_m
-    opens = window_open_s(trace, params)
-    start = jnp.clip(jnp.round(jnp.where(jnp.isfinite(opens), opens, 0.0) / DT_CTRL).astype(jnp.int32),
-                     1, n - n_win)
+    start = jnp.clip(_open_tick(window_open_s(trace, params)), 1, n - n_win)
     idx = jnp.arange(n)
     window = (idx >= start) & (idx < start + n_win - 1)
     e = metrics.pivot_energy(trace["vehicle_ned"], trace["payload_ned"], DT_CTRL, L, window,

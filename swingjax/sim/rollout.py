@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from swingjax.sim._mjx import IMPL
 
 from swingjax.sim import damper, flight, frames, mass_estimate, observer, plant, rls_observer, scenario, sensors
-from swingjax.sim.params import (CONTROL_HZ, DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS, SimParams,
+from swingjax.sim.params import (CONTROL_HZ, DT, DT_CTRL, GRAVITY_M_S2, PHYSICS_HZ, SUBSTEPS, SimParams, field_meta,
                                  replace)
 
 
@@ -37,7 +37,7 @@ def _initial_data(model, params: SimParams, hover_thr):
 
 # The navigation estimate the position loop reads may lag the truth (flight.nav_delay_s): a ring
 # of the last NAV_SLOTS physics steps' position and velocity, so the delay stays traced.
-NAV_DELAY_MAX_S = 0.4
+NAV_DELAY_MAX_S = field_meta("flight", "nav_delay_s")["hi"]
 NAV_SLOTS = int(round(NAV_DELAY_MAX_S * PHYSICS_HZ)) + 1
 
 
