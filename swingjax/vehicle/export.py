@@ -65,8 +65,8 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
     """
     overrides = dict(overrides or {})
     if isinstance(source, (str, os.PathLike)):
-        values, prov, warnings, where = from_tuned(source, target, overrides)
-        boundary, note = _boundary_of_this_vehicle(source, boundary)
+        values, prov, warnings, where, simulated = from_tuned(source, target, overrides)
+        boundary, note = _boundary_of_this_vehicle(simulated, boundary)
         prov = prov + note
     else:
         values = {**dict(source), **overrides}
@@ -79,16 +79,13 @@ def export(source, out, fmt: str = "missionplanner", target: str = "applet",
     return write_param_file(values, out, fmt, target, prov, force, where, boundary)
 
 
-def _boundary_of_this_vehicle(path, boundary: LeanBoundary | None) -> tuple[LeanBoundary | None, list]:
-    """The boundary, if the lean_feedback study behind it flew the tuned sweep's vehicle; else None
-    and a header line saying whose it was: a boundary is the vehicle's own (its plant and loops)."""
-    if boundary is None:
-        return None, []
-    conf = _read_tuned(Path(path))[0].get("configuration")
-    fixed = conf.get("fixed") if isinstance(conf, dict) else None
-    if not isinstance(fixed, dict):
+def _boundary_of_this_vehicle(simulated: dict, boundary: LeanBoundary | None) -> tuple[LeanBoundary | None, list]:
+    """The boundary, if the lean_feedback study behind it flew the tuned sweep's vehicle (`simulated`:
+    the sweep's fixed settings; empty where the tuned.toml does not record them); else None and a
+    header line saying whose it was: a boundary is the vehicle's own (its plant and loops)."""
+    if boundary is None or not simulated:
         return boundary, []
-    differs = other_vehicle(boundary, {str(k): v for k, v in fixed.items() if isinstance(v, (int, float))})
+    differs = other_vehicle(boundary, simulated)
     if differs is None:
         return boundary, []
     return None, [f"no lean-feedback boundary of this vehicle: {boundary.source} was found on another "
@@ -142,11 +139,11 @@ def _gain_line(part: dict, sym: str, what: str, safe_means: str) -> str:
             f"worst tau ratio {_num(part, 'worst_ratio')}")
 
 
-def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, str]:
-    """(SI values, header lines, warnings, where) for a tuned.toml: its tuned constants on top of
-    every fixed setting of the sweep that is a vehicle parameter, so the file holds exactly the
-    configuration that was simulated; the rest of the configuration, the spec's hash and the
-    safe region go into the header."""
+def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, str, dict]:
+    """(SI values, header lines, warnings, where, the sweep's fixed settings) for a tuned.toml: its
+    tuned constants on top of every fixed setting of the sweep that is a vehicle parameter, so the
+    file holds exactly the configuration that was simulated; the rest of the configuration, the
+    spec's hash and the safe region go into the header."""
     path = Path(path)
     where = str(path)
     doc, raw, problems = _read_tuned(path)
@@ -250,7 +247,7 @@ def from_tuned(path, target: str, overrides: dict) -> tuple[dict, list, list, st
             raise ExportError(f"{dotted!r} is not an exported parameter (--set); exported: {', '.join(BY_KEY)}")
         if not dotted.startswith("applet."):
             prov.append(f"set on export: {dotted} = {fmt_si(v)}")
-    return values, prov, warnings, where
+    return values, prov, warnings, where, fixed
 
 
 def given_values(values: dict, target: str, payload_mass_kg: float | None,
